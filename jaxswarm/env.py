@@ -1,0 +1,219 @@
+"""Pure-functional multi-UAV coverage environment (jax.numpy only, no host code).
+
+The grid is ``(rows, cols)``; coordinates are ``(row, col)`` with row 0 at the top. ``k`` UAVs
+(an array axis) move left/up/right/down all at once from the same start-of-step state, as in
+Puente-Castro et al. 2021, section 3.2.4. Rewards follow the published code (Table 1, Eq. 2 as
+coded): see ``step``. The API mirrors gymnax: ``reset(key, params)`` and
+``step(key, state, actions, params)``, with frozen dataclasses for state and parameters.
+
+``step`` does not auto-reset: the training loop owns episode boundaries (it needs the terminal
+state for its metrics). Stepping a finished episode is well defined but meaningless.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+# Reward constants of the published code (Config.py); the paper's Table 1 rounds them.
+NEW_CELL_REWARD = 358.736076826821
+REVISIT_REWARD = -31.1376955791041
+INVALID_REWARD = -225.171111437135
+
+# Action coding of the published code.
+LEFT, UP, RIGHT, DOWN = 0, 1, 2, 3
+NUM_ACTIONS = 4
+# (NUM_ACTIONS, 2) row/col displacement of each action.
+MOVES = np.array([[0, -1], [-1, 0], [0, 1], [1, 0]], dtype=np.int32)
+
+
+@struct.dataclass
+class EnvParams:
+    """What defines one coverage task. Shapes are static; numbers are leaves (vmappable)."""
+
+    visitable: jax.Array  # (rows, cols) bool: cells the UAVs may fly over and must cover
+    start: jax.Array  # (num_uavs, 2) int32: start cell (row, col) of each UAV
+    max_steps: jax.Array  # () int32: step budget (battery), in simultaneous steps
+    new_cell_reward: jax.Array = NEW_CELL_REWARD  # base of Eq. 2
+    revisit_reward: jax.Array = REVISIT_REWARD
+    invalid_reward: jax.Array = INVALID_REWARD
+
+    @property
+    def rows(self) -> int:
+        return self.visitable.shape[-2]
+
+    @property
+    def cols(self) -> int:
+        return self.visitable.shape[-1]
+
+    @property
+    def num_uavs(self) -> int:
+        return self.start.shape[-2]
+
+
+@struct.dataclass
+class EnvState:
+    visited: jax.Array  # (rows, cols) bool; start cells count as visited
+    positions: jax.Array  # (num_uavs, 2) int32 (row, col)
+    step_count: jax.Array  # () int32: simultaneous steps taken this episode
+    revisits: jax.Array  # (num_uavs,) int32: revisit counter of each UAV
+    valid_actions: jax.Array  # (num_uavs,) int32: actions that discovered a new cell (VA)
+    total_actions: jax.Array  # (num_uavs,) int32: actions taken (TA)
+
+
+def make_params(
+    visitable: np.ndarray,
+    start: np.ndarray | tuple[int, int],
+    num_uavs: int | None = None,
+    max_steps: int = 1000,
+    **rewards: float,
+) -> EnvParams:
+    """Validated ``EnvParams`` from host arrays.
+
+    ``start`` is either one ``(row, col)`` shared by all UAVs (then ``num_uavs`` is required) or
+    an array ``(num_uavs, 2)``. Raises ``ValueError`` with a one-line message on bad input.
+    """
+    mask = np.asarray(visitable, dtype=bool)
+    if mask.ndim != 2 or mask.shape[0] < 1 or mask.shape[1] < 1:
+        raise ValueError(f"visitable mask must be a non-empty 2-D array, got shape {mask.shape}")
+    start_arr = np.asarray(start, dtype=np.int64)
+    if start_arr.shape == (2,):
+        if num_uavs is None:
+            raise ValueError("num_uavs is required when one start cell is shared by all UAVs")
+        start_arr = np.tile(start_arr, (num_uavs, 1))
+    if start_arr.ndim != 2 or start_arr.shape[1] != 2:
+        raise ValueError(f"start must be (row, col) or (num_uavs, 2), got shape {start_arr.shape}")
+    if num_uavs is not None and start_arr.shape[0] != num_uavs:
+        raise ValueError(f"{start_arr.shape[0]} start cells given for {num_uavs} UAVs")
+    if start_arr.shape[0] < 1:
+        raise ValueError("number of UAVs must be at least 1")
+    rows, cols = mask.shape
+    for row, col in start_arr:
+        if not (0 <= row < rows and 0 <= col < cols):
+            raise ValueError(f"start cell ({row}, {col}) is outside the {rows}x{cols} grid")
+        if not mask[row, col]:
+            raise ValueError(f"start cell ({row}, {col}) is not visitable")
+    if int(max_steps) < 1:
+        raise ValueError(f"step budget (max_steps) must be at least 1, got {max_steps}")
+    unknown = set(rewards) - {"new_cell_reward", "revisit_reward", "invalid_reward"}
+    if unknown:
+        raise ValueError(f"unknown reward names: {sorted(unknown)}")
+    return EnvParams(
+        visitable=jnp.asarray(mask),
+        start=jnp.asarray(start_arr, dtype=jnp.int32),
+        max_steps=jnp.asarray(max_steps, dtype=jnp.int32),
+        **{name: jnp.asarray(value, dtype=jnp.float32) for name, value in rewards.items()},
+    )
+
+
+def square_params(rows: int, cols: int, num_uavs: int, max_steps: int = 1000) -> EnvParams:
+    """The paper's experiments: an all-visitable ``rows x cols`` map, every UAV starts at (0, 0)."""
+    if rows < 1 or cols < 1:
+        raise ValueError(f"map must be at least 1x1, got {rows}x{cols}")
+    return make_params(np.ones((rows, cols), bool), (0, 0), num_uavs, max_steps)
+
+
+def reset(key: chex.PRNGKey, params: EnvParams) -> tuple[jax.Array, EnvState]:
+    """Start an episode: every UAV at its start cell, start cells visited. ``key`` is unused."""
+    del key  # the start is fixed by the task
+    k = params.num_uavs
+    visited = jnp.zeros_like(params.visitable).at[params.start[:, 0], params.start[:, 1]].set(True)
+    state = EnvState(
+        visited=visited,
+        positions=params.start,
+        step_count=jnp.zeros((), jnp.int32),
+        revisits=jnp.zeros((k,), jnp.int32),
+        valid_actions=jnp.zeros((k,), jnp.int32),
+        total_actions=jnp.zeros((k,), jnp.int32),
+    )
+    return get_obs(state, params), state
+
+
+def step(
+    key: chex.PRNGKey, state: EnvState, actions: jax.Array, params: EnvParams
+) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
+    """Move every UAV at once. ``actions`` is ``(num_uavs,)`` int in {0 left, 1 up, 2 right, 3 down}.
+
+    Per UAV, judged against the start-of-step state:
+    - off-grid or non-visitable target: ``invalid_reward``, the UAV stays;
+    - visited target: its revisit counter grows by one, reward ``revisit_reward - counter / (rows
+      * cols)`` (the counter after this revisit, as the published code);
+    - new target: ``new_cell_reward * (1 + max(rows, cols) / U)``, ``U`` = visitable cells
+      unvisited at the start of the step. Two UAVs entering the same new cell both get it.
+
+    Returns ``(obs, state, rewards (num_uavs,), done, info)``; ``done`` when every visitable cell
+    is visited or the step budget is spent. ``key`` is unused (transitions are deterministic).
+    """
+    del key
+    chex.assert_shape(actions, (params.num_uavs,))
+    rows, cols = params.rows, params.cols
+    target = state.positions + jnp.asarray(MOVES)[actions]  # (num_uavs, 2)
+    row, col = target[:, 0], target[:, 1]
+    in_grid = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+    row_c, col_c = jnp.clip(row, 0, rows - 1), jnp.clip(col, 0, cols - 1)
+    allowed = in_grid & params.visitable[row_c, col_c]  # (num_uavs,)
+    seen = state.visited[row_c, col_c]
+    new_cell = allowed & ~seen
+    revisit = allowed & seen
+
+    unvisited = jnp.sum(params.visitable & ~state.visited)
+    new_reward = params.new_cell_reward * (1.0 + max(rows, cols) / jnp.maximum(unvisited, 1))
+    revisits = state.revisits + revisit.astype(jnp.int32)
+    revisit_reward = params.revisit_reward - revisits / (rows * cols)
+    rewards = jnp.where(
+        new_cell, new_reward, jnp.where(revisit, revisit_reward, params.invalid_reward)
+    ).astype(jnp.float32)
+
+    positions = jnp.where(allowed[:, None], target, state.positions)
+    visited = state.visited.at[positions[:, 0], positions[:, 1]].set(True)
+    state = EnvState(
+        visited=visited,
+        positions=positions,
+        step_count=state.step_count + 1,
+        revisits=revisits,
+        valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
+        total_actions=state.total_actions + 1,
+    )
+    remaining = jnp.sum(params.visitable & ~visited)
+    covered = remaining == 0
+    done = covered | (state.step_count >= params.max_steps)
+    info = {
+        "new_cell": new_cell,
+        "revisit": revisit,
+        "invalid": ~allowed,
+        "covered": covered,
+        "coverage": coverage(state, params),
+    }
+    return get_obs(state, params), state, rewards, done, info
+
+
+def positions_map(state: EnvState, params: EnvParams) -> jax.Array:
+    """``(rows, cols)`` bool: cells holding at least one UAV now."""
+    empty = jnp.zeros_like(params.visitable)
+    return empty.at[state.positions[:, 0], state.positions[:, 1]].set(True)
+
+
+def own_position_maps(state: EnvState, params: EnvParams) -> jax.Array:
+    """``(num_uavs, rows, cols)`` bool: one-hot map of each UAV's own cell ("which UAV am I")."""
+    flat = state.positions[:, 0] * params.cols + state.positions[:, 1]
+    one_hot = jax.nn.one_hot(flat, params.rows * params.cols, dtype=jnp.bool_)
+    return one_hot.reshape(params.num_uavs, params.rows, params.cols)
+
+
+def get_obs(state: EnvState, params: EnvParams) -> jax.Array:
+    """The paper's stacked maps, ``(rows, cols, 3)`` float32: visited, UAV positions, visitable."""
+    maps = (state.visited, positions_map(state, params), params.visitable)
+    return jnp.stack(maps, axis=-1).astype(jnp.float32)
+
+
+def coverage(state: EnvState, params: EnvParams) -> jax.Array:
+    """Fraction of visitable cells visited, in [0, 1]."""
+    total = jnp.sum(params.visitable)
+    return jnp.sum(state.visited & params.visitable) / jnp.maximum(total, 1)
+
+
+def num_visitable(params: EnvParams) -> jax.Array:
+    return jnp.sum(params.visitable)
