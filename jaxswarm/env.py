@@ -135,7 +135,7 @@ def reset(key: chex.PRNGKey, params: EnvParams) -> tuple[jax.Array, EnvState]:
 def step(
     key: chex.PRNGKey, state: EnvState, actions: jax.Array, params: EnvParams
 ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
-    """Move every UAV at once. ``actions`` is ``(num_uavs,)`` int in {0 left, 1 up, 2 right, 3 down}.
+    """Move every UAV at once; ``actions`` (num_uavs,) int: 0 left, 1 up, 2 right, 3 down.
 
     Per UAV, judged against the start-of-step state:
     - off-grid or non-visitable target: ``invalid_reward``, the UAV stays;
@@ -149,25 +149,14 @@ def step(
     """
     del key
     chex.assert_shape(actions, (params.num_uavs,))
-    rows, cols = params.rows, params.cols
-    target = state.positions + jnp.asarray(MOVES)[actions]  # (num_uavs, 2)
-    row, col = target[:, 0], target[:, 1]
-    in_grid = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-    row_c, col_c = jnp.clip(row, 0, rows - 1), jnp.clip(col, 0, cols - 1)
-    allowed = in_grid & params.visitable[row_c, col_c]  # (num_uavs,)
-    seen = state.visited[row_c, col_c]
-    new_cell = allowed & ~seen
-    revisit = allowed & seen
-
-    unvisited = jnp.sum(params.visitable & ~state.visited)
-    new_reward = params.new_cell_reward * (1.0 + max(rows, cols) / jnp.maximum(unvisited, 1))
-    revisits = state.revisits + revisit.astype(jnp.int32)
-    revisit_reward = params.revisit_reward - revisits / (rows * cols)
-    rewards = jnp.where(
-        new_cell, new_reward, jnp.where(revisit, revisit_reward, params.invalid_reward)
-    ).astype(jnp.float32)
-
-    positions = jnp.where(allowed[:, None], target, state.positions)
+    unvisited = num_unvisited(state.visited, params)
+    move = jax.vmap(judge_move, in_axes=(None, 0, 0, 0, None, None))(
+        state.visited, state.positions, actions, state.revisits, unvisited, params
+    )
+    allowed, new_cell, rewards, revisits = move.allowed, move.new_cell, move.reward, move.revisits
+    revisit = allowed & ~new_cell
+    target = move.position
+    positions = target
     visited = state.visited.at[positions[:, 0], positions[:, 1]].set(True)
     state = EnvState(
         visited=visited,
@@ -177,8 +166,7 @@ def step(
         valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
         total_actions=state.total_actions + 1,
     )
-    remaining = jnp.sum(params.visitable & ~visited)
-    covered = remaining == 0
+    covered = num_unvisited(visited, params) == 0
     done = covered | (state.step_count >= params.max_steps)
     info = {
         "new_cell": new_cell,
@@ -188,6 +176,56 @@ def step(
         "coverage": coverage(state, params),
     }
     return get_obs(state, params), state, rewards, done, info
+
+
+class Move(struct.PyTreeNode):
+    """Outcome of one UAV's action against the start-of-step state."""
+
+    position: jax.Array  # (2,) int32: cell after the move (unchanged when not allowed)
+    allowed: jax.Array  # () bool: target on the grid and visitable
+    new_cell: jax.Array  # () bool: target not visited at the start of the step
+    reward: jax.Array  # () float32
+    revisits: jax.Array  # () int32: this UAV's revisit counter after the move
+
+
+def num_unvisited(visited: jax.Array, params: EnvParams) -> jax.Array:
+    """``U``: visitable cells not yet visited (int32 scalar)."""
+    return jnp.sum(params.visitable & ~visited, dtype=jnp.int32)
+
+
+def judge_move(
+    visited: jax.Array,
+    position: jax.Array,
+    action: jax.Array,
+    revisits: jax.Array,
+    unvisited: jax.Array,
+    params: EnvParams,
+) -> Move:
+    """One UAV's move and reward (unbatched; see ``step`` for the rules).
+
+    ``visited`` (rows, cols) and ``unvisited`` (``U``) are those of the start of the step, so the
+    learner can judge each UAV's move on its own, exactly as ``step`` does for all of them.
+    """
+    rows, cols = params.rows, params.cols
+    target = position + jnp.asarray(MOVES)[action]  # (2,)
+    in_grid = (target[0] >= 0) & (target[0] < rows) & (target[1] >= 0) & (target[1] < cols)
+    row_c, col_c = jnp.clip(target[0], 0, rows - 1), jnp.clip(target[1], 0, cols - 1)
+    allowed = in_grid & params.visitable[row_c, col_c]
+    new_cell = allowed & ~visited[row_c, col_c]
+    revisit = allowed & ~new_cell
+    revisits = revisits + revisit.astype(jnp.int32)
+    new_reward = params.new_cell_reward * (1.0 + max(rows, cols) / jnp.maximum(unvisited, 1))
+    revisit_reward = params.revisit_reward - revisits / (rows * cols)
+    reward = jnp.where(
+        new_cell, new_reward, jnp.where(revisit, revisit_reward, params.invalid_reward)
+    )
+    return Move(
+        position=jnp.where(allowed, target, position),
+        allowed=allowed,
+        new_cell=new_cell,
+        reward=reward.astype(jnp.float32),
+        revisits=revisits,
+    )
 
 
 def positions_map(state: EnvState, params: EnvParams) -> jax.Array:
