@@ -1,0 +1,157 @@
+"""The paper's Deep Q-learner, unbatched: inputs, epsilon-greedy, Q targets, the fit.
+
+All functions act on one UAV's view and one network; the training loop vmaps (per-UAV networks)
+or scans (one global network, updated by each UAV in turn) over the UAV axis.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from jaxswarm import replay as rb
+from jaxswarm.config import TrainConfig
+from jaxswarm.env import MOVES, NUM_ACTIONS, EnvParams
+from jaxswarm.network import QNetwork
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    """RMSprop as Keras: ``v <- rho v + (1 - rho) g^2``, ``w <- w - lr g / (sqrt(v) + eps)``."""
+    return optax.rmsprop(cfg.learning_rate, decay=cfg.rms_decay, eps=cfg.rms_eps, eps_in_sqrt=False)
+
+
+def observe(
+    visited: jax.Array,
+    positions: jax.Array,
+    uav: jax.Array,
+    env_params: EnvParams,
+    cfg: TrainConfig,
+) -> jax.Array:
+    """UAV ``uav``'s network input, flattened ``(rows * cols * channels,)`` bool, channels last.
+
+    Channels: visited, UAV positions, visitable mask (+ own position with ``ego_channel``).
+    ``positions_channel="trail"`` reproduces the published code with 2+ UAVs: its OR-ed position
+    maps never clear a cell another UAV's map still holds, so the channel ends up holding every
+    cell ever occupied, which is exactly the visited map.
+    """
+    here = jnp.zeros_like(visited).at[positions[:, 0], positions[:, 1]].set(True)
+    if cfg.positions_channel == "trail" and positions.shape[0] > 1:
+        here = visited | here
+    maps = [visited, here, env_params.visitable]
+    if cfg.ego_channel:
+        own = jnp.zeros_like(visited).at[positions[uav, 0], positions[uav, 1]].set(True)
+        maps.append(own)
+    return jnp.stack(maps, axis=-1).reshape(-1)
+
+
+def training_input(obs: jax.Array, cfg: TrainConfig) -> jax.Array:
+    """What the fit sees: the published code trains with zeros in the visitable channel."""
+    if cfg.train_third_channel == "mask":
+        return obs
+    channel = jnp.arange(obs.shape[-1]) % cfg.num_channels
+    return obs & (channel != 2)
+
+
+def allowed_actions(position: jax.Array, env_params: EnvParams) -> jax.Array:
+    """``(4,)`` bool: moves that stay on the grid and land on a visitable cell."""
+    target = position + jnp.asarray(MOVES)  # (4, 2)
+    rows, cols = env_params.rows, env_params.cols
+    inside = (target[:, 0] >= 0) & (target[:, 0] < rows) & (target[:, 1] >= 0)
+    inside &= target[:, 1] < cols
+    row_c, col_c = jnp.clip(target[:, 0], 0, rows - 1), jnp.clip(target[:, 1], 0, cols - 1)
+    return inside & env_params.visitable[row_c, col_c]
+
+
+def select_action(
+    key: jax.Array, q: jax.Array, epsilon: jax.Array, allowed: jax.Array | None
+) -> jax.Array:
+    """Epsilon-greedy over ``q`` (4,); restricted to ``allowed`` moves when given."""
+    explore_key, random_key = jax.random.split(key)
+    if allowed is None:
+        random_action = jax.random.randint(random_key, (), 0, NUM_ACTIONS)
+        greedy = jnp.argmax(q)
+    else:
+        logits = jnp.where(allowed, 0.0, -jnp.inf)
+        random_action = jax.random.categorical(random_key, logits)
+        greedy = jnp.argmax(jnp.where(allowed, q, -jnp.inf))
+    explore = jax.random.uniform(explore_key) < epsilon
+    return jnp.where(explore, random_action, greedy).astype(jnp.int32)
+
+
+def td_targets(
+    q_obs: jax.Array,
+    q_next: jax.Array,
+    action: jax.Array,
+    reward: jax.Array,
+    terminal: jax.Array,
+    cfg: TrainConfig,
+) -> jax.Array:
+    """Regression targets ``(n, 4)``: the network's own prediction, the taken action's entry set
+    to ``r + gamma * best``; ``best`` is ``max Q(s')`` or, as the published code (and the paper's
+    Eq. 1) write, the *index* ``argmax Q(s')``; zero after a terminal transition if enabled."""
+    if cfg.target == "max":
+        best = jnp.max(q_next, axis=-1)
+    else:
+        best = jnp.argmax(q_next, axis=-1).astype(q_next.dtype)
+    if cfg.terminal_targets:
+        best = jnp.where(terminal, 0.0, best)
+    y = reward + cfg.gamma * best
+    taken = jax.nn.one_hot(action, NUM_ACTIONS, dtype=jnp.bool_)
+    return jnp.where(taken, y[..., None], q_obs)
+
+
+def fit(
+    net: dict,
+    opt_state: optax.OptState,
+    memory: rb.Replay,
+    key: jax.Array,
+    cfg: TrainConfig,
+) -> tuple[dict, optax.OptState, jax.Array]:
+    """The update after one action: targets for the whole memory once, then ``epochs`` epochs of
+    minibatch RMSprop on the mean squared error (Keras' ``fit``: mean over outputs and batch).
+
+    With ``memory_size <= batch_size`` (the paper: 60 <= 63) each epoch is one full batch, so the
+    random order of the samples cannot change the result and is skipped.
+    Returns ``(net, opt_state, loss of the last batch)``.
+    """
+    model = QNetwork(cfg.hidden, cfg.head)
+    optimizer = make_optimizer(cfg)
+    obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim)
+    next_obs = memory.next_obs.astype(jnp.float32)
+    both = model.apply(net, jnp.concatenate([obs, next_obs]))
+    q_obs, q_next = jnp.split(both, 2)
+    targets = jax.lax.stop_gradient(
+        td_targets(q_obs, q_next, memory.action, memory.reward, memory.terminal, cfg)
+    )
+    capacity = memory.capacity
+    slot_valid = rb.valid(memory).astype(jnp.float32)
+
+    def batch_loss(params, x, y, weight):
+        per_sample = jnp.mean((model.apply(params, x) - y) ** 2, axis=-1)
+        return jnp.sum(per_sample * weight) / jnp.maximum(jnp.sum(weight), 1.0)
+
+    def batch_step(net, opt_state, x, y, weight):
+        loss, grads = jax.value_and_grad(batch_loss)(net, x, y, weight)
+        updates, new_opt = optimizer.update(grads, opt_state, net)
+        new = (optax.apply_updates(net, updates), new_opt)
+        has_data = jnp.sum(weight) > 0  # Keras makes no step for a batch it does not have
+        net, opt_state = jax.tree.map(lambda a, b: jnp.where(has_data, a, b), new, (net, opt_state))
+        return net, opt_state, loss
+
+    loss = jnp.zeros(())
+    num_batches = -(-capacity // cfg.batch_size)
+    for epoch in range(cfg.epochs):
+        if num_batches == 1:
+            net, opt_state, loss = batch_step(net, opt_state, obs, targets, slot_valid)
+            continue
+        # Valid samples first, in a random order, then the empty slots; cut into batches.
+        noise = jax.random.uniform(jax.random.fold_in(key, epoch), (capacity,))
+        order = jnp.argsort(jnp.where(slot_valid > 0, noise, 2.0))
+        padded = jnp.pad(order, (0, num_batches * cfg.batch_size - capacity))
+        for b in range(num_batches):
+            position = b * cfg.batch_size + jnp.arange(cfg.batch_size)
+            rows = padded[position]
+            weight = ((position < memory.size) & (position < capacity)).astype(jnp.float32)
+            net, opt_state, loss = batch_step(net, opt_state, obs[rows], targets[rows], weight)
+    return net, opt_state, loss

@@ -1,0 +1,45 @@
+"""The paper's Q-network: flatten -> Dense(167, linear) -> Dense(4, softmax | linear).
+
+Keras' defaults are kept where the paper relies on them: Glorot-uniform kernels, zero biases.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxswarm.env import NUM_ACTIONS
+
+
+class QNetwork(nn.Module):
+    hidden: int = 167
+    head: str = "softmax"  # "softmax" (the paper) or "linear" (a real Q-function)
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        """``x`` (..., obs_dim) float -> Q-values (..., 4)."""
+        init = nn.initializers.glorot_uniform()
+        h = nn.Dense(self.hidden, kernel_init=init, name="hidden")(x)
+        z = nn.Dense(NUM_ACTIONS, kernel_init=init, name="out")(h)
+        return jax.nn.softmax(z, axis=-1) if self.head == "softmax" else z
+
+
+def init_params(key: jax.Array, obs_dim: int, hidden: int, head: str) -> dict:
+    return QNetwork(hidden, head).init(key, jnp.zeros((obs_dim,), jnp.float32))
+
+
+def collapsed(params: dict) -> tuple[jax.Array, jax.Array]:
+    """The hidden layer is linear, so without gradients the net is one affine map.
+
+    Returns ``(w (obs_dim, 4), b (4,))`` with ``logits = x @ w + b``; a forward pass that needs no
+    gradient costs obs_dim x 4 multiply-adds instead of obs_dim x 167 + 167 x 4.
+    """
+    hidden, out = params["params"]["hidden"], params["params"]["out"]
+    w = hidden["kernel"] @ out["kernel"]
+    b = hidden["bias"] @ out["kernel"] + out["bias"]
+    return w, b
+
+
+def head_fn(head: str):
+    return (lambda z: jax.nn.softmax(z, axis=-1)) if head == "softmax" else (lambda z: z)

@@ -1,0 +1,289 @@
+"""The training loop: ``make_train(cfg, env_params) -> train(key) -> (state, metrics)``.
+
+The whole run is one ``lax.while_loop`` over simultaneous steps. Episodes are not a loop of their
+own: when an episode ends the loop resets the environment in place and moves to the next, so a
+seed whose episodes end early starts its next episode at once instead of idling until the slowest
+seed of a vmapped batch finishes the same episode. Seeds only wait for each other at the end of a
+chunk (``run(state, until_episode)``), which the host uses for progress and checkpoints.
+
+One simultaneous step, for each UAV in turn (the published code's order): build its input from
+the start-of-step maps, act epsilon-greedily, judge its move against the start-of-step state,
+push the transition (its own move only; the other UAVs still at their old cells) into its own
+memory, and fit its network. With one global network the UAVs update it one after another
+(``lax.scan``); with one network per UAV the turns are independent and run vmapped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxswarm import env
+from jaxswarm import replay as rb
+from jaxswarm.config import TrainConfig
+from jaxswarm.learner import (
+    allowed_actions,
+    fit,
+    make_optimizer,
+    observe,
+    select_action,
+    training_input,
+)
+from jaxswarm.network import collapsed, head_fn, init_params
+
+
+@struct.dataclass
+class EpisodeMetrics:
+    """Per episode (leading axis ``episodes``); vmapped runs add a leading seed axis."""
+
+    solved: jax.Array  # (E,) bool: every visitable cell visited within the budget
+    steps: jax.Array  # (E,) int32: simultaneous steps taken (the makespan when solved)
+    visited: jax.Array  # (E,) int32: visitable cells visited at the end
+    valid_actions: jax.Array  # (E, k) int32: VA, actions that found a new cell
+    total_actions: jax.Array  # (E, k) int32: TA
+    revisits: jax.Array  # (E, k) int32: revisit counter at the end of the episode
+    reward: jax.Array  # (E, k) float32: summed reward per UAV
+    epsilon: jax.Array  # (E,) float32: exploration rate during the episode
+    loss: jax.Array  # (E,) float32: mean training loss over the episode's updates
+    nonfinite: jax.Array  # (E,) bool: a parameter or Q-value became NaN/inf
+    curve: jax.Array  # (E, T) int32: visited cells after each step (valid for t < steps)
+
+
+@struct.dataclass
+class TrainState:
+    net: dict  # global: one network; per-uav: leaves with a leading (num_uavs,) axis
+    opt_state: optax.OptState
+    memory: rb.Replay  # leaves with a leading (num_uavs,) axis
+    env_state: env.EnvState
+    episode: jax.Array  # () int32: the episode being played (== episodes when finished)
+    epsilon: jax.Array  # () float32
+    key: jax.Array
+    ep_reward: jax.Array  # (k,) float32, running sums of the current episode
+    ep_loss: jax.Array  # () float32
+    ep_bad: jax.Array  # () bool
+    path: jax.Array  # (T + 1, k, 2) int32: cells of the current episode, step by step
+    best_path: jax.Array  # (T + 1, k, 2) int32: cells of the best episode so far
+    best_episode: jax.Array  # () int32, -1 before the first episode ends
+    best_score: jax.Array  # () int32: solved -> 10^6 - steps, else visited cells
+    metrics: EpisodeMetrics
+
+
+def agent_steps(metrics: EpisodeMetrics) -> jax.Array:
+    """Agent-steps (one UAV action and its network update) actually played."""
+    return jnp.sum(metrics.total_actions)
+
+
+def make_stages(
+    cfg: TrainConfig, env_params: env.EnvParams
+) -> tuple[Callable[[jax.Array], TrainState], Callable[[TrainState, int], TrainState]]:
+    """``init(key) -> state`` and ``run(state, until_episode) -> state``; both pure and jittable
+    (``until_episode`` is a traced int, so chunks of any length share one compilation)."""
+    k = env_params.num_uavs
+    if k != cfg.num_uavs:
+        raise ValueError(f"task has {k} UAVs but the config says num_uavs = {cfg.num_uavs}")
+    rows, cols = env_params.rows, env_params.cols
+    budget = cfg.step_budget
+    env_params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
+    obs_dim = rows * cols * cfg.num_channels
+    optimizer = make_optimizer(cfg)
+    per_uav = cfg.controller == "per-uav"
+    squash = head_fn(cfg.head)
+
+    def new_net(key):
+        if per_uav:
+            net = jax.vmap(lambda key: init_params(key, obs_dim, cfg.hidden, cfg.head))(
+                jax.random.split(key, k)
+            )
+            return net, jax.vmap(optimizer.init)(net)
+        net = init_params(key, obs_dim, cfg.hidden, cfg.head)
+        return net, optimizer.init(net)
+
+    def init(key: jax.Array) -> TrainState:
+        net_key, loop_key = jax.random.split(key)
+        net, opt_state = new_net(net_key)
+        memory = jax.tree.map(
+            lambda leaf: jnp.broadcast_to(leaf, (k, *leaf.shape)), rb.init(cfg.memory_size, obs_dim)
+        )
+        _, env_state = env.reset(loop_key, env_params)
+        start_path = jnp.broadcast_to(env_params.start, (budget + 1, k, 2))
+        e = cfg.episodes
+        metrics = EpisodeMetrics(
+            solved=jnp.zeros((e,), bool),
+            steps=jnp.zeros((e,), jnp.int32),
+            visited=jnp.zeros((e,), jnp.int32),
+            valid_actions=jnp.zeros((e, k), jnp.int32),
+            total_actions=jnp.zeros((e, k), jnp.int32),
+            revisits=jnp.zeros((e, k), jnp.int32),
+            reward=jnp.zeros((e, k), jnp.float32),
+            epsilon=jnp.zeros((e,), jnp.float32),
+            loss=jnp.zeros((e,), jnp.float32),
+            nonfinite=jnp.zeros((e,), bool),
+            curve=jnp.zeros((e, budget), jnp.int32),
+        )
+        return TrainState(
+            net=net,
+            opt_state=opt_state,
+            memory=memory,
+            env_state=env_state,
+            episode=jnp.zeros((), jnp.int32),
+            epsilon=jnp.asarray(cfg.epsilon_start, jnp.float32),
+            key=loop_key,
+            ep_reward=jnp.zeros((k,), jnp.float32),
+            ep_loss=jnp.zeros((), jnp.float32),
+            ep_bad=jnp.zeros((), bool),
+            path=start_path,
+            best_path=start_path,
+            best_episode=jnp.full((), -1, jnp.int32),
+            best_score=jnp.full((), -1, jnp.int32),
+            metrics=metrics,
+        )
+
+    def uav_turn(net, opt_state, memory, uav, key, frozen: env.EnvState, unvisited, epsilon):
+        """One UAV acts against the start-of-step state, stores its transition, and learns."""
+        act_key, fit_key = jax.random.split(key)
+        position = frozen.positions[uav]
+        obs = observe(frozen.visited, frozen.positions, uav, env_params, cfg)
+        w, b = collapsed(net)  # acting needs no gradient: the linear hidden layer folds away
+        q = squash(obs.astype(jnp.float32) @ w + b)
+        allowed = allowed_actions(position, env_params) if cfg.mask_invalid else None
+        action = select_action(act_key, q, epsilon, allowed)
+        move = env.judge_move(
+            frozen.visited, position, action, frozen.revisits[uav], unvisited, env_params
+        )
+        next_visited = frozen.visited.at[move.position[0], move.position[1]].set(True)
+        next_positions = frozen.positions.at[uav].set(move.position)
+        next_obs = observe(next_visited, next_positions, uav, env_params, cfg)
+        terminal = env.num_unvisited(next_visited, env_params) == 0
+        memory = rb.push(
+            memory,
+            training_input(obs, cfg),
+            action,
+            move.reward,
+            training_input(next_obs, cfg),
+            terminal,
+        )
+        net, opt_state, loss = fit(net, opt_state, memory, fit_key, cfg)
+        bad = ~jnp.all(jnp.isfinite(q)) | ~jnp.isfinite(loss)
+        return net, opt_state, memory, action, loss, bad
+
+    def all_turns(ts: TrainState, key):
+        frozen = ts.env_state
+        unvisited = env.num_unvisited(frozen.visited, env_params)
+        keys = jax.random.split(key, k)
+        uavs = jnp.arange(k)
+        if per_uav:
+            turn = jax.vmap(uav_turn, in_axes=(0, 0, 0, 0, 0, None, None, None))
+            net, opt_state, memory, actions, losses, bad = turn(
+                ts.net, ts.opt_state, ts.memory, uavs, keys, frozen, unvisited, ts.epsilon
+            )
+            return net, opt_state, memory, actions, losses, bad
+
+        def one(carry, inputs):
+            net, opt_state, memory = carry
+            uav, key = inputs
+            own = jax.tree.map(lambda leaf: leaf[uav], memory)
+            net, opt_state, own, action, loss, bad = uav_turn(
+                net, opt_state, own, uav, key, frozen, unvisited, ts.epsilon
+            )
+            memory = jax.tree.map(lambda all_, one_: all_.at[uav].set(one_), memory, own)
+            return (net, opt_state, memory), (action, loss, bad)
+
+        (net, opt_state, memory), (actions, losses, bad) = jax.lax.scan(
+            one, (ts.net, ts.opt_state, ts.memory), (uavs, keys)
+        )
+        return net, opt_state, memory, actions, losses, bad
+
+    def finish_episode(ts: TrainState, solved, key) -> TrainState:
+        e, s = ts.episode, ts.env_state
+        steps = s.step_count
+        visited = jnp.sum(s.visited & env_params.visitable, dtype=jnp.int32)
+        params_ok = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(ts.net)]))
+        m = ts.metrics
+        metrics = m.replace(
+            solved=m.solved.at[e].set(solved),
+            steps=m.steps.at[e].set(steps),
+            visited=m.visited.at[e].set(visited),
+            valid_actions=m.valid_actions.at[e].set(s.valid_actions),
+            total_actions=m.total_actions.at[e].set(s.total_actions),
+            revisits=m.revisits.at[e].set(s.revisits),
+            reward=m.reward.at[e].set(ts.ep_reward),
+            epsilon=m.epsilon.at[e].set(ts.epsilon),
+            loss=m.loss.at[e].set(ts.ep_loss / jnp.maximum(steps, 1)),
+            nonfinite=m.nonfinite.at[e].set(ts.ep_bad | ~params_ok),
+        )
+        score = jnp.where(solved, 1_000_000 - steps, visited)
+        better = score > ts.best_score
+        _, fresh = env.reset(key, env_params)
+        if cfg.persist_revisit_counter:
+            fresh = fresh.replace(revisits=s.revisits)
+        net, opt_state = ts.net, ts.opt_state
+        if cfg.reset_global_net_each_episode and not per_uav:
+            net, opt_state = new_net(jax.random.fold_in(key, 1))
+        return ts.replace(
+            net=net,
+            opt_state=opt_state,
+            env_state=fresh,
+            episode=e + 1,
+            epsilon=jnp.maximum(cfg.epsilon_min, ts.epsilon * cfg.epsilon_decay),
+            ep_reward=jnp.zeros_like(ts.ep_reward),
+            ep_loss=jnp.zeros_like(ts.ep_loss),
+            ep_bad=jnp.zeros_like(ts.ep_bad),
+            path=jnp.broadcast_to(env_params.start, ts.path.shape),
+            best_path=jnp.where(better, ts.path, ts.best_path),
+            best_episode=jnp.where(better, e, ts.best_episode),
+            best_score=jnp.where(better, score, ts.best_score),
+            metrics=metrics,
+        )
+
+    def step(ts: TrainState) -> TrainState:
+        key, turn_key, reset_key = jax.random.split(ts.key, 3)
+        net, opt_state, memory, actions, losses, bad = all_turns(ts, turn_key)
+        t = ts.env_state.step_count
+        _, env_state, rewards, done, info = env.step(turn_key, ts.env_state, actions, env_params)
+        visited = jnp.sum(env_state.visited & env_params.visitable, dtype=jnp.int32)
+        ts = ts.replace(
+            net=net,
+            opt_state=opt_state,
+            memory=memory,
+            env_state=env_state,
+            key=key,
+            ep_reward=ts.ep_reward + rewards,
+            ep_loss=ts.ep_loss + jnp.mean(losses),
+            ep_bad=ts.ep_bad | jnp.any(bad),
+            path=ts.path.at[t + 1].set(env_state.positions),
+            metrics=ts.metrics.replace(curve=ts.metrics.curve.at[ts.episode, t].set(visited)),
+        )
+        return jax.lax.cond(
+            done, lambda x: finish_episode(x, info["covered"], reset_key), lambda x: x, ts
+        )
+
+    def run(ts: TrainState, until_episode) -> TrainState:
+        until = jnp.minimum(jnp.asarray(until_episode, jnp.int32), cfg.episodes)
+        return jax.lax.while_loop(lambda x: x.episode < until, step, ts)
+
+    return init, run
+
+
+def make_train(
+    cfg: TrainConfig, env_params: env.EnvParams
+) -> Callable[[jax.Array], tuple[TrainState, EpisodeMetrics]]:
+    """``train(key) -> (final state, per-episode metrics)``: the whole run, pure and jittable.
+
+    Run S seeds at once with ``jax.jit(jax.vmap(train))(jax.random.split(key, S))``.
+    """
+    init, run = make_stages(cfg, env_params)
+
+    def train(key: jax.Array) -> tuple[TrainState, EpisodeMetrics]:
+        state = run(init(key), cfg.episodes)
+        return state, state.metrics
+
+    return train
+
+
+def square_task(cfg: TrainConfig) -> env.EnvParams:
+    """The paper's all-visitable ``rows x cols`` map with every UAV starting at (0, 0)."""
+    return env.square_params(cfg.rows, cfg.cols, cfg.num_uavs, cfg.step_budget)
