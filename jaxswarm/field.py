@@ -152,7 +152,7 @@ def _parse_data_json(obj: dict, source: str) -> FieldSpec:
     drones = obj.get("drones", [])
     if not isinstance(drones, list) or not all(isinstance(d, dict) for d in drones):
         raise FieldError(f"field {source}: 'drones' must be a list of objects")
-    return _make_spec(shapely.Polygon(ring), operator, tuple(drones), source)
+    return _make_spec(shapely.Polygon(ring), operator, tuple(drones), source, latlong_keys=True)
 
 
 def _parse_geojson(obj: dict, source: str) -> tuple[Any, tuple[float, float] | None]:
@@ -267,7 +267,11 @@ def _check_lonlat_range(lonlat: np.ndarray, source: str, latlong_keys: bool = Fa
 
 
 def _make_spec(
-    polygon: Any, operator: tuple[float, float] | None, drones: tuple, source: str
+    polygon: Any,
+    operator: tuple[float, float] | None,
+    drones: tuple,
+    source: str,
+    latlong_keys: bool = False,
 ) -> FieldSpec:
     _check_valid(polygon, source)
     west, _, east, _ = polygon.bounds
@@ -277,7 +281,7 @@ def _make_spec(
             "antimeridian are not supported"
         )
     if operator is not None:
-        _check_lonlat_range(np.asarray([operator]), source)
+        _check_lonlat_range(np.asarray([operator]), source, latlong_keys)
     return FieldSpec(polygon=polygon, operator_lonlat=operator, drones=drones, source=source)
 
 

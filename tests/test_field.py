@@ -571,6 +571,11 @@ def test_grid_is_frozen_and_read_only():
             "'lat' and 'long' look swapped",
         ),
         ('{"points": [{"lat": 1, "long": 2}]}', "at least 3"),
+        (
+            '{"points": [{"lat": 1, "long": 2}, {"lat": 1, "long": 3}, {"lat": 2, "long": 3}], '
+            '"operator_position": {"lat": 120.0, "long": 2.0}}',
+            "'lat' and 'long' look swapped",
+        ),
         ('{"points": [{"lat": 1}, {"lat": 2}, {"lat": 3}]}', "'lat' and 'long'"),
         (
             '{"points": [{"lat": "a", "long": 1}, {"lat": 1, "long": 1}, {"lat": 1, "long": 2}]}',
