@@ -15,15 +15,20 @@ Planner (``plan_classic``), deterministic:
    unvisited neighbours first, direction priority as tie-break); when no neighbour is unvisited it
    follows a BFS shortest path to the nearest unvisited cell (ties: the sweep order). All eight
    sweep orientations are tried with both rules; holes and concave fields only cost detours.
+   Also Spanning Tree Coverage (Gabriely and Rimon 2001): the circumnavigation of a spanning tree
+   of the complete 2x2 blocks (four block alignments, BFS/DFS trees), with the cells of partial
+   blocks spliced in (pairs beside a tour edge cost nothing, single cells a two-move detour).
 2. k UAVs: tour splitting in the family of Frederickson, Hecht and Kim (1978), "Approximation
    algorithms for some routing problems" (k-TSP by splitting one tour), in its open-path form: a
    covering walk is cut into ``k`` contiguous pieces, each flown by one UAV, forward or backward,
    after a BFS shortest path from its start to the nearer end of its piece. The cut minimising the
    largest ``travel + piece length`` is exact for a given walk (binary search on the makespan with
-   an interval DP). Walks split: the single-UAV walks of step 1, and "two-sided" walks made of two
+   an interval DP). Walks split: the walks of step 1 (an STC tour through the start splits into
+   pieces flown outward from both of its ends), and "two-sided" walks made of two
    walkers growing greedily from the start at once (one walk through the start, like a tour).
    Besides splits, a greedy team (k walkers, each heading to the nearest unclaimed unvisited cell)
-   is a candidate. The best makespan wins; ties go to the earlier candidate.
+   is a candidate. The best makespan wins (ties: the earlier candidate); the search stops at a
+   plan meeting the lower bound.
 3. Paths are trimmed: a path's last cell is dropped while another visit covers it.
 
 Lower bounds (``lower_bounds``): counting, dead ends, BFS distance and grid colouring (parity).
