@@ -13,7 +13,7 @@ import optax
 from jaxswarm import replay as rb
 from jaxswarm.config import TrainConfig
 from jaxswarm.env import MOVES, NUM_ACTIONS, EnvParams
-from jaxswarm.network import QNetwork
+from jaxswarm.network import apply_collapsed
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
@@ -115,11 +115,10 @@ def fit(
     random order of the samples cannot change the result and is skipped.
     Returns ``(net, opt_state, loss of the last batch)``.
     """
-    model = QNetwork(cfg.hidden, cfg.head)
     optimizer = make_optimizer(cfg)
     obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim)
     next_obs = memory.next_obs.astype(jnp.float32)
-    both = model.apply(net, jnp.concatenate([obs, next_obs]))
+    both = apply_collapsed(net, jnp.concatenate([obs, next_obs]), cfg.head)
     q_obs, q_next = jnp.split(both, 2)
     targets = jax.lax.stop_gradient(
         td_targets(q_obs, q_next, memory.action, memory.reward, memory.terminal, cfg)
@@ -128,7 +127,7 @@ def fit(
     slot_valid = rb.valid(memory).astype(jnp.float32)
 
     def batch_loss(params, x, y, weight):
-        per_sample = jnp.mean((model.apply(params, x) - y) ** 2, axis=-1)
+        per_sample = jnp.mean((apply_collapsed(params, x, cfg.head) - y) ** 2, axis=-1)
         return jnp.sum(per_sample * weight) / jnp.maximum(jnp.sum(weight), 1.0)
 
     def batch_step(net, opt_state, x, y, weight):

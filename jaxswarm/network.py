@@ -43,3 +43,16 @@ def collapsed(params: dict) -> tuple[jax.Array, jax.Array]:
 
 def head_fn(head: str):
     return (lambda z: jax.nn.softmax(z, axis=-1)) if head == "softmax" else (lambda z: z)
+
+
+def apply_collapsed(params: dict, x: jax.Array, head: str) -> jax.Array:
+    """``QNetwork.apply`` computed through the collapsed affine map: the same function.
+
+    Gradients flow through the fold too, so ``jax.grad`` yields the plain network's gradients
+    without ever forming the ``(n, 167)`` hidden activations: with ``G = x^T dL/dz`` (obs_dim, 4),
+    ``dW1 = G W2^T`` and ``dW2 = W1^T G + b1 (sum dL/dz)^T``. A fit on 60 samples of a 9x9 map
+    then costs about 1.5 M multiply-adds instead of about 20 M (see ``tests/test_learner.py``
+    for the agreement with the plain network).
+    """
+    w, b = collapsed(params)
+    return head_fn(head)(x @ w + b)

@@ -33,7 +33,7 @@ from jaxswarm.learner import (
     select_action,
     training_input,
 )
-from jaxswarm.network import collapsed, head_fn, init_params
+from jaxswarm.network import apply_collapsed, init_params
 
 
 @struct.dataclass
@@ -91,7 +91,6 @@ def make_stages(
     obs_dim = rows * cols * cfg.num_channels
     optimizer = make_optimizer(cfg)
     per_uav = cfg.controller == "per-uav"
-    squash = head_fn(cfg.head)
 
     def new_net(key):
         if per_uav:
@@ -147,8 +146,7 @@ def make_stages(
         act_key, fit_key = jax.random.split(key)
         position = frozen.positions[uav]
         obs = observe(frozen.visited, frozen.positions, uav, env_params, cfg)
-        w, b = collapsed(net)  # acting needs no gradient: the linear hidden layer folds away
-        q = squash(obs.astype(jnp.float32) @ w + b)
+        q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
         allowed = allowed_actions(position, env_params) if cfg.mask_invalid else None
         action = select_action(act_key, q, epsilon, allowed)
         move = env.judge_move(

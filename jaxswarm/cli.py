@@ -1,0 +1,357 @@
+"""Command-line entry points (host only). User errors exit 2 with one line, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxswarm.config import TrainConfig, load_config
+
+PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+
+
+class UserError(ValueError):
+    """Bad input from the command line; printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        raise UserError(message)
+
+
+def _guarded(main: Callable[[Sequence[str] | None], int]) -> Callable[..., int]:
+    """Turn user errors (any ValueError with a message) into one line and exit code 2."""
+
+    def wrapper(argv: Sequence[str] | None = None) -> int:
+        prog = main.__name__.removesuffix("_main").replace("_", "-")
+        try:
+            return main(argv)
+        except KeyboardInterrupt:
+            print(f"jaxswarm-{prog}: interrupted", file=sys.stderr)
+            return 130
+        except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as error:
+            message = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
+            print(f"jaxswarm-{prog}: error: {message}", file=sys.stderr)
+            return 2
+
+    wrapper.__name__ = main.__name__
+    wrapper.__doc__ = main.__doc__
+    return wrapper
+
+
+def _exit(code: int) -> None:
+    if code:
+        raise SystemExit(code)
+
+
+# ----------------------------------------------------------------------------------- train ---
+
+
+@dataclass(frozen=True)
+class Task:
+    """What to cover: the environment parameters plus, for a real field, its grid and drones."""
+
+    env_params: Any  # env.EnvParams
+    grid: Any  # field.Grid (square_grid for the paper's maps)
+    drones: tuple  # drone.DroneSpec, possibly empty
+    budget_note: str  # how the step budget was chosen
+    description: str
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be non-negative, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def train_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="jaxswarm-train",
+        description="Train the Deep Q-learner on many seeds at once and write a run folder. "
+        "With no arguments: the paper's 6x6 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
+    )
+    p.add_argument("--config", help="TOML config file (e.g. configs/improved.toml)")
+    p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
+    p.add_argument("--field", help="field boundary: GeoJSON, WKT or the original data.json")
+    p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
+    p.add_argument("--cell-size", type=_positive_float, help="cell side in metres (fields)")
+    p.add_argument("--rotated", action="store_true", help="grid on the minimum rotated rectangle")
+    p.add_argument("--uavs", type=_positive_int, help="number of UAVs")
+    p.add_argument("--controller", choices=["global", "per-uav"])
+    p.add_argument("--seeds", type=_positive_int, help="seeds run at once (vmapped)")
+    p.add_argument("--seed", type=_non_negative_int, help="base seed")
+    p.add_argument("--episodes", type=_positive_int)
+    p.add_argument("--max-steps", type=_positive_int, help="step budget per episode")
+    p.add_argument("--chunk", type=_positive_int, help="episodes per compiled call (progress)")
+    p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+DEFAULT_RUN = {"rows": 6, "cols": 6, "num_uavs": 2, "seeds": 8, "episodes": 30}
+
+
+def resolve_config(args: argparse.Namespace) -> TrainConfig:
+    cfg = TrainConfig(**DEFAULT_RUN) if args.config is None else load_config(args.config)
+    overrides: dict[str, Any] = {}
+    if args.map is not None:
+        from jaxswarm.field import parse_map
+
+        overrides["rows"], overrides["cols"] = parse_map(args.map)
+    names = {"uavs": "num_uavs", "max_steps": "max_steps", "controller": "controller"}
+    for arg, key in {**names, "seeds": "seeds", "seed": "seed", "episodes": "episodes"}.items():
+        value = getattr(args, arg)
+        if value is not None:
+            overrides[key] = value
+    return cfg.replace(**overrides)
+
+
+def build_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig, Task]:
+    """The square map of the config, or a real field rasterised from the drones' footprint."""
+    from jaxswarm import env
+    from jaxswarm.field import square_grid
+
+    if args.field is None:
+        for flag in ("drones", "cell_size"):
+            if getattr(args, flag) is not None:
+                raise UserError(f"--{flag.replace('_', '-')} needs --field")
+        grid = square_grid(cfg.rows, cfg.cols)
+        params = env.make_params(grid.visitable, grid.start, cfg.num_uavs, cfg.step_budget)
+        note = (
+            f"--max-steps {cfg.max_steps}"
+            if cfg.max_steps is not None
+            else f"ceil({cfg.agent_step_budget} agent-steps / {cfg.num_uavs} UAVs) "
+            "(the original's 30-minute wall-clock cap; see config.py)"
+        )
+        text = f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s), {cfg.controller}"
+        return cfg, Task(params, grid, (), note, text)
+    return _field_task(cfg, args)
+
+
+def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig, Task]:
+    from jaxswarm import drone, env, field
+
+    spec = field.load_field(args.field)
+    if args.drones is not None:
+        drones = drone.load_drones(args.drones)
+    elif spec.drones:
+        drones = drone.drones_from_dicts(spec.drones)
+    else:
+        drones = drone.default_drones()
+    if args.uavs is None and spec.drones:
+        cfg = cfg.replace(num_uavs=len(drones))
+    if len(drones) not in (1, cfg.num_uavs):
+        raise UserError(
+            f"{len(drones)} drones given for {cfg.num_uavs} UAVs: give one spec or one per UAV"
+        )
+    sizing: dict[str, Any]
+    if args.map is not None:
+        sizing = {"shape": (cfg.rows, cfg.cols)}
+    elif args.cell_size is not None:
+        sizing = {"cell_size_m": args.cell_size}
+    else:
+        sizing = {"cell_size_m": drone.swarm_cell_size_m(drones)}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", field.FieldWarning)
+        grid = field.rasterise(spec, rotated=args.rotated, **sizing)
+    for warning in caught:
+        print(f"warning: {warning.message}", file=sys.stderr)
+    derivation = drone.step_budget(drones, grid.cell_size_m)
+    if cfg.max_steps is None:
+        cfg = cfg.replace(max_steps=derivation.max_steps)
+        note = "battery: " + derivation.explain().replace("\n", "; ")
+    else:
+        note = f"--max-steps {cfg.max_steps} (battery would allow {derivation.max_steps})"
+    cfg = cfg.replace(rows=grid.rows, cols=grid.cols)
+    params = env.make_params(grid.visitable, grid.start, cfg.num_uavs, cfg.step_budget)
+    text = (
+        f"field {Path(args.field).name}: {grid.rows}x{grid.cols} grid of "
+        f"{grid.cell_size_m[0]:.2f} x {grid.cell_size_m[1]:.2f} m cells, "
+        f"{grid.num_visitable} visitable, {cfg.num_uavs} UAV(s), {cfg.controller}"
+    )
+    return cfg, Task(params, grid, tuple(drones), note, text)
+
+
+def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool):
+    """Compile once, run the episodes in chunks (for progress), return host results and times."""
+    import jax
+
+    from jaxswarm.train import make_stages
+
+    init, run = make_stages(cfg, task.env_params)
+    keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
+    t0 = time.perf_counter()
+    state = jax.jit(jax.vmap(init))(keys)
+    run_batch = jax.jit(jax.vmap(run, in_axes=(0, None)))
+    compiled = run_batch.lower(state, 0).compile()
+    compile_s = time.perf_counter() - t0
+    chunk = chunk or max(1, cfg.episodes // 10)
+    bounds = [(a, min(a + chunk, cfg.episodes)) for a in range(0, cfg.episodes, chunk)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.episodes, unit="episode", desc="training", file=sys.stderr)
+    t1 = time.perf_counter()
+    for _, stop in bounds:
+        state = compiled(state, stop)
+        jax.block_until_ready(state.episode)
+        if bar is not None:
+            solved = np.asarray(state.metrics.solved[:, :stop]).sum(axis=1).mean()
+            bar.set_postfix_str(f"solutions/seed {solved:.1f}")
+            bar.update(stop - bar.n)
+    run_s = time.perf_counter() - t1
+    if bar is not None:
+        bar.close()
+    return state, compile_s, run_s, bounds
+
+
+def _default_out(cfg: TrainConfig, task: Task) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    name = f"{stamp}-{cfg.rows}x{cfg.cols}-{cfg.num_uavs}uav-{cfg.controller}"
+    return Path("results") / "runs" / name
+
+
+def config_to_toml(cfg: TrainConfig) -> str:
+    lines = ["# jaxswarm resolved config (reuse with --config)"]
+    for key, value in cfg.to_dict().items():
+        if value is None:
+            continue
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, str):
+            text = json.dumps(value)
+        else:
+            text = repr(value)
+        lines.append(f"{key} = {text}")
+    return "\n".join(lines) + "\n"
+
+
+def write_run(out: Path, cfg: TrainConfig, task: Task, state, summary: dict) -> list[Path]:
+    """The run folder: config, per seed x episode metrics, summary, best paths, parameters."""
+    from flax import serialization
+
+    out.mkdir(parents=True, exist_ok=True)
+    m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
+    written = []
+
+    def save(name: str, write: Callable[[Path], None]) -> None:
+        path = out / name
+        tmp = path.with_name(path.name + ".tmp")
+        write(tmp)
+        tmp.replace(path)  # atomic: a killed run never leaves a half-written file
+        written.append(path)
+
+    save("config.toml", lambda p: p.write_text(config_to_toml(cfg)))
+    save("metrics.csv", lambda p: p.write_text(metrics_csv(m)))
+    save("summary.json", lambda p: p.write_text(json.dumps(summary, indent=2) + "\n"))
+    best_steps = np.asarray(state.metrics.steps)[
+        np.arange(cfg.seeds), np.maximum(np.asarray(state.best_episode), 0)
+    ]
+
+    def paths(p: Path) -> None:
+        with open(p, "wb") as f:
+            np.savez_compressed(
+                f,
+                best_path=np.asarray(state.best_path),  # (S, T + 1, k, 2) row, col
+                best_episode=np.asarray(state.best_episode),  # (S,)
+                best_steps=best_steps,  # (S,) valid rows of best_path: best_steps + 1
+                curve=np.asarray(state.metrics.curve),  # (S, E, T) visited cells per step
+                visitable=np.asarray(task.grid.visitable),
+                start=np.asarray(task.env_params.start),
+            )
+
+    save("paths.npz", paths)
+    save("params.msgpack", lambda p: p.write_bytes(serialization.to_bytes(state.net)))
+    return written
+
+
+def metrics_csv(m: dict[str, np.ndarray]) -> str:
+    seeds, episodes = m["solved"].shape
+    k = m["valid_actions"].shape[-1]
+    head = ["seed", "episode", "solved", "steps", "visited", "epsilon", "loss", "nonfinite"]
+    head += ["va", "ta", "pa", "reward"]
+    head += [f"{name}_{i}" for name in ("va", "ta", "reward") for i in range(k)]
+    rows = [",".join(head)]
+    for s in range(seeds):
+        for e in range(episodes):
+            va, ta = m["valid_actions"][s, e], m["total_actions"][s, e]
+            cells = [s, e, int(m["solved"][s, e]), m["steps"][s, e], m["visited"][s, e]]
+            cells += [f"{m['epsilon'][s, e]:.6g}", f"{m['loss'][s, e]:.6g}"]
+            cells += [int(m["nonfinite"][s, e]), va.sum(), ta.sum()]
+            cells += [f"{va.sum() / max(ta.sum(), 1):.6g}", f"{m['reward'][s, e].sum():.6g}"]
+            cells += [*va, *ta, *(f"{r:.6g}" for r in m["reward"][s, e])]
+            rows.append(",".join(str(c) for c in cells))
+    return "\n".join(rows) + "\n"
+
+
+@_guarded
+def train_main(argv: Sequence[str] | None = None) -> int:
+    """jaxswarm-train"""
+    args = train_parser().parse_args(argv)
+    cfg = resolve_config(args)
+    cfg, task = build_task(cfg, args)
+    from jaxswarm.metrics import format_summary, summarise
+
+    print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
+    print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
+    out = Path(args.out) if args.out else _default_out(cfg, task)
+    state, compile_s, run_s, bounds = run_training(
+        cfg, task, chunk=args.chunk, progress=not args.quiet
+    )
+    m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
+    num_cells = int(np.asarray(task.env_params.visitable).sum())
+    num_starts = len({tuple(cell) for cell in np.asarray(task.env_params.start).tolist()})
+    summary = summarise(
+        m,
+        num_cells=num_cells,
+        num_uavs=cfg.num_uavs,
+        num_starts=num_starts,
+        run_s=run_s,
+        chunks=bounds,
+    )
+    summary["compile_s"] = compile_s
+    summary["task"] = task.description
+    summary["step_budget"] = cfg.step_budget
+    summary["step_budget_from"] = task.budget_note
+    write_run(out, cfg, task, state, summary)
+    print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
+    print(f"run folder: {out}")
+    return 0
+
+
+def _main_train() -> None:  # pragma: no cover - console script shim
+    _exit(train_main())

@@ -1,0 +1,132 @@
+"""Statistics across seeds (host side, NumPy/SciPy): confidence intervals, PA, summaries."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+
+def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """Mean and Student-t confidence interval of independent samples (one per seed).
+
+    With fewer than two samples, or no spread, the interval collapses to the mean.
+    """
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if x.size == 0:
+        return (math.nan, math.nan, math.nan)
+    mean = float(np.mean(x))
+    if x.size < 2 or np.all(x == x[0]):
+        return (mean, mean, mean)
+    low, high = stats.t.interval(confidence, x.size - 1, loc=mean, scale=stats.sem(x))
+    return (mean, float(low), float(high))
+
+
+def makespan_lower_bound(num_cells: int, num_uavs: int, num_starts: int = 1) -> int:
+    """k UAVs add at most k new cells per step: makespan >= ceil((N - starts) / k)."""
+    return math.ceil(max(num_cells - num_starts, 0) / num_uavs)
+
+
+def forward_fill_curves(curve: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """``curve (..., E, T)`` visited counts, valid for ``t < steps``: hold the last value after."""
+    t = np.arange(curve.shape[-1])
+    last = np.take_along_axis(curve, np.maximum(steps - 1, 0)[..., None], axis=-1)
+    return np.where(t < steps[..., None], curve, last)
+
+
+def executed_steps(steps: np.ndarray, chunks: list[tuple[int, int]]) -> int:
+    """Loop iterations a vmapped run executed: per chunk the slowest seed sets the pace.
+
+    ``steps`` is ``(S, E)``; ``chunks`` the ``[start, stop)`` episode ranges run as one call.
+    """
+    return int(sum(steps[:, a:b].sum(axis=1).max() for a, b in chunks))
+
+
+def summarise(
+    metrics: dict[str, np.ndarray],
+    *,
+    num_cells: int,
+    num_uavs: int,
+    num_starts: int = 1,
+    run_s: float | None = None,
+    chunks: list[tuple[int, int]] | None = None,
+) -> dict[str, Any]:
+    """The run's headline numbers; ``metrics`` are host arrays with leading (seeds, episodes)."""
+    solved = metrics["solved"].astype(bool)  # (S, E)
+    steps = metrics["steps"]
+    seeds, episodes = solved.shape
+    found = solved.sum(axis=1)
+    mean, low, high = mean_ci(found)
+    solved_steps = steps[solved]
+    va = metrics["valid_actions"].sum(axis=(1, 2))
+    ta = metrics["total_actions"].sum(axis=(1, 2))
+    pa = va / np.maximum(ta, 1)
+    best = int(solved_steps.min()) if solved_steps.size else None
+    bound = makespan_lower_bound(num_cells, num_uavs, num_starts)
+    played = int(metrics["total_actions"].sum())
+    summary: dict[str, Any] = {
+        "seeds": seeds,
+        "episodes": episodes,
+        "solutions_per_seed_mean": mean,
+        "solutions_per_seed_ci95": [low, high],
+        "solutions_per_seed_min": int(found.min()),
+        "solutions_per_seed_max": int(found.max()),
+        "seeds_with_a_solution": int((found > 0).sum()),
+        "best_makespan": best,
+        "median_makespan": float(np.median(solved_steps)) if solved_steps.size else None,
+        "makespan_lower_bound": bound,
+        "best_gap_percent": (100.0 * (best / bound - 1.0)) if best and bound else None,
+        "pa_mean": float(np.mean(pa)),
+        "pa_ci95": list(mean_ci(pa)[1:]),
+        "agent_steps": played,
+        "nonfinite_episodes": int(metrics["nonfinite"].sum()),
+    }
+    if run_s is not None:  # compiled run time, without compilation
+        summary["run_s"] = run_s
+        summary["agent_steps_per_s"] = played / run_s if run_s > 0 else None
+    if chunks is not None:
+        executed = executed_steps(steps, chunks) * seeds
+        summary["executed_env_steps"] = executed
+        summary["wasted_share"] = 1.0 - steps.sum() / max(executed, 1)
+    return summary
+
+
+def format_summary(summary: dict[str, Any], title: str) -> str:
+    """A small plain-text table for the terminal."""
+
+    def fmt(value: Any) -> str:
+        if value is None:
+            return "-"
+        if isinstance(value, float):
+            return f"{value:,.3g}" if abs(value) < 1000 else f"{value:,.0f}"
+        return f"{value:,}" if isinstance(value, int) else str(value)
+
+    s = summary
+    ci = s["solutions_per_seed_ci95"]
+    rows = [
+        ("solutions per seed", f"{s['solutions_per_seed_mean']:.2f} of {s['episodes']}"),
+        ("  95% CI (t, across seeds)", f"[{ci[0]:.2f}, {ci[1]:.2f}]"),
+        ("  min - max", f"{s['solutions_per_seed_min']} - {s['solutions_per_seed_max']}"),
+        ("seeds with a solution", f"{s['seeds_with_a_solution']} of {s['seeds']}"),
+        ("best makespan (steps)", fmt(s["best_makespan"])),
+        ("median makespan (solved)", fmt(s["median_makespan"])),
+        ("lower bound ceil((N-1)/k)", fmt(s["makespan_lower_bound"])),
+        ("PA = VA / TA (mean)", f"{s['pa_mean']:.3f}"),
+        ("agent-steps played", fmt(s["agent_steps"])),
+    ]
+    if "run_s" in s:
+        rows += [
+            ("compile time (s)", f"{s.get('compile_s', float('nan')):.1f}"),
+            ("run time (s)", f"{s['run_s']:.1f}"),
+            ("agent-steps/s (run)", fmt(s["agent_steps_per_s"])),
+        ]
+    if "wasted_share" in s:
+        rows.append(("compute on finished seeds", f"{100 * s['wasted_share']:.1f}%"))
+    if s["nonfinite_episodes"]:
+        rows.append(("NON-FINITE episodes", str(s["nonfinite_episodes"])))
+    width = max(len(name) for name, _ in rows)
+    lines = [title, "-" * len(title)]
+    lines += [f"{name:<{width}}  {value}" for name, value in rows]
+    return "\n".join(lines)
