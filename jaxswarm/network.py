@@ -29,6 +29,28 @@ def init_params(key: jax.Array, obs_dim: int, hidden: int, head: str) -> dict:
     return QNetwork(hidden, head).init(key, jnp.zeros((obs_dim,), jnp.float32))
 
 
+@jax.custom_vjp
+def fold(w1: jax.Array, w2: jax.Array) -> jax.Array:
+    """``w1 @ w2`` for ``w1`` (obs_dim, hidden), ``w2`` (hidden, 4), with a backward pass built for
+    the optimiser that follows: ``dW1 = G W2^T`` is a rank-4 outer product, written as four
+    broadcast multiply-adds so XLA fuses it with the elementwise RMSprop update instead of
+    materialising the (obs_dim, hidden) gradient through a matmul."""
+    return w1 @ w2
+
+
+def _fold_fwd(w1, w2):
+    return w1 @ w2, (w1, w2)
+
+
+def _fold_bwd(residuals, g):  # g: (obs_dim, 4)
+    w1, w2 = residuals
+    dw1 = sum(g[:, a, None] * w2[None, :, a] for a in range(w2.shape[-1]))
+    return dw1, w1.T @ g
+
+
+fold.defvjp(_fold_fwd, _fold_bwd)
+
+
 def collapsed(params: dict) -> tuple[jax.Array, jax.Array]:
     """The hidden layer is linear, so without gradients the net is one affine map.
 
@@ -36,7 +58,7 @@ def collapsed(params: dict) -> tuple[jax.Array, jax.Array]:
     gradient costs obs_dim x 4 multiply-adds instead of obs_dim x 167 + 167 x 4.
     """
     hidden, out = params["params"]["hidden"], params["params"]["out"]
-    w = hidden["kernel"] @ out["kernel"]
+    w = fold(hidden["kernel"], out["kernel"])
     b = hidden["bias"] @ out["kernel"] + out["bias"]
     return w, b
 
