@@ -16,7 +16,8 @@ import numpy as np
 
 from jaxswarm.config import TrainConfig, load_config
 
-PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+PRESETS = ("paper", "original-code", "improved")
 
 
 class UserError(ValueError):
@@ -65,6 +66,7 @@ class Task:
     drones: tuple  # drone.DroneSpec, possibly empty
     budget_note: str  # how the step budget was chosen
     description: str
+    recipe: dict  # how to rebuild the grid (task.json; jaxswarm-export uses it)
 
 
 def _positive_int(text: str) -> int:
@@ -103,7 +105,9 @@ def train_parser() -> argparse.ArgumentParser:
         description="Train the Deep Q-learner on many seeds at once and write a run folder. "
         "With no arguments: the paper's 6x6 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
     )
-    p.add_argument("--config", help="TOML config file (e.g. configs/improved.toml)")
+    p.add_argument(
+        "--config", help="TOML config file, or a preset: paper | original-code | improved"
+    )
     p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
     p.add_argument("--field", help="field boundary: GeoJSON, WKT or the original data.json")
     p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
@@ -124,8 +128,24 @@ def train_parser() -> argparse.ArgumentParser:
 DEFAULT_RUN = {"rows": 6, "cols": 6, "num_uavs": 2, "seeds": 8, "episodes": 30}
 
 
+def config_path(text: str) -> Path:
+    """A config file path, or a preset name (paper | original-code | improved)."""
+    path = Path(text)
+    if path.is_file():
+        return path
+    if text in PRESETS:
+        preset = CONFIGS_DIR / f"{text}.toml"
+        if preset.is_file():
+            return preset
+        raise UserError(f"preset {text!r} not found at {preset}: pass the path of its .toml file")
+    raise UserError(f"--config {text}: no such file (or use a preset: {', '.join(PRESETS)})")
+
+
 def resolve_config(args: argparse.Namespace) -> TrainConfig:
-    cfg = TrainConfig(**DEFAULT_RUN) if args.config is None else load_config(args.config)
+    """Defaults of the main job, then the config file, then the command-line flags."""
+    cfg = TrainConfig(**DEFAULT_RUN)
+    if args.config is not None:
+        cfg = load_config(config_path(args.config), base=cfg)
     overrides: dict[str, Any] = {}
     if args.map is not None:
         from jaxswarm.field import parse_map
@@ -157,38 +177,23 @@ def build_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig,
             "(the original's 30-minute wall-clock cap; see config.py)"
         )
         text = f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s), {cfg.controller}"
-        return cfg, Task(params, grid, (), note, text)
+        recipe = {"kind": "square", "rows": cfg.rows, "cols": cfg.cols}
+        return cfg, Task(params, grid, (), note, text, recipe)
     return _field_task(cfg, args)
 
 
 def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig, Task]:
-    from jaxswarm import drone, env, field
+    from jaxswarm import drone, env
 
-    spec = field.load_field(args.field)
-    if args.drones is not None:
-        drones = drone.load_drones(args.drones)
-    elif spec.drones:
-        drones = drone.drones_from_dicts(spec.drones)
-    else:
-        drones = drone.default_drones()
-    if args.uavs is None and spec.drones:
+    grid, drones = field_grid(
+        args.field, args.drones, args.map and (cfg.rows, cfg.cols), args.cell_size, args.rotated
+    )
+    if args.uavs is None and len(drones) > 1:
         cfg = cfg.replace(num_uavs=len(drones))
     if len(drones) not in (1, cfg.num_uavs):
         raise UserError(
             f"{len(drones)} drones given for {cfg.num_uavs} UAVs: give one spec or one per UAV"
         )
-    sizing: dict[str, Any]
-    if args.map is not None:
-        sizing = {"shape": (cfg.rows, cfg.cols)}
-    elif args.cell_size is not None:
-        sizing = {"cell_size_m": args.cell_size}
-    else:
-        sizing = {"cell_size_m": drone.swarm_cell_size_m(drones)}
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", field.FieldWarning)
-        grid = field.rasterise(spec, rotated=args.rotated, **sizing)
-    for warning in caught:
-        print(f"warning: {warning.message}", file=sys.stderr)
     derivation = drone.step_budget(drones, grid.cell_size_m)
     if cfg.max_steps is None:
         cfg = cfg.replace(max_steps=derivation.max_steps)
@@ -202,7 +207,41 @@ def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig
         f"{grid.cell_size_m[0]:.2f} x {grid.cell_size_m[1]:.2f} m cells, "
         f"{grid.num_visitable} visitable, {cfg.num_uavs} UAV(s), {cfg.controller}"
     )
-    return cfg, Task(params, grid, tuple(drones), note, text)
+    recipe = {
+        "kind": "field",
+        "field": str(Path(args.field).resolve()),
+        "drones": str(Path(args.drones).resolve()) if args.drones else None,
+        "shape": [cfg.rows, cfg.cols] if args.map else None,
+        "cell_size": args.cell_size,
+        "rotated": bool(args.rotated),
+    }
+    return cfg, Task(params, grid, tuple(drones), note, text, recipe)
+
+
+def field_grid(field_path, drones_path, shape, cell_size, rotated):
+    """Rasterise a field file for its drones; prints the rasteriser's warnings."""
+    from jaxswarm import drone, field
+
+    spec = field.load_field(field_path)
+    if drones_path is not None:
+        drones = drone.load_drones(drones_path)
+    elif spec.drones:
+        drones = drone.drones_from_dicts(spec.drones)
+    else:
+        drones = drone.default_drones()
+    sizing: dict[str, Any]
+    if shape:
+        sizing = {"shape": tuple(shape)}
+    elif cell_size is not None:
+        sizing = {"cell_size_m": cell_size}
+    else:
+        sizing = {"cell_size_m": drone.swarm_cell_size_m(drones)}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", field.FieldWarning)
+        grid = field.rasterise(spec, rotated=rotated, **sizing)
+    for warning in caught:
+        print(f"warning: {warning.message}", file=sys.stderr)
+    return grid, drones
 
 
 def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool):
@@ -276,6 +315,7 @@ def write_run(out: Path, cfg: TrainConfig, task: Task, state, summary: dict) -> 
         written.append(path)
 
     save("config.toml", lambda p: p.write_text(config_to_toml(cfg)))
+    save("task.json", lambda p: p.write_text(json.dumps(task.recipe, indent=2) + "\n"))
     save("metrics.csv", lambda p: p.write_text(metrics_csv(m)))
     save("summary.json", lambda p: p.write_text(json.dumps(summary, indent=2) + "\n"))
     best_steps = np.asarray(state.metrics.steps)[
@@ -289,6 +329,7 @@ def write_run(out: Path, cfg: TrainConfig, task: Task, state, summary: dict) -> 
                 best_path=np.asarray(state.best_path),  # (S, T + 1, k, 2) row, col
                 best_episode=np.asarray(state.best_episode),  # (S,)
                 best_steps=best_steps,  # (S,) valid rows of best_path: best_steps + 1
+                best_score=np.asarray(state.best_score),  # (S,) solved: 10^6 - steps, else cells
                 curve=np.asarray(state.metrics.curve),  # (S, E, T) visited cells per step
                 visitable=np.asarray(task.grid.visitable),
                 start=np.asarray(task.env_params.start),
@@ -349,9 +390,174 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     summary["step_budget_from"] = task.budget_note
     write_run(out, cfg, task, state, summary)
     print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
+    if task.grid.georeferenced:
+        seed, paths = best_paths(state)
+        stats = export_run(out, task.grid, paths, task.drones)
+        summary["flight_plans"] = {"seed": seed, **stats}
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"run folder: {out}")
     return 0
 
 
+def best_paths(state) -> tuple[int, np.ndarray]:
+    """The best seed's best episode as ``(num_uavs, steps + 1, 2)`` cells (row, col)."""
+    score = np.asarray(state.best_score)
+    seed = int(np.argmax(score))
+    episode = int(np.asarray(state.best_episode)[seed])
+    steps = int(np.asarray(state.metrics.steps)[seed, episode])
+    path = np.asarray(state.best_path)[seed, : steps + 1]  # (T + 1, k, 2)
+    return seed, np.swapaxes(path, 0, 1)
+
+
+def export_run(out: Path, grid, paths: np.ndarray, drones: tuple) -> dict:
+    """Flight plans of ``paths`` into ``out/plans``; prints the per-UAV statistics."""
+    from jaxswarm.export import export_plans
+
+    k = paths.shape[0]
+    per_uav = list(drones) if len(drones) == k else [drones[0]] * k
+    stats = export_plans(grid, paths, per_uav, out / "plans")
+    print(format_plan_stats(stats))
+    print(f"flight plans: {out / 'plans'}")
+    return {key: value for key, value in stats.items() if key != "files"}
+
+
+def format_plan_stats(stats: dict) -> str:
+    lines = ["flight plan: uav  length_m  flight_time_s  cells_photographed"]
+    for uav in stats.get("uavs", []):
+        lines.append(
+            f"             {uav['uav']:>3}  {uav['path_length_m']:>8.1f}  "
+            f"{uav['flight_time_s']:>13.1f}  {uav['cells_photographed']:>18}"
+        )
+    swarm = stats.get("swarm", {})
+    if swarm:
+        lines.append(
+            f"swarm: coverage {100 * swarm.get('coverage_share', float('nan')):.1f}%, "
+            f"longest flight {swarm.get('flight_time_s', float('nan')):.1f} s"
+        )
+    return "\n".join(lines)
+
+
 def _main_train() -> None:  # pragma: no cover - console script shim
     _exit(train_main())
+
+
+# ---------------------------------------------------------------------------------- export ---
+
+
+def _load_run_task(run_dir: Path):
+    """The grid and drones of a run folder, rebuilt from its task.json."""
+    from jaxswarm import drone
+
+    recipe_file = run_dir / "task.json"
+    if not recipe_file.is_file():
+        raise UserError(f"{run_dir} is not a jaxswarm run folder (no task.json)")
+    recipe = json.loads(recipe_file.read_text())
+    if recipe.get("kind") != "field":
+        raise UserError(
+            f"{run_dir} was trained on a square map without geo-reference: "
+            "flight plans need a run with --field"
+        )
+    grid, drones = field_grid(
+        recipe["field"], recipe["drones"], recipe["shape"], recipe["cell_size"], recipe["rotated"]
+    )
+    saved = np.load(run_dir / "paths.npz")
+    if not np.array_equal(saved["visitable"], grid.visitable):
+        raise UserError(
+            f"the field {recipe['field']} no longer rasterises to the grid this run was trained on"
+        )
+    return grid, tuple(drones) or drone.default_drones(), saved
+
+
+@_guarded
+def export_main(argv: Sequence[str] | None = None) -> int:
+    """jaxswarm-export"""
+    p = _Parser(
+        prog="jaxswarm-export",
+        description="Write flight plans (GeoJSON, QGroundControl .plan, WPL 110, KML) for the "
+        "best episode of a training run on a field.",
+    )
+    p.add_argument("run_dir", help="run folder written by jaxswarm-train --field")
+    p.add_argument("--seed", type=_non_negative_int, help="seed index (default: the best)")
+    p.add_argument("--out", help="output folder (default RUN_DIR/plans)")
+    args = p.parse_args(argv)
+    run_dir = Path(args.run_dir)
+    grid, drones, saved = _load_run_task(run_dir)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    best_steps = saved["best_steps"]
+    seeds = best_steps.shape[0]
+    if args.seed is not None and args.seed >= seeds:
+        raise UserError(f"--seed {args.seed}: the run has seeds 0..{seeds - 1}")
+    seed = int(np.argmax(saved["best_score"])) if args.seed is None else args.seed
+    path = saved["best_path"][seed, : int(best_steps[seed]) + 1]
+    out = Path(args.out) if args.out else run_dir
+    stats = export_run(out, grid, np.swapaxes(path, 0, 1), drones)
+    summary["flight_plans"] = {"seed": seed, **stats}
+    if out == run_dir:
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return 0
+
+
+# ------------------------------------------------------------------------------------ plan ---
+
+
+@_guarded
+def plan_main(argv: Sequence[str] | None = None) -> int:
+    """jaxswarm-plan"""
+    from jaxswarm import baselines
+    from jaxswarm.field import parse_map, square_grid
+
+    p = _Parser(
+        prog="jaxswarm-plan",
+        description="Coverage plans without training: the classic planner (boustrophedon / "
+        "spanning-tree coverage walks split across the UAVs) and the makespan lower bound.",
+    )
+    p.add_argument("--method", choices=["classic"], default="classic")
+    p.add_argument("--map", help="all-visitable map RxC, start (0, 0)")
+    p.add_argument("--field", help="field boundary: GeoJSON, WKT or the original data.json")
+    p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
+    p.add_argument("--cell-size", type=_positive_float, help="cell side in metres (fields)")
+    p.add_argument("--rotated", action="store_true", help="grid on the minimum rotated rectangle")
+    p.add_argument("--uavs", type=_positive_int, help="number of UAVs")
+    p.add_argument("--out", help="folder for paths.json and, for fields, the flight plans")
+    args = p.parse_args(argv)
+    if (args.map is None) == (args.field is None):
+        raise UserError("give exactly one of --map RxC or --field FILE")
+    drones: tuple = ()
+    if args.field is None:
+        grid = square_grid(*parse_map(args.map))
+        k = args.uavs or 1
+    else:
+        shape = parse_map(args.map) if args.map else None
+        grid, drones = field_grid(args.field, args.drones, shape, args.cell_size, args.rotated)
+        k = args.uavs or len(drones)
+    t0 = time.perf_counter()
+    plan = baselines.plan_classic(grid.visitable, grid.start, k)
+    plan_s = time.perf_counter() - t0
+    print(
+        f"classic plan ({plan.method}): {grid.rows}x{grid.cols} grid, {grid.num_visitable} "
+        f"visitable cells, {k} UAV(s): makespan {plan.makespan} steps, lower bound "
+        f"{plan.lower_bound}, gap {plan.gap_percent:.1f}% ({1000 * plan_s:.0f} ms)"
+    )
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        record = {
+            "method": plan.method,
+            "makespan": plan.makespan,
+            "lower_bound": plan.lower_bound,
+            "gap_percent": plan.gap_percent,
+            "paths": [path.tolist() for path in plan.paths],  # (row, col) per step
+        }
+        (out / "paths.json").write_text(json.dumps(record) + "\n")
+        if grid.georeferenced:
+            export_run(out, grid, baselines.paths_to_array(plan), drones)
+        print(f"plan folder: {out}")
+    return 0
+
+
+def _main_export() -> None:  # pragma: no cover - console script shim
+    _exit(export_main())
+
+
+def _main_plan() -> None:  # pragma: no cover - console script shim
+    _exit(plan_main())
