@@ -103,7 +103,7 @@ def train_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="jaxswarm-train",
         description="Train the Deep Q-learner on many seeds at once and write a run folder. "
-        "With no arguments: the paper's 6x6 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
+        "With no arguments: the paper's 5x5 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
     )
     p.add_argument(
         "--config", help="TOML config file, or a preset: paper | original-code | improved"
@@ -119,13 +119,16 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_non_negative_int, help="base seed")
     p.add_argument("--episodes", type=_positive_int)
     p.add_argument("--max-steps", type=_positive_int, help="step budget per episode")
-    p.add_argument("--chunk", type=_positive_int, help="episodes per compiled call (progress)")
+    p.add_argument(
+        "--chunk", type=_positive_int, help="steps per compiled call between progress updates"
+    )
     p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
-DEFAULT_RUN = {"rows": 6, "cols": 6, "num_uavs": 2, "seeds": 8, "episodes": 30}
+DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates
+DEFAULT_RUN = {"rows": 5, "cols": 5, "num_uavs": 2, "seeds": 8, "episodes": 30}
 
 
 def config_path(text: str) -> Path:
@@ -245,7 +248,8 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated):
 
 
 def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool):
-    """Compile once, run the episodes in chunks (for progress), return host results and times."""
+    """Compile once, run in chunks of ``chunk`` steps (for progress), return the final state,
+    compile and run seconds, and the loop iterations the vmapped run executed."""
     import jax
 
     from jaxswarm.train import make_stages
@@ -254,28 +258,34 @@ def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: b
     keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
     t0 = time.perf_counter()
     state = jax.jit(jax.vmap(init))(keys)
-    run_batch = jax.jit(jax.vmap(run, in_axes=(0, None)))
-    compiled = run_batch.lower(state, 0).compile()
+    run_batch = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
+    compiled = run_batch.lower(state, cfg.episodes, 1).compile()
     compile_s = time.perf_counter() - t0
-    chunk = chunk or max(1, cfg.episodes // 10)
-    bounds = [(a, min(a + chunk, cfg.episodes)) for a in range(0, cfg.episodes, chunk)]
+    chunk = chunk or DEFAULT_CHUNK_STEPS
+    total = cfg.seeds * cfg.episodes
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.episodes, unit="episode", desc="training", file=sys.stderr)
+        bar = tqdm(total=total, unit="episode", desc="training", file=sys.stderr)
+    executed = 0
     t1 = time.perf_counter()
-    for _, stop in bounds:
-        state = compiled(state, stop)
-        jax.block_until_ready(state.episode)
+    while True:
+        before = np.asarray(state.steps_played)
+        state = compiled(state, cfg.episodes, chunk)
+        played = np.asarray(state.steps_played)  # waits for the chunk
+        executed += int((played - before).max())
+        done = int(np.asarray(state.episode).sum())
         if bar is not None:
-            solved = np.asarray(state.metrics.solved[:, :stop]).sum(axis=1).mean()
+            solved = np.asarray(state.metrics.solved).sum(axis=1).mean()
             bar.set_postfix_str(f"solutions/seed {solved:.1f}")
-            bar.update(stop - bar.n)
+            bar.update(done - bar.n)
+        if done == total:
+            break
     run_s = time.perf_counter() - t1
     if bar is not None:
         bar.close()
-    return state, compile_s, run_s, bounds
+    return state, compile_s, run_s, executed
 
 
 def _default_out(cfg: TrainConfig, task: Task) -> Path:
@@ -370,7 +380,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
     print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
     out = Path(args.out) if args.out else _default_out(cfg, task)
-    state, compile_s, run_s, bounds = run_training(
+    state, compile_s, run_s, executed = run_training(
         cfg, task, chunk=args.chunk, progress=not args.quiet
     )
     m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
@@ -382,7 +392,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         num_uavs=cfg.num_uavs,
         num_starts=num_starts,
         run_s=run_s,
-        chunks=bounds,
+        executed_steps=executed,
     )
     summary["compile_s"] = compile_s
     summary["task"] = task.description

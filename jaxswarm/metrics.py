@@ -36,14 +36,6 @@ def forward_fill_curves(curve: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return np.where(t < steps[..., None], curve, last)
 
 
-def executed_steps(steps: np.ndarray, chunks: list[tuple[int, int]]) -> int:
-    """Loop iterations a vmapped run executed: per chunk the slowest seed sets the pace.
-
-    ``steps`` is ``(S, E)``; ``chunks`` the ``[start, stop)`` episode ranges run as one call.
-    """
-    return int(sum(steps[:, a:b].sum(axis=1).max() for a, b in chunks))
-
-
 def summarise(
     metrics: dict[str, np.ndarray],
     *,
@@ -51,7 +43,7 @@ def summarise(
     num_uavs: int,
     num_starts: int = 1,
     run_s: float | None = None,
-    chunks: list[tuple[int, int]] | None = None,
+    executed_steps: int | None = None,
 ) -> dict[str, Any]:
     """The run's headline numbers; ``metrics`` are host arrays with leading (seeds, episodes)."""
     solved = metrics["solved"].astype(bool)  # (S, E)
@@ -86,10 +78,10 @@ def summarise(
     if run_s is not None:  # compiled run time, without compilation
         summary["run_s"] = run_s
         summary["agent_steps_per_s"] = played / run_s if run_s > 0 else None
-    if chunks is not None:
-        executed = executed_steps(steps, chunks) * seeds
+    if executed_steps is not None:  # loop iterations of the vmapped run, each for every seed
+        executed = executed_steps * seeds
         summary["executed_env_steps"] = executed
-        summary["wasted_share"] = 1.0 - steps.sum() / max(executed, 1)
+        summary["wasted_share"] = 1.0 - float(steps.sum()) / max(executed, 1)
     return summary
 
 

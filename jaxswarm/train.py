@@ -3,8 +3,10 @@
 The whole run is one ``lax.while_loop`` over simultaneous steps. Episodes are not a loop of their
 own: when an episode ends the loop resets the environment in place and moves to the next, so a
 seed whose episodes end early starts its next episode at once instead of idling until the slowest
-seed of a vmapped batch finishes the same episode. Seeds only wait for each other at the end of a
-chunk (``run(state, until_episode)``), which the host uses for progress and checkpoints.
+seed of a vmapped batch finishes the same episode. The host may cut the loop into chunks of a
+fixed number of steps (``run(state, until_episode, max_steps)``) for progress and checkpoints;
+that never makes a seed wait, so under ``vmap`` only the tail of the run, after the first seeds
+have played all their episodes, is spent on finished seeds.
 
 One simultaneous step, for each UAV in turn (the published code's order): build its input from
 the start-of-step maps, act epsilon-greedily, judge its move against the start-of-step state,
@@ -69,6 +71,7 @@ class TrainState:
     best_path: jax.Array  # (T + 1, k, 2) int32: cells of the best episode so far
     best_episode: jax.Array  # () int32, -1 before the first episode ends
     best_score: jax.Array  # () int32: solved -> 10^6 - steps, else visited cells
+    steps_played: jax.Array  # () int32: simultaneous steps played over all episodes
     metrics: EpisodeMetrics
 
 
@@ -80,8 +83,8 @@ def agent_steps(metrics: EpisodeMetrics) -> jax.Array:
 def make_stages(
     cfg: TrainConfig, env_params: env.EnvParams
 ) -> tuple[Callable[[jax.Array], TrainState], Callable[[TrainState, int], TrainState]]:
-    """``init(key) -> state`` and ``run(state, until_episode) -> state``; both pure and jittable
-    (``until_episode`` is a traced int, so chunks of any length share one compilation)."""
+    """``init(key) -> state`` and ``run(state, until_episode, max_steps=None) -> state``; both
+    pure and jittable (the limits are traced ints: chunks of any length share one compilation)."""
     k = env_params.num_uavs
     if k != cfg.num_uavs:
         raise ValueError(f"task has {k} UAVs but the config says num_uavs = {cfg.num_uavs}")
@@ -138,6 +141,7 @@ def make_stages(
             best_path=start_path,
             best_episode=jnp.full((), -1, jnp.int32),
             best_score=jnp.full((), -1, jnp.int32),
+            steps_played=jnp.zeros((), jnp.int32),
             metrics=metrics,
         )
 
@@ -253,15 +257,20 @@ def make_stages(
             ep_loss=ts.ep_loss + jnp.mean(losses),
             ep_bad=ts.ep_bad | jnp.any(bad),
             path=ts.path.at[t + 1].set(env_state.positions),
+            steps_played=ts.steps_played + 1,
             metrics=ts.metrics.replace(curve=ts.metrics.curve.at[ts.episode, t].set(visited)),
         )
         return jax.lax.cond(
             done, lambda x: finish_episode(x, info["covered"], reset_key), lambda x: x, ts
         )
 
-    def run(ts: TrainState, until_episode) -> TrainState:
+    def run(ts: TrainState, until_episode, max_steps=None) -> TrainState:
+        """Play until episode ``until_episode`` starts, or ``max_steps`` more steps (if given)."""
         until = jnp.minimum(jnp.asarray(until_episode, jnp.int32), cfg.episodes)
-        return jax.lax.while_loop(lambda x: x.episode < until, step, ts)
+        if max_steps is None:
+            return jax.lax.while_loop(lambda x: x.episode < until, step, ts)
+        stop = ts.steps_played + jnp.asarray(max_steps, jnp.int32)
+        return jax.lax.while_loop(lambda x: (x.episode < until) & (x.steps_played < stop), step, ts)
 
     return init, run
 
