@@ -18,6 +18,9 @@ import jax.numpy as jnp
 
 from jaxswarm import env
 
+# Random actions are the top 2 bits of a uint32 draw, exact only for four actions.
+assert env.NUM_ACTIONS == 4, "bench_env draws actions as 2 random bits"
+
 
 def make_random_rollout(params: env.EnvParams, num_steps: int) -> Callable:
     """``rollout(key) -> (obs, state, episodes, reward_sum)``: ``num_steps`` random steps.
@@ -32,9 +35,11 @@ def make_random_rollout(params: env.EnvParams, num_steps: int) -> Callable:
 
         def body(carry, step_key):
             obs, state, episodes, reward_sum = carry
-            action_key, env_key = jax.random.split(step_key)
-            actions = jax.random.randint(action_key, (k,), 0, env.NUM_ACTIONS)
-            next_obs, next_state, rewards, done, _ = env.step(env_key, state, actions, params)
+            # The top 2 bits of uniform uint32 are uniform over the 4 actions. One threefry call
+            # per step: randint (two draws) plus a split cost more than the step itself on CPU.
+            bits = jax.random.bits(step_key, (k,), jnp.uint32)
+            actions = (bits >> 30).astype(jnp.int32)
+            next_obs, next_state, rewards, done, _ = env.step(step_key, state, actions, params)
             # Auto-reset: the reset state is fixed by the task, so select it where done.
             obs = jnp.where(done, first_obs, next_obs)
             state = jax.tree.map(lambda a, b: jnp.where(done, a, b), first_state, next_state)
@@ -56,17 +61,21 @@ def env_throughput(
     num_steps: int = 1000,
     repeats: int = 5,
     seed: int = 0,
+    *,
+    max_steps: int = 1000,
 ) -> dict:
     """Random-action throughput of ``batch`` environments on an all-visitable ``rows x cols`` map.
 
     Compiles once (``compile_s``, seconds), runs once to warm up, then times ``repeats`` runs of
     ``num_steps`` steps each with fresh keys; ``run_s`` is the median run, in seconds.
+    ``max_steps`` is the episode budget; ``episodes_per_env`` counts finished (auto-reset)
+    episodes per environment in the last run.
     """
     if batch < 1 or num_steps < 1 or repeats < 1:
         raise ValueError(
             f"batch, num_steps and repeats must be at least 1, got {batch}, {num_steps}, {repeats}"
         )
-    params = env.square_params(rows, cols, num_uavs)
+    params = env.square_params(rows, cols, num_uavs, max_steps=max_steps)
     run = jax.jit(jax.vmap(make_random_rollout(params, num_steps)))
     base = jax.random.PRNGKey(seed)
 
@@ -82,7 +91,7 @@ def env_throughput(
     for i in range(1, repeats + 1):
         key_batch = jax.block_until_ready(keys(i))
         start = time.perf_counter()
-        jax.block_until_ready(compiled(key_batch))
+        _, _, episodes, _ = jax.block_until_ready(compiled(key_batch))
         times.append(time.perf_counter() - start)
     run_s = statistics.median(times)
     env_steps_per_s = batch * num_steps / run_s
@@ -96,6 +105,7 @@ def env_throughput(
         "agent_steps_per_s": env_steps_per_s * num_uavs,
         "compile_s": compile_s,
         "run_s": run_s,
+        "episodes_per_env": float(jnp.mean(episodes)),
         "device": str(jax.devices()[0].platform),
     }
 

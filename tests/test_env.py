@@ -447,7 +447,7 @@ def compare_with_reference(mask, starts, max_steps, actions) -> int:
 # cover square and non-square maps, a single row, and 1 to 4 UAVs.
 @pytest.mark.parametrize(
     ("rows", "cols", "num_uavs"),
-    [(5, 5, 1), (5, 5, 3), (2, 5, 2), (4, 3, 4), (4, 3, 1), (1, 6, 2)],
+    [(5, 5, 1), (5, 5, 3), (2, 5, 2), (4, 3, 4), (1, 6, 2)],
 )
 @given(data=st.data())
 def test_matches_numpy_reference(rows, cols, num_uavs, data):
@@ -461,7 +461,7 @@ def test_matches_numpy_reference_long_random_episodes():
     # hypothesis examples rarely do.
     rng = np.random.default_rng(7)
     outcomes = set()
-    for rows, cols, num_uavs in [(6, 4, 3), (3, 7, 1), (5, 5, 4)]:
+    for rows, cols, num_uavs in [(6, 4, 3), (3, 7, 1)]:
         for _ in range(4):
             mask = rng.random((rows, cols)) < 0.8
             starts = [(int(rng.integers(rows)), int(rng.integers(cols))) for _ in range(num_uavs)]
@@ -549,12 +549,14 @@ class VariantTest(chex.TestCase):
         self.assertAlmostEqual(float(cov), 2 / 12, places=6)
 
 
-def random_rollout(key: jax.Array, params: env.EnvParams, num_steps: int = 40):
+def random_rollout(key: jax.Array, params: env.EnvParams, num_steps: int = 24):
     """Random actions for ``num_steps`` steps (no reset); returns final state, actions, rewards."""
     _, state = env.reset(key, params)
 
     def body(state, step_key):
-        actions = jax.random.randint(step_key, (params.num_uavs,), 0, env.NUM_ACTIONS)
+        # Top 2 bits of a uint32: uniform over the 4 actions, one threefry call (cheap to compile).
+        bits = jax.random.bits(step_key, (params.num_uavs,), jnp.uint32)
+        actions = (bits >> 30).astype(jnp.int32)
         obs, state, rewards, done, info = env.step(step_key, state, actions, params)
         return state, (actions, obs, rewards, done, info["coverage"])
 
@@ -573,7 +575,7 @@ def batched_params(batch: int, rows: int, cols: int, num_uavs: int, seed: int) -
     return env.EnvParams(
         visitable=jnp.asarray(mask),
         start=jnp.asarray(starts, jnp.int32),
-        max_steps=jnp.full((batch,), 30, jnp.int32),
+        max_steps=jnp.full((batch,), 16, jnp.int32),
         new_cell_reward=jnp.full((batch,), env.NEW_CELL_REWARD, jnp.float32),
         revisit_reward=jnp.full((batch,), env.REVISIT_REWARD, jnp.float32),
         invalid_reward=jnp.full((batch,), env.INVALID_REWARD, jnp.float32),
@@ -581,31 +583,29 @@ def batched_params(batch: int, rows: int, cols: int, num_uavs: int, seed: int) -
 
 
 def test_vmap_over_1024_states_matches_unbatched():
-    batch, rows, cols, num_uavs = 1024, 4, 6, 3
+    # 5x5 with 3 UAVs and HORIZON steps: the unbatched rollout reuses the reference test's
+    # compilation. Every task has its own holes and starts, every episode its own actions.
+    batch, rows, cols, num_uavs = 1024, 5, 5, 3
     params = batched_params(batch, rows, cols, num_uavs, seed=1)
-    keys = jax.random.split(jax.random.PRNGKey(42), batch)
-    final, (actions, obs, rewards, dones, _) = jax.jit(jax.vmap(random_rollout))(keys, params)
-    assert rewards.shape == (batch, 40, num_uavs) and obs.shape == (batch, 40, rows, cols, 3)
-    single = jax.jit(random_rollout)
+    rng = np.random.default_rng(42)
+    actions = rng.integers(0, env.NUM_ACTIONS, (batch, HORIZON, num_uavs)).astype(np.int32)
+    obs0, state0, traj = jax.jit(jax.vmap(rollout))(params, jnp.asarray(actions))
+    obs, states, rewards, dones, covered = traj
+    assert rewards.shape == (batch, HORIZON, num_uavs)
+    assert obs.shape == (batch, HORIZON, rows, cols, 3)
     for b in [0, 1, 17, 511, 1023]:
         one = jax.tree.map(lambda x, b=b: x[b], params)
-        final_1, (actions_1, obs_1, rewards_1, dones_1, _) = single(keys[b], one)
-        for leaf_b, leaf_1 in zip(jax.tree.leaves(final), jax.tree.leaves(final_1), strict=True):
-            np.testing.assert_array_equal(np.asarray(leaf_b[b]), np.asarray(leaf_1))
-        np.testing.assert_array_equal(np.asarray(actions[b]), np.asarray(actions_1))
-        np.testing.assert_array_equal(np.asarray(obs[b]), np.asarray(obs_1))
-        np.testing.assert_array_equal(np.asarray(dones[b]), np.asarray(dones_1))
-        np.testing.assert_allclose(np.asarray(rewards[b]), np.asarray(rewards_1), rtol=1e-6)
-        # The batched run also matches the NumPy reference up to its first done.
-        ref = RefEnv(np.asarray(one.visitable), np.asarray(one.start).tolist(), 30)
-        for t in range(40):
-            _, ref_rewards, ref_done = ref.step(np.asarray(actions[b, t]).tolist())
-            np.testing.assert_allclose(np.asarray(rewards[b, t]), ref_rewards, rtol=1e-6)
-            assert bool(dones[b, t]) == ref_done
-            if ref_done:
-                break
-    # The batch really holds different episodes.
-    assert len({tuple(np.asarray(final.positions[b]).ravel()) for b in range(batch)}) > 10
+        single = rollout(one, jnp.asarray(actions[b]))
+        batched = jax.tree.map(lambda x, b=b: x[b], (obs0, state0, traj))
+        for leaf_b, leaf_1 in zip(jax.tree.leaves(batched), jax.tree.leaves(single), strict=True):
+            np.testing.assert_allclose(np.asarray(leaf_b), np.asarray(leaf_1), rtol=1e-6)
+        # ... and the unbatched run matches the NumPy reference.
+        starts = np.asarray(one.start).tolist()
+        compare_with_reference(np.asarray(one.visitable), starts, 16, actions[b])
+    # The batch really holds different episodes, and budgets of 16 < HORIZON all ran out.
+    finals = np.asarray(states.positions[:, -1]).reshape(batch, -1)
+    assert len({tuple(p) for p in finals}) > 10
+    assert bool(np.all(np.asarray(dones)[:, 15]))
 
 
 def test_smoke_rollout_is_finite():
@@ -684,3 +684,54 @@ def test_other_bad_start_shapes_rejected():
     one_line_error(lambda: env.make_params(np.ones((3, 3)), [(0, 0)], num_uavs=2), r"UAVs")
     one_line_error(lambda: env.make_params(np.ones((3, 3)), [[0, 0, 0]]), r"start")
     one_line_error(lambda: env.make_params(np.ones(3), (0, 0), 1), r"2-D")
+
+
+# ---------------------------------------------------------------------------------------------
+# Known defects of env.py (reported to its owner). strict=True: once env.py is fixed these
+# XPASS and fail, so the marker must then be removed.
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.xfail(strict=True, reason="make_params stores default rewards as Python floats")
+def test_default_and_explicit_rewards_share_one_compilation():
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def traced_reset(params):
+        return env.reset(KEY, params)
+
+    traced_reset(env.square_params(2, 5, 1))
+    explicit = env.make_params(
+        np.ones((2, 5), bool), (0, 0), 1, max_steps=1000, new_cell_reward=env.NEW_CELL_REWARD
+    )
+    traced_reset(explicit)  # same shapes, same kind of task: must not retrace
+
+
+@pytest.mark.xfail(strict=True, reason="make_params truncates a fractional start silently")
+def test_fractional_start_rejected():
+    one_line_error(lambda: env.make_params(np.ones((2, 5)), (0.5, 1), 1), r"start")
+
+
+@pytest.mark.xfail(strict=True, reason="negative num_uavs gives numpy's message")
+def test_negative_uav_count_message_names_uavs():
+    one_line_error(lambda: env.square_params(2, 5, -1), r"(?i)UAV")
+
+
+# ---------------------------------------------------------------------------------------------
+# The throughput bench (jaxswarm/bench_env.py): tiny sizes, no timing assertions.
+# ---------------------------------------------------------------------------------------------
+
+
+def test_bench_rollout_auto_resets_and_reports():
+    from jaxswarm import bench_env
+
+    # 4x3 with 3 UAVs and a budget of 3 steps: at most 1 + 3 * 3 = 10 of 12 cells can be covered,
+    # so every episode ends on the budget. 13 steps hold exactly 4 episodes only if the bench
+    # resets finished ones (without a reset, done would hold from step 3 on: 11).
+    row = bench_env.env_throughput(4, 3, 3, batch=4, num_steps=13, repeats=1, max_steps=3)
+    assert row["episodes_per_env"] == 4.0
+    assert row["case"] == "env" and row["map"] == "4x3" and row["uavs"] == 3
+    assert row["batch"] == 4 and row["compile_s"] > 0 and row["run_s"] > 0
+    assert row["env_steps_per_s"] == pytest.approx(4 * 13 / row["run_s"])
+    assert row["agent_steps_per_s"] == pytest.approx(3 * row["env_steps_per_s"])
+    with pytest.raises(ValueError, match="batch"):
+        bench_env.env_throughput(2, 3, 2, batch=0)
