@@ -1,0 +1,149 @@
+"""jaxswarm-bench: a tiny --smoke run, the FLOP accounting against hand arithmetic, the report."""
+
+import contextlib
+import io
+import json
+
+import pytest
+
+from jaxswarm import bench
+from jaxswarm.config import TrainConfig
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        code = bench.main(["--smoke", "--out", str(out)])
+    lines = [json.loads(line) for line in stdout.getvalue().splitlines() if line.strip()]
+    return code, lines, out
+
+
+def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
+    code, lines, _ = smoke
+    assert code == 0
+    env = [r for r in lines if r["case"] == "env"]
+    learner = [r for r in lines if r["case"] == "learner"]
+    assert env and learner
+    for r in env:
+        assert {
+            "map",
+            "uavs",
+            "batch",
+            "controller",
+            "env_steps_per_s",
+            "compile_s",
+            "run_s",
+        } <= set(r)
+        assert r["env_steps_per_s"] > 0
+    for r in learner:
+        required = {"map", "uavs", "seeds", "controller", "agent_steps_per_s", "compile_s", "run_s"}
+        assert required <= set(r)
+        assert r["map"] == "3x3" and r["agent_steps_per_s"] > 0
+        # fixed work: every seed played every step of every episode
+        assert r["agent_steps"] == r["seeds"] * r["episodes"] * r["max_steps"] * r["uavs"]
+        assert r["executed_util"] > 0 and r["paper_util"] > r["executed_util"]
+    assert lines[-1]["case"] == "summary"
+
+
+def test_smoke_writes_the_machine_json(smoke):
+    _, lines, out = smoke
+    files = list(out.glob("*-smoke.json"))
+    assert len(files) == 1
+    report = json.loads(files[0].read_text())
+    assert files[0].name == report["machine"]["slug"] + "-smoke.json"
+    assert report["machine"]["nproc"] >= 1 and report["machine"]["jax"]
+    assert report["load_before"] and report["load_after"]
+    assert [r["case"] for r in report["records"]] == [r["case"] for r in lines[:-1]]
+    assert not (out / "README.md").exists()  # only the full run rewrites the README
+
+
+def test_flop_and_byte_counts_match_hand_arithmetic_for_9x9():
+    cost = bench.flops_per_agent_step(9, 9, TrainConfig())
+    # D = 81 cells x 3 channels = 243, H = 167, A = 4, M = 60, 2 epochs
+    assert cost["obs_dim"] == 243
+    assert cost["params"] == 243 * 167 + 167 + 167 * 4 + 4 == 41_420
+    rmsprop = 10 * 41_420 * 2  # 828,400
+    # plain net forward 2 (40,581 + 668) = 82,498; 1 + 120 + 360 = 481 forwards
+    assert cost["paper_flops"] == 82_498 * 481 + rmsprop == 40_509_938
+    # folds 4 x 162,992 MACs; per-sample (1 + 120 + 2 x 120) x 972; backward 2 x 2 x 162,324
+    macs = 4 * 162_992 + 361 * 972 + 4 * 162_324
+    assert macs == 1_652_156
+    assert cost["executed_flops"] == 2 * macs + rmsprop == 4_132_712
+    # 14 W1-sized f32 arrays + the bool memory (obs and next_obs)
+    assert cost["bytes"] == 14 * 40_581 * 4 + 2 * 60 * 243 == 2_301_696
+
+
+def test_flops_grow_with_the_map_and_the_algebra_saves_work():
+    small, large = (bench.flops_per_agent_step(s, s, TrainConfig()) for s in (5, 15))
+    assert large["executed_flops"] > small["executed_flops"]
+    for cost in (small, large):
+        assert 5 < cost["paper_flops"] / cost["executed_flops"] < 20
+
+
+@pytest.mark.parametrize(("rows", "cols", "uavs"), [(3, 3, 1), (9, 9, 3), (5, 7, 3), (15, 15, 1)])
+def test_fixed_work_never_allows_a_full_coverage(rows, cols, uavs):
+    for seeds in (1, 16, 256):
+        work = bench.fixed_work(rows, cols, uavs, seeds, 600)
+        assert 1 <= work.max_steps < -(-(rows * cols - 1) // uavs)
+        assert work.episodes >= 1
+
+
+def test_bad_input_is_one_line_value_error():
+    with pytest.raises(bench.BenchError, match="covered in one step"):
+        bench.fixed_work(1, 2, 3, 1, 10)
+    with pytest.raises(ValueError, match="--cases: unknown case"):
+        bench.main(["--smoke", "--cases", "warp"])
+
+
+def test_machine_slug():
+    assert bench._slug("Intel(R) Xeon(R) Processor") == "intel-xeon"
+    assert bench._slug("AMD EPYC 7763 64-Core Processor") == "amd-epyc-7763"
+    assert bench._slug("Intel(R) Core(TM) i7-8700 CPU @ 3.20GHz") == "intel-core-i7"
+
+
+def test_readme_keeps_the_hand_written_notes(tmp_path):
+    record = {
+        "case": "learner",
+        "map": "9x9",
+        "uavs": 3,
+        "seeds": 64,
+        "controller": "global",
+        "mode": "vmap",
+        "max_steps": 20,
+        "episodes": 1,
+        "agent_steps_per_s": 3500.0,
+        "compile_s": 1.0,
+        "run_s": 1.0,
+        "repeats": 3,
+        "executed_flops_per_s": 1e9,
+        "paper_flops_per_s": 1e10,
+        "bytes_per_s": 1e9,
+    }
+    report = {
+        "command": "jaxswarm-bench",
+        "machine": {
+            "slug": "cpu-2core-x",
+            "cpu": "X",
+            "nproc": 2,
+            "memory_gib": 4,
+            "device": "cpu",
+            "jax": "0",
+            "jaxlib": "0",
+            "python": "3",
+        },
+        "load_before": "load average: 1.0",
+        "load_after": "load average: 2.0",
+        "wall_s": 60.0,
+        "summary": bench.summarise([record]),
+        "records": [record],
+    }
+    assert report["summary"]["targets"]["learner_9x9_3uav_64seeds"]["met"]
+    path = tmp_path / "README.md"
+    path.write_text("old\n<!-- notes -->\nkeep me\n<!-- /notes -->\nold table\n")
+    bench.write_readme(path, report)
+    text = path.read_text()
+    assert "keep me" in text and "old table" not in text
+    assert "| 9x9 | 3 | global | 64 | vmap |" in text
+    assert "load average: 2.0" in text
