@@ -1,0 +1,425 @@
+"""jaxswarm-sweep: sweep files, resume after SIGKILL, hash conflicts, statistics, Table 3."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from jaxswarm import sweep as sw
+from jaxswarm.cli import build_task, write_run
+from jaxswarm.config import TrainConfig
+from jaxswarm.metrics import makespan_lower_bound
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = (
+    "hidden = 8\nmemory_size = 8\nbatch_size = 8\nepochs = 1\n"
+    "epsilon_start = 1.0\nepsilon_decay = 1.0\nepsilon_min = 1.0\n"
+)
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def presets(tmp_path: Path) -> Path:
+    """configs/{paper,original-code,improved}.toml in tmp_path (tiny networks)."""
+    configs = tmp_path / "configs"
+    configs.mkdir()
+    write(configs / "paper.toml", TINY)
+    write(configs / "original-code.toml", TINY + 'target = "argmax"\n')
+    write(configs / "improved.toml", TINY + "mask_invalid = true\n")
+    return configs
+
+
+def sweep_file(tmp_path: Path, body: str) -> Path:
+    """``sweeps/s.toml`` beside the ``configs/`` of the ``presets`` fixture."""
+    (tmp_path / "sweeps").mkdir(exist_ok=True)
+    return write(tmp_path / "sweeps" / "s.toml", body)
+
+
+GOOD = """
+name = "t"
+seeds = 2
+presets = ["paper", "improved"]
+[[group]]
+label = "baseline"
+map = ["2x2", "2x3"]
+num_uavs = [1]
+controller = ["global"]
+[[group]]
+map = ["3x3"]
+num_uavs = [2]
+controller = ["per-uav", "global"]
+[overrides]
+episodes = 2
+max_steps = 12
+"""
+
+
+def test_sweep_file_expands_groups_times_presets(tmp_path, presets):
+    s = sw.load_sweep(sweep_file(tmp_path, GOOD))
+    assert s.presets == ("paper", "improved")
+    assert len(s.experiments) == (2 + 2) * 2
+    ids = [e.id for e in s.experiments]
+    assert ids[:2] == ["paper-2x2-1uav-global", "improved-2x2-1uav-global"]
+    assert "improved-3x3-2uav-per-uav" in ids
+    e = s.experiments[2]
+    assert (e.cfg.rows, e.cfg.cols, e.cfg.seeds, e.cfg.episodes) == (2, 3, 2, 2)
+    assert e.label == "baseline" and s.experiments[-1].label == "global"
+    assert s.experiments[1].cfg.mask_invalid and not s.experiments[0].cfg.mask_invalid
+    again = sw.load_sweep(sweep_file(tmp_path, GOOD), seeds=5, episodes=3)
+    assert {(e.cfg.seeds, e.cfg.episodes) for e in again.experiments} == {(5, 3)}
+    assert again.experiments[0].hash != s.experiments[0].hash
+    assert len({e.hash for e in s.experiments}) == len(s.experiments)
+
+
+def test_only_selects_by_substring_and_glob(tmp_path, presets):
+    s = sw.load_sweep(sweep_file(tmp_path, GOOD))
+    assert [e.id for e in sw.select(s.experiments, "2x3")] == [
+        "paper-2x3-1uav-global",
+        "improved-2x3-1uav-global",
+    ]
+    assert len(sw.select(s.experiments, "*-per-uav,paper-2x2*")) == 3
+    with pytest.raises(sw.SweepError, match="matches no experiment"):
+        sw.select(s.experiments, "9x9")
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("seeds = 2", "seeds = 2\ncolour = 1"), r"s\.toml: unknown key\(s\) colour"),
+        (('map = ["3x3"]', "map = []"), r"group 2: axis 'map' is empty"),
+        (("num_uavs = [2]", "num_uavs = [2]\nbogus = [1]"), r"group 2: unknown key\(s\) bogus"),
+        (('map = ["3x3"]', 'map = ["3x3", "3x3"]'), "duplicate experiment paper-3x3-2uav"),
+        (('"improved"]', '"nope"]'), "unknown preset 'nope'"),
+        (('map = ["3x3"]', 'map = ["3by3"]'), "group 2: map: bad map '3by3'"),
+        (("num_uavs = [2]", "num_uavs = [0]"), "group 2: num_uavs must be at least 1"),
+        (('controller = ["per-uav", "global"]', 'controller = ["local"]'), "controller must be"),
+        (("episodes = 2", "episode = 2"), r"overrides: unknown config key\(s\) episode"),
+        (("num_uavs = [2]", "num_uavs = [2]\nrows = [3]"), "rows cannot be an axis"),
+        (("seeds = 2", "seeds = 0"), "seeds must be a whole number"),
+    ],
+)
+def test_bad_sweep_files_name_the_file_and_key(tmp_path, presets, change, message):
+    old, new = change
+    assert old in GOOD
+    path = sweep_file(tmp_path, GOOD.replace(old, new, 1))
+    with pytest.raises(sw.SweepError, match=message) as error:
+        sw.load_sweep(path)
+    assert "\n" not in str(error.value)
+    assert str(path) in str(error.value) or "preset" in str(error.value)
+
+
+def test_duplicate_across_groups_and_cli_exit_code(tmp_path, presets, capsys):
+    body = GOOD + '[[group]]\nmap = ["2x2"]\nnum_uavs = [1]\ncontroller = ["global"]\n'
+    path = sweep_file(tmp_path, body)
+    with pytest.raises(sw.SweepError, match="duplicate experiment paper-2x2-1uav-global"):
+        sw.load_sweep(path)
+    assert sw.main([str(path), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxswarm-sweep: error:") and "duplicate" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_dry_run_lists_status_without_running(tmp_path, presets, capsys):
+    path = sweep_file(tmp_path, GOOD)
+    assert sw.main([str(path), "--dry-run", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "todo  paper-2x2-1uav-global" in out and "8 experiment(s), 8 to run" in out
+    assert not (tmp_path / "out").exists()
+
+
+def test_paper_table2_sweep_file_has_75_experiments():
+    s = sw.load_sweep(ROOT / "sweeps" / "paper_table2.toml")
+    assert len(s.experiments) == 75
+    assert {e.cfg.seeds for e in s.experiments} == {64}
+    assert {e.cfg.episodes for e in s.experiments} == {30}
+    rows = {(e.map, e.cfg.controller, e.cfg.num_uavs) for e in s.experiments}
+    paper = {(p.map, p.our_controller, p.uavs) for p in sw.paper_table3()}
+    assert rows == paper and len(paper) == 25
+
+
+# --------------------------------------------------------------------- resume (subprocess) ---
+
+RESUME = """
+name = "resume"
+seeds = 2
+presets = ["paper"]
+[[group]]
+map = ["4x4"]
+num_uavs = [1]
+controller = ["global"]
+seed = [0, 1, 2]
+[overrides]
+episodes = 300
+max_steps = 20
+"""
+
+
+def _sweep_cmd(path: Path, out: Path) -> list[str]:
+    code = "import sys; from jaxswarm.sweep import main; sys.exit(main(sys.argv[1:]))"
+    return [sys.executable, "-c", code, str(path), "--out", str(out), "--quiet"]
+
+
+def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
+    path = sweep_file(tmp_path, RESUME)
+    out = tmp_path / "out"
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "JAX_PLATFORMS": "cpu",
+        # the rerun loads the compiled program instead of compiling it again (test speed)
+        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jaxcache"),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
+    }
+    first = out / "paper-4x4-1uav-global-seed0"
+    proc = subprocess.Popen(
+        _sweep_cmd(path, out), cwd=tmp_path, env=env, stdout=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 120
+    while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert first.is_dir(), "the first experiment never finished"
+    done = sorted(p.name for p in out.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert len(done) < 3, "the sweep finished before it was killed: nothing to resume"
+    marker = first / "marker"
+    marker.write_text("kept")
+    inode, meta = first.stat().st_ino, (first / "experiment.json").read_text()
+
+    rerun = subprocess.run(
+        _sweep_cmd(path, out), cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180
+    )
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{len(done)} already done, {3 - len(done)} to run" in rerun.stdout
+    assert "(1 compilation(s))" in rerun.stdout  # the seed axis shares one compiled program
+    names = sorted(p.name for p in out.iterdir() if p.is_dir())
+    assert names == [f"paper-4x4-1uav-global-seed{s}" for s in range(3)]  # no temp dir left
+    assert first.stat().st_ino == inode and marker.read_text() == "kept"
+    assert (first / "experiment.json").read_text() == meta  # not recomputed
+    for name in names:
+        folder = out / name
+        assert {"config.toml", "metrics.csv", "summary.json", "paths.npz"} <= {
+            p.name for p in folder.iterdir()
+        }
+        assert not (folder / "params.msgpack").exists()
+        assert json.loads((folder / "experiment.json").read_text())["hash"]
+    rows = json.loads((out / "sweep.json").read_text())["rows"]
+    assert [r["status"] for r in rows] == ["done"] * 3
+    assert (out / "sweep.csv").read_text().count("\n") == 4
+    seeds = [json.loads((out / n / "experiment.json").read_text()) for n in names]
+    assert len({m["hash"] for m in seeds}) == 3
+    # different seeds give different results
+    metrics = [(out / n / "metrics.csv").read_text() for n in names]
+    assert len(set(metrics)) == 3
+
+    # a changed config is never mixed into the old folder
+    changed = sweep_file(tmp_path, RESUME.replace("max_steps = 20", "max_steps = 21"))
+    with pytest.raises(sw.SweepError, match="holds results of a different config"):
+        sw.run_sweep(sw.load_sweep(changed), out, progress=False, log=lambda _: None)
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == names
+    assert (first / "experiment.json").read_text() == meta
+
+
+def test_foreign_folder_and_stale_temp(tmp_path, presets):
+    s = sw.load_sweep(sweep_file(tmp_path, GOOD))
+    out = tmp_path / "out"
+    (out / s.experiments[0].id).mkdir(parents=True)
+    with pytest.raises(sw.SweepError, match="not a finished sweep experiment"):
+        sw.experiment_status(out, s.experiments[0])
+    stale = out / ".tmp-x.999999999"
+    stale.mkdir()
+    sw._remove_stale_temps(out)
+    assert not stale.exists()
+
+
+# ---------------------------------------------------------------------------- statistics ---
+
+
+def test_mann_whitney_matches_scipy_on_a_hand_example():
+    a = np.array([3, 5, 8, 9, 12])
+    b = np.array([1, 2, 4, 6])
+    r = sw.mann_whitney(a, b)
+    # U_a counts pairs with a > b: 3>1,2; 5>1,2,4; 8>all 4; 9>all; 12>all -> 2+3+4+4+4 = 17
+    assert r.u == 17.0
+    ref = stats.mannwhitneyu(a, b, alternative="two-sided")
+    assert r.p == pytest.approx(ref.pvalue)
+    assert r.effect == pytest.approx(17 / 20)
+    # an unsolved seed (inf) ranks last, like any value above every other
+    inf = sw.mann_whitney([1, 2, np.inf], [3, 4, 5])
+    ref = stats.mannwhitneyu([1, 2, 100], [3, 4, 5], alternative="two-sided")
+    assert inf.u == ref.statistic and inf.p == pytest.approx(ref.pvalue)
+    same = sw.mann_whitney([2, 2, 2], [2, 2])
+    assert same.p == 1.0 and same.effect == 0.5
+    assert math.isnan(sw.mann_whitney([], [1.0]).p)
+
+
+def test_holm_adjustment():
+    assert sw.holm([0.01, 0.04, 0.03, math.nan]) == pytest.approx(
+        [0.03, 0.06, 0.06, math.nan], nan_ok=True
+    )
+
+
+def test_bootstrap_slope_recovers_the_exponent_of_exact_power_law_data():
+    cells = np.array([25, 36, 49, 64, 81])
+    per_seed = [[np.full(3, 2.0 * c**1.7) for _ in range(8)] for c in cells]
+    slope, low, high = sw.bootstrap_slope(cells, per_seed, n_boot=100)
+    assert slope == pytest.approx(1.7) and low == pytest.approx(1.7)
+    assert high == pytest.approx(1.7)
+    assert sw.loglog_slope(cells, 5 * cells) == pytest.approx(1.0)
+    # noisy data: the CI brackets the point estimate; one solved map is not enough for a fit
+    rng = np.random.default_rng(1)
+    noisy = [[c**1.5 * rng.lognormal(0, 0.3, 4) for _ in range(16)] for c in cells]
+    slope, low, high = sw.bootstrap_slope(cells, noisy, n_boot=200)
+    assert low < slope < high and 1.0 < slope < 2.0
+    empty = [[np.zeros(0)] * 4 for _ in cells[1:]]
+    assert math.isnan(sw.bootstrap_slope(cells, [per_seed[0], *empty])[0])
+
+
+# ------------------------------------------------------------------- fake run folders ---
+
+
+def fake_state(cfg: TrainConfig, rng: np.random.Generator, solve: float):
+    """A host-side stand-in for a finished vmapped ``TrainState`` (write_run reads only these)."""
+    s, e, k, t = cfg.seeds, cfg.episodes, cfg.num_uavs, cfg.step_budget
+    n = cfg.rows * cfg.cols
+    bound = makespan_lower_bound(n, k)
+    solved = rng.random((s, e)) < solve
+    steps = np.where(solved, rng.integers(bound, max(bound + 1, t), (s, e)), t).astype(np.int32)
+    visited = np.where(solved, n, rng.integers(1, n, (s, e))).astype(np.int32)
+    curve = np.zeros((s, e, t), np.int32)
+    for i in range(s):
+        for j in range(e):
+            grow = np.linspace(1, visited[i, j], steps[i, j]).round().astype(np.int32)
+            curve[i, j, : steps[i, j]] = grow
+    ta = np.repeat(steps[..., None], k, axis=-1).astype(np.int32)
+    va = np.zeros((s, e, k), np.int32)
+    for u in range(k):
+        va[..., u] = (visited - 1) // k + ((visited - 1) % k > u)
+    score = np.where(solved, 1_000_000 - steps, visited)
+    best_episode = score.argmax(axis=1).astype(np.int32)
+    moves = np.array([[0, -1], [-1, 0], [0, 1], [1, 0]])
+    walk = moves[rng.integers(0, 4, (s, t, k))]
+    path = np.concatenate([np.zeros((s, 1, k, 2), np.int64), walk], axis=1).cumsum(axis=1)
+    path = np.clip(path, 0, [cfg.rows - 1, cfg.cols - 1]).astype(np.int32)
+    metrics = SimpleNamespace(
+        solved=solved,
+        steps=steps,
+        visited=visited,
+        valid_actions=va,
+        total_actions=ta,
+        revisits=np.zeros((s, e, k), np.int32),
+        reward=rng.normal(size=(s, e, k)).astype(np.float32),
+        epsilon=np.full((s, e), 0.5, np.float32),
+        loss=np.ones((s, e), np.float32),
+        nonfinite=np.zeros((s, e), bool),
+        curve=curve,
+    )
+    return SimpleNamespace(
+        metrics=metrics,
+        best_path=path,
+        best_episode=best_episode,
+        best_score=score.max(axis=1).astype(np.int32),
+        net={},
+    )
+
+
+def fake_run(folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6) -> Path:
+    """Write a run folder with ``cli.write_run`` from fake arrays (no training)."""
+    from jaxswarm.metrics import summarise
+
+    rng = np.random.default_rng(seed)
+    task = build_task(cfg, argparse.Namespace(field=None, drones=None, cell_size=None))[1]
+    state = fake_state(cfg, rng, solve)
+    m = dict(vars(state.metrics))
+    summary = summarise(m, num_cells=cfg.rows * cfg.cols, num_uavs=cfg.num_uavs)
+    write_run(folder, cfg, task, state, summary)
+    return folder
+
+
+def fake_experiment(out: Path, preset: str, cfg: TrainConfig, seed: int = 0, **kw) -> Path:
+    e = sw.Experiment(
+        f"{preset}-{cfg.rows}x{cfg.cols}-{cfg.num_uavs}uav-{cfg.controller}",
+        preset,
+        f"configs/{preset}.toml",
+        cfg.controller,
+        0,
+        cfg,
+    )
+    folder = fake_run(out / e.id, cfg, seed, **kw)
+    (folder / sw.EXPERIMENT_FILE).write_text(json.dumps(e.meta()))
+    return folder
+
+
+def test_read_back_run_folder(tmp_path):
+    cfg = TrainConfig(rows=3, cols=4, num_uavs=2, seeds=3, episodes=4, max_steps=15)
+    run = sw.load_run(fake_run(tmp_path / "run", cfg))
+    assert run.metrics["solved"].shape == (3, 4)
+    assert run.metrics["va_uav"].shape == (3, 4, 2)
+    np.testing.assert_array_equal(run.metrics["va_uav"].sum(-1), run.metrics["va"])
+    assert run.paths["best_path"].shape == (3, 16, 2, 2)
+    assert (run.cfg.rows, run.cfg.cols, run.cfg.max_steps) == (3, 4, 15)
+    found = run.metrics["solved"].sum(axis=1)
+    np.testing.assert_array_equal(run.found, found)
+    with pytest.raises(sw.SweepError, match="not a run folder"):
+        sw.load_run(tmp_path)
+
+
+def test_table3_with_partial_results(tmp_path):
+    out = tmp_path / "sweep"
+    base = TrainConfig(seeds=6, episodes=30, max_steps=200)
+    for i, (rows, k, ctrl) in enumerate(
+        [(5, 1, "global"), (5, 2, "global"), (5, 2, "per-uav"), (6, 1, "global"), (7, 1, "global")]
+    ):
+        cfg = base.replace(rows=rows, cols=rows, num_uavs=k, controller=ctrl)
+        fake_experiment(out, "paper", cfg, seed=i, solve=0.9 if ctrl == "global" else 0.2)
+    fake_experiment(out, "improved", base.replace(rows=5, cols=5, num_uavs=1), seed=9)
+    md_path, csv_path = sw.write_table3(out)
+    md = md_path.read_text()
+    import csv as csv_module
+
+    rows = list(csv_module.DictReader(csv_path.open()))
+    assert len(rows) == 2 * 25  # every paper row for each preset found
+    assert [r["preset"] for r in rows[:1]] + [rows[25]["preset"]] == ["paper", "improved"]
+    done = [r for r in rows if r["status"] == "done"]
+    assert len(done) == 6 and sum(r["status"] == "not run" for r in rows) == 44
+    first = sw.load_run(out / "paper-5x5-1uav-global")
+    key = ("paper", "5x5", "baseline")
+    row = next(r for r in rows if (r["preset"], r["map"], r["controller"]) == key)
+    assert float(row["solutions_mean"]) == pytest.approx(first.found.mean())
+    share = np.mean(first.found >= 28)
+    assert float(row["share_seeds_ge_paper"]) == pytest.approx(share)
+    solved = np.concatenate(first.solved_makespans)
+    assert float(row["best_makespan"]) == solved.min()
+    per_step, _ = sw.seconds_per_step()
+    assert float(row["best_flight_s"]) == pytest.approx(solved.min() * per_step)
+    assert row["lower_bound"] == "24" and row["paper_min_time"] == "00:00:40"
+    assert "not run" in md and "Mann-Whitney" in md and "bootstrap" in md
+    assert "| paper | 5x5 | 2 |" in md  # the one global/per-uav pair that exists is tested
+    tests = list(csv_module.DictReader((out / "table3_tests.csv").open()))
+    pair = next(t for t in tests if t.get("map") == "5x5" and t["preset"] == "paper")
+    g, u = sw.load_run(out / "paper-5x5-2uav-global"), sw.load_run(out / "paper-5x5-2uav-per-uav")
+    ref = stats.mannwhitneyu(g.found, u.found, alternative="two-sided")
+    assert float(pair["solutions_p"]) == pytest.approx(ref.pvalue)
+    growth = next(t for t in tests if t.get("line") == "baseline 1 UAV(s)")
+    assert int(growth["maps"]) == 3 and growth["slope"] != ""
+    # an empty folder still gives a table, saying so
+    (tmp_path / "empty").mkdir()
+    assert "No finished experiments" in sw.write_table3(tmp_path / "empty")[0].read_text()
+    assert sw.main(["--table", str(tmp_path / "missing")]) == 2
