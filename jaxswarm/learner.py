@@ -130,21 +130,22 @@ def fit(
         per_sample = jnp.mean((apply_collapsed(params, x, cfg.head) - y) ** 2, axis=-1)
         return jnp.sum(per_sample * weight) / jnp.maximum(jnp.sum(weight), 1.0)
 
-    def batch_step(net, opt_state, x, y, weight, may_be_empty=True):
+    def batch_step(net, opt_state, x, y, weight, last_loss, may_be_empty=True):
         loss, grads = jax.value_and_grad(batch_loss)(net, x, y, weight)
         updates, new_opt = optimizer.update(grads, opt_state, net)
-        new = (optax.apply_updates(net, updates), new_opt)
-        if may_be_empty:  # Keras makes no step for a batch it does not have
+        new = (optax.apply_updates(net, updates), new_opt, loss)
+        if may_be_empty:  # Keras makes no step (and reports no loss) for a batch it lacks
             has_data = jnp.sum(weight) > 0
-            new = jax.tree.map(lambda a, b: jnp.where(has_data, a, b), new, (net, opt_state))
-        return (*new, loss)
+            old = (net, opt_state, last_loss)
+            new = jax.tree.map(lambda a, b: jnp.where(has_data, a, b), new, old)
+        return new
 
     loss = jnp.zeros(())
     num_batches = -(-capacity // cfg.batch_size)
     for epoch in range(cfg.epochs):
         if num_batches == 1:
             # the memory holds at least the transition just pushed: never an empty batch
-            net, opt_state, loss = batch_step(net, opt_state, obs, targets, slot_valid, False)
+            net, opt_state, loss = batch_step(net, opt_state, obs, targets, slot_valid, loss, False)
             continue
         # Valid samples first, in a random order, then the empty slots; cut into batches.
         noise = jax.random.uniform(jax.random.fold_in(key, epoch), (capacity,))
@@ -154,5 +155,7 @@ def fit(
             position = b * cfg.batch_size + jnp.arange(cfg.batch_size)
             rows = padded[position]
             weight = ((position < memory.size) & (position < capacity)).astype(jnp.float32)
-            net, opt_state, loss = batch_step(net, opt_state, obs[rows], targets[rows], weight)
+            net, opt_state, loss = batch_step(
+                net, opt_state, obs[rows], targets[rows], weight, loss
+            )
     return net, opt_state, loss

@@ -67,12 +67,20 @@ class TrainState:
     ep_reward: jax.Array  # (k,) float32, running sums of the current episode
     ep_loss: jax.Array  # () float32
     ep_bad: jax.Array  # () bool
-    path: jax.Array  # (T + 1, k, 2) int32: cells of the current episode, step by step
-    best_path: jax.Array  # (T + 1, k, 2) int32: cells of the best episode so far
+    paths: jax.Array  # (2, T + 1, k, 2) int32: the current and the best episode, step by step
+    path_slot: jax.Array  # () int32: which of ``paths`` the current episode writes
     best_episode: jax.Array  # () int32, -1 before the first episode ends
     best_score: jax.Array  # () int32: solved -> 10^6 - steps, else visited cells
     steps_played: jax.Array  # () int32: simultaneous steps played over all episodes
     metrics: EpisodeMetrics
+
+    @property
+    def best_path(self) -> jax.Array:
+        """``(..., T + 1, k, 2)`` cells of the best episode (rows past its steps are stale)."""
+        best = 1 - self.path_slot  # the slot the current episode does not write
+        if best.ndim == 0:
+            return self.paths[best]
+        return jnp.take_along_axis(self.paths, best[:, None, None, None, None], axis=1)[:, 0]
 
 
 def agent_steps(metrics: EpisodeMetrics) -> jax.Array:
@@ -111,7 +119,7 @@ def make_stages(
             lambda leaf: jnp.broadcast_to(leaf, (k, *leaf.shape)), rb.init(cfg.memory_size, obs_dim)
         )
         _, env_state = env.reset(loop_key, env_params)
-        start_path = jnp.broadcast_to(env_params.start, (budget + 1, k, 2))
+        start_path = jnp.broadcast_to(env_params.start, (2, budget + 1, k, 2))
         e = cfg.episodes
         metrics = EpisodeMetrics(
             solved=jnp.zeros((e,), bool),
@@ -137,8 +145,8 @@ def make_stages(
             ep_reward=jnp.zeros((k,), jnp.float32),
             ep_loss=jnp.zeros((), jnp.float32),
             ep_bad=jnp.zeros((), bool),
-            path=start_path,
-            best_path=start_path,
+            paths=start_path,
+            path_slot=jnp.zeros((), jnp.int32),
             best_episode=jnp.full((), -1, jnp.int32),
             best_score=jnp.full((), -1, jnp.int32),
             steps_played=jnp.zeros((), jnp.int32),
@@ -199,43 +207,62 @@ def make_stages(
         )
         return net, opt_state, memory, actions, losses, bad
 
-    def finish_episode(ts: TrainState, solved, key) -> TrainState:
+    def end_episode(ts: TrainState, done, solved, key) -> TrainState:
+        """Book-keeping where an episode ended (``done``), a no-op elsewhere.
+
+        Written with selects on O(1)-sized pieces rather than ``lax.cond``: under ``vmap`` a cond
+        turns into a select over the whole training state (networks, optimiser, memories) at
+        every step. The best path is kept by swapping two path buffers, never by a copy.
+        """
         e, s = ts.episode, ts.env_state
         steps = s.step_count
         visited = jnp.sum(s.visited & env_params.visitable, dtype=jnp.int32)
         params_ok = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(ts.net)]))
         m = ts.metrics
+
+        def put(column, value):
+            return column.at[e].set(jnp.where(done, value, column[e]))
+
         metrics = m.replace(
-            solved=m.solved.at[e].set(solved),
-            steps=m.steps.at[e].set(steps),
-            visited=m.visited.at[e].set(visited),
-            valid_actions=m.valid_actions.at[e].set(s.valid_actions),
-            total_actions=m.total_actions.at[e].set(s.total_actions),
-            revisits=m.revisits.at[e].set(s.revisits),
-            reward=m.reward.at[e].set(ts.ep_reward),
-            epsilon=m.epsilon.at[e].set(ts.epsilon),
-            loss=m.loss.at[e].set(ts.ep_loss / jnp.maximum(steps, 1)),
-            nonfinite=m.nonfinite.at[e].set(ts.ep_bad | ~params_ok),
+            solved=put(m.solved, solved),
+            steps=put(m.steps, steps),
+            visited=put(m.visited, visited),
+            valid_actions=put(m.valid_actions, s.valid_actions),
+            total_actions=put(m.total_actions, s.total_actions),
+            revisits=put(m.revisits, s.revisits),
+            reward=put(m.reward, ts.ep_reward),
+            epsilon=put(m.epsilon, ts.epsilon),
+            loss=put(m.loss, ts.ep_loss / jnp.maximum(steps, 1)),
+            nonfinite=put(m.nonfinite, ts.ep_bad | ~params_ok),
         )
         score = jnp.where(solved, 1_000_000 - steps, visited)
-        better = score > ts.best_score
+        better = done & (score > ts.best_score)
         _, fresh = env.reset(key, env_params)
         if cfg.persist_revisit_counter:
             fresh = fresh.replace(revisits=s.revisits)
         net, opt_state = ts.net, ts.opt_state
         if cfg.reset_global_net_each_episode and not per_uav:
-            net, opt_state = new_net(jax.random.fold_in(key, 1))
+            new, new_opt = new_net(jax.random.fold_in(key, 1))
+            net, opt_state = jax.tree.map(
+                lambda a, b: jnp.where(done, a, b), (new, new_opt), (net, opt_state)
+            )
+
+        def if_done(new, old):
+            return jax.tree.map(lambda a, b: jnp.where(done, a, b), new, old)
+
         return ts.replace(
             net=net,
             opt_state=opt_state,
-            env_state=fresh,
-            episode=e + 1,
-            epsilon=jnp.maximum(cfg.epsilon_min, ts.epsilon * cfg.epsilon_decay),
-            ep_reward=jnp.zeros_like(ts.ep_reward),
-            ep_loss=jnp.zeros_like(ts.ep_loss),
-            ep_bad=jnp.zeros_like(ts.ep_bad),
-            path=jnp.broadcast_to(env_params.start, ts.path.shape),
-            best_path=jnp.where(better, ts.path, ts.best_path),
+            env_state=if_done(fresh, s),
+            episode=e + done.astype(jnp.int32),
+            epsilon=if_done(
+                jnp.maximum(cfg.epsilon_min, ts.epsilon * cfg.epsilon_decay), ts.epsilon
+            ),
+            ep_reward=if_done(jnp.zeros_like(ts.ep_reward), ts.ep_reward),
+            ep_loss=if_done(jnp.zeros_like(ts.ep_loss), ts.ep_loss),
+            ep_bad=ts.ep_bad & ~done,
+            # a better episode keeps its buffer; the next episode writes over the old best
+            path_slot=jnp.where(better, 1 - ts.path_slot, ts.path_slot),
             best_episode=jnp.where(better, e, ts.best_episode),
             best_score=jnp.where(better, score, ts.best_score),
             metrics=metrics,
@@ -256,13 +283,11 @@ def make_stages(
             ep_reward=ts.ep_reward + rewards,
             ep_loss=ts.ep_loss + jnp.mean(losses),
             ep_bad=ts.ep_bad | jnp.any(bad),
-            path=ts.path.at[t + 1].set(env_state.positions),
+            paths=ts.paths.at[ts.path_slot, t + 1].set(env_state.positions),
             steps_played=ts.steps_played + 1,
             metrics=ts.metrics.replace(curve=ts.metrics.curve.at[ts.episode, t].set(visited)),
         )
-        return jax.lax.cond(
-            done, lambda x: finish_episode(x, info["covered"], reset_key), lambda x: x, ts
-        )
+        return end_episode(ts, done, info["covered"], reset_key)
 
     def run(ts: TrainState, until_episode, max_steps=None) -> TrainState:
         """Play until episode ``until_episode`` starts, or ``max_steps`` more steps (if given)."""
