@@ -39,7 +39,7 @@ def _guarded(main: Callable[[Sequence[str] | None], int]) -> Callable[..., int]:
         except KeyboardInterrupt:
             print(f"jaxswarm-{prog}: interrupted", file=sys.stderr)
             return 130
-        except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as error:
+        except (ValueError, OSError) as error:
             message = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
             print(f"jaxswarm-{prog}: error: {message}", file=sys.stderr)
             return 2
@@ -168,9 +168,7 @@ def build_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig,
     from jaxswarm.field import square_grid
 
     if args.field is None:
-        for flag in ("drones", "cell_size"):
-            if getattr(args, flag) is not None:
-                raise UserError(f"--{flag.replace('_', '-')} needs --field")
+        _field_only(args)
         grid = square_grid(cfg.rows, cfg.cols)
         params = env.make_params(grid.visitable, grid.start, cfg.num_uavs, cfg.step_budget)
         note = (
@@ -183,6 +181,13 @@ def build_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig,
         recipe = {"kind": "square", "rows": cfg.rows, "cols": cfg.cols}
         return cfg, Task(params, grid, (), note, text, recipe)
     return _field_task(cfg, args)
+
+
+def _field_only(args: argparse.Namespace) -> None:
+    """Refuse flags that only mean something for a field."""
+    for flag in ("drones", "cell_size", "rotated"):
+        if getattr(args, flag) not in (None, False):
+            raise UserError(f"--{flag.replace('_', '-')} needs --field")
 
 
 def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig, Task]:
@@ -230,8 +235,9 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated):
         drones = drone.load_drones(drones_path)
     elif spec.drones:
         drones = drone.drones_from_dicts(spec.drones)
-    else:
-        drones = drone.default_drones()
+    else:  # no drones named: one spec for every UAV, the packaged swarm's smallest footprint
+        fleet = drone.default_drones()
+        drones = (fleet[drone.smallest_footprint_index(fleet)],)
     sizing: dict[str, Any]
     if shape:
         sizing = {"shape": tuple(shape)}
@@ -380,6 +386,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
     print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
     out = Path(args.out) if args.out else _default_out(cfg, task)
+    try:  # a bad output folder must fail now, not after the training
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
     state, compile_s, run_s, executed = run_training(
         cfg, task, chunk=args.chunk, progress=not args.quiet
     )
@@ -534,6 +544,7 @@ def plan_main(argv: Sequence[str] | None = None) -> int:
         raise UserError("give exactly one of --map RxC or --field FILE")
     drones: tuple = ()
     if args.field is None:
+        _field_only(args)
         grid = square_grid(*parse_map(args.map))
         k = args.uavs or 1
     else:

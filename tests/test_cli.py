@@ -245,32 +245,17 @@ def test_console_error_is_one_line_without_traceback(tmp_path):
 # ------------------------------------------------------------------ flags that are ignored ---
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=TrainingStarted,
-    reason="cli.build_task rejects --drones/--cell-size without --field but not --rotated",
-)
 def test_train_rotated_needs_field(capsys, no_training):
     assert cli.train_main(["--map", "3x3", "--rotated", "--quiet"]) == 2
     assert "--rotated needs --field" in _error_line(capsys, "train")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="cli.plan_main silently ignores field-only flags with --map (train rejects them)",
-)
 @pytest.mark.parametrize("flag", [["--cell-size", "5"], ["--drones", "x.toml"], ["--rotated"]])
 def test_plan_field_flags_need_field(flag, capsys):
     assert cli.plan_main(["--map", "3x3", *flag]) == 2
     assert "needs --field" in _error_line(capsys, "plan")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=TrainingStarted,
-    reason="cli.train_main creates --out only after training; FileExistsError is not caught",
-)
 def test_train_out_is_a_file_fails_before_training(tmp_path, capsys, no_training):
     taken = tmp_path / "taken"
     taken.write_text("not a folder")
@@ -587,11 +572,6 @@ def test_data_json_field_with_max_steps_notes_the_battery():
     assert cfg.step_budget == 30 and "battery would allow" in task.budget_note
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=cli.UserError,
-    reason="cli._field_task: the 3 packaged default drones count as 'given' and clash with --uavs",
-)
 def test_default_drones_with_fewer_uavs():
     args = _parse(["--field", str(NL_FIELD), "--cell-size", "20", "--uavs", "2"])
     cfg, task = cli.build_task(cli.resolve_config(args), args)
