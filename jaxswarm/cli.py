@@ -253,45 +253,88 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated):
     return grid, drones
 
 
-def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool):
-    """Compile once, run in chunks of ``chunk`` steps (for progress), return the final state,
-    compile and run seconds, and the loop iterations the vmapped run executed."""
+def compile_training(cfg: TrainConfig, task: Task):
+    """``(init_batch, run_batch)``: jitted over a leading seed axis; ``run_batch`` compiled."""
     import jax
 
     from jaxswarm.train import make_stages
 
     init, run = make_stages(cfg, task.env_params)
-    keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
-    t0 = time.perf_counter()
-    state = jax.jit(jax.vmap(init))(keys)
+    init_batch = jax.jit(jax.vmap(init))
+    keys = jax.ShapeDtypeStruct((cfg.seeds,), jax.random.key(0).dtype)
+    state = jax.eval_shape(init_batch, keys)
     run_batch = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
-    compiled = run_batch.lower(state, cfg.episodes, 1).compile()
-    compile_s = time.perf_counter() - t0
+    return init_batch, run_batch.lower(state, cfg.episodes, 1).compile()
+
+
+def run_chunks(run_batch, state, cfg: TrainConfig, chunk: int | None, on_chunk=None):
+    """Run until every seed has played all its episodes, ``chunk`` steps per call.
+
+    Returns ``(state, run seconds, loop iterations executed)``; ``on_chunk(state)`` after each.
+    """
     chunk = chunk or DEFAULT_CHUNK_STEPS
     total = cfg.seeds * cfg.episodes
+    executed = 0
+    t0 = time.perf_counter()
+    while True:
+        before = np.asarray(state.steps_played)
+        state = run_batch(state, cfg.episodes, chunk)
+        executed += int((np.asarray(state.steps_played) - before).max())  # waits for the chunk
+        if on_chunk is not None:
+            on_chunk(state)
+        if int(np.asarray(state.episode).sum()) == total:
+            return state, time.perf_counter() - t0, executed
+
+
+def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool):
+    """Compile once, run in chunks of ``chunk`` steps (for progress), return the final state,
+    compile and run seconds, and the loop iterations the vmapped run executed."""
+    import jax
+
+    t0 = time.perf_counter()
+    init_batch, run_batch = compile_training(cfg, task)
+    state = init_batch(jax.random.split(jax.random.key(cfg.seed), cfg.seeds))
+    jax.block_until_ready(state)
+    compile_s = time.perf_counter() - t0
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=total, unit="episode", desc="training", file=sys.stderr)
-    executed = 0
-    t1 = time.perf_counter()
-    while True:
-        before = np.asarray(state.steps_played)
-        state = compiled(state, cfg.episodes, chunk)
-        played = np.asarray(state.steps_played)  # waits for the chunk
-        executed += int((played - before).max())
-        done = int(np.asarray(state.episode).sum())
+        bar = tqdm(total=cfg.seeds * cfg.episodes, unit="episode", desc="training", file=sys.stderr)
+
+    def show(state) -> None:
         if bar is not None:
             solved = np.asarray(state.metrics.solved).sum(axis=1).mean()
             bar.set_postfix_str(f"solutions/seed {solved:.1f}")
-            bar.update(done - bar.n)
-        if done == total:
-            break
-    run_s = time.perf_counter() - t1
+            bar.update(int(np.asarray(state.episode).sum()) - bar.n)
+
+    state, run_s, executed = run_chunks(run_batch, state, cfg, chunk, show)
     if bar is not None:
         bar.close()
     return state, compile_s, run_s, executed
+
+
+def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
+    """``summary.json``'s content: statistics across seeds plus how the run was made."""
+    from jaxswarm.metrics import summarise
+
+    m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
+    num_starts = len({tuple(cell) for cell in np.asarray(task.env_params.start).tolist()})
+    summary = summarise(
+        m,
+        num_cells=int(np.asarray(task.env_params.visitable).sum()),
+        num_uavs=cfg.num_uavs,
+        num_starts=num_starts,
+        run_s=run_s,
+        executed_steps=executed,
+    )
+    summary.update(
+        compile_s=compile_s,
+        task=task.description,
+        step_budget=cfg.step_budget,
+        step_budget_from=task.budget_note,
+    )
+    return summary
 
 
 def _default_out(cfg: TrainConfig, task: Task) -> Path:
@@ -381,7 +424,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     args = train_parser().parse_args(argv)
     cfg = resolve_config(args)
     cfg, task = build_task(cfg, args)
-    from jaxswarm.metrics import format_summary, summarise
+    from jaxswarm.metrics import format_summary
 
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
     print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
@@ -393,21 +436,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     state, compile_s, run_s, executed = run_training(
         cfg, task, chunk=args.chunk, progress=not args.quiet
     )
-    m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
-    num_cells = int(np.asarray(task.env_params.visitable).sum())
-    num_starts = len({tuple(cell) for cell in np.asarray(task.env_params.start).tolist()})
-    summary = summarise(
-        m,
-        num_cells=num_cells,
-        num_uavs=cfg.num_uavs,
-        num_starts=num_starts,
-        run_s=run_s,
-        executed_steps=executed,
-    )
-    summary["compile_s"] = compile_s
-    summary["task"] = task.description
-    summary["step_budget"] = cfg.step_budget
-    summary["step_budget_from"] = task.budget_note
+    summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
     write_run(out, cfg, task, state, summary)
     print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
     if task.grid.georeferenced:

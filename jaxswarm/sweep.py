@@ -31,7 +31,17 @@ from typing import Any
 import numpy as np
 
 from jaxswarm import __version__
-from jaxswarm.cli import UserError, _guarded, _Parser, build_task, write_run
+from jaxswarm.cli import (
+    UserError,
+    _guarded,
+    _Parser,
+    build_task,
+    compile_training,
+    run_chunks,
+    summarise_run,
+    train_parser,
+    write_run,
+)
 from jaxswarm.config import KEYS, ConfigError, TrainConfig, config_from_dict, load_config
 
 HASH_OF = "sha256 of the canonical JSON of {config, seeds, version}"
@@ -330,19 +340,12 @@ class CompileCache:
 
     def get(self, cfg: TrainConfig, task: Any, keys: Any) -> tuple[Callable, Any, bool]:
         """``(jit(vmap(init)), compiled vmap(run))`` and whether it was cached."""
-        import jax
-
-        from jaxswarm.train import make_stages
 
         key = cfg.replace(seed=0)
         if key in self.entries:
             self.entries.move_to_end(key)
             return (*self.entries[key], True)
-        init, run = make_stages(cfg, task.env_params)
-        init_batch = jax.jit(jax.vmap(init))
-        state = init_batch(keys)
-        run_batch = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
-        compiled = run_batch.lower(state, cfg.episodes, 1).compile()
+        init_batch, compiled = compile_training(cfg, task)
         self.compilations += 1
         self.entries[key] = (init_batch, compiled)
         while len(self.entries) > self.size:
@@ -363,50 +366,15 @@ def run_experiment(
     loop steps)``; ``on_chunk(episodes finished over all seeds)`` reports progress."""
     import jax
 
-    from jaxswarm.cli import DEFAULT_CHUNK_STEPS
-
     keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
     t0 = time.perf_counter()
     init_batch, compiled, _ = cache.get(cfg, task, keys)
     state = init_batch(keys)
     jax.block_until_ready(state.episode)
     compile_s = time.perf_counter() - t0
-    chunk_steps = chunk_steps or DEFAULT_CHUNK_STEPS
-    total = cfg.seeds * cfg.episodes
-    executed = 0
-    t1 = time.perf_counter()
-    while True:
-        before = np.asarray(state.steps_played)
-        state = compiled(state, cfg.episodes, chunk_steps)
-        executed += int((np.asarray(state.steps_played) - before).max())  # waits for the chunk
-        done = int(np.asarray(state.episode).sum())
-        if on_chunk is not None:
-            on_chunk(done)
-        if done == total:
-            break
-    return state, compile_s, time.perf_counter() - t1, executed
-
-
-def _summary(cfg: TrainConfig, task: Any, state: Any, compile_s: float, run_s: float, executed):
-    from jaxswarm.metrics import summarise
-
-    m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
-    num_starts = len({tuple(cell) for cell in np.asarray(task.env_params.start).tolist()})
-    summary = summarise(
-        m,
-        num_cells=int(np.asarray(task.env_params.visitable).sum()),
-        num_uavs=cfg.num_uavs,
-        num_starts=num_starts,
-        run_s=run_s,
-        executed_steps=executed,
-    )
-    summary.update(
-        compile_s=compile_s,
-        task=task.description,
-        step_budget=cfg.step_budget,
-        step_budget_from=task.budget_note,
-    )
-    return summary
+    report = None if on_chunk is None else (lambda s: on_chunk(int(np.asarray(s.episode).sum())))
+    state, run_s, executed = run_chunks(compiled, state, cfg, chunk_steps, report)
+    return state, compile_s, run_s, executed
 
 
 def work_bound(cfg: TrainConfig) -> float:
@@ -447,7 +415,7 @@ def run_sweep(
         )
     cache = CompileCache()
     tasks: dict[TrainConfig, Any] = {}
-    noargs = argparse.Namespace(field=None, drones=None, cell_size=None)
+    noargs = train_parser().parse_args([])  # a square map: no field flags
     for number, experiment in enumerate(todo, 1):
         cfg = experiment.cfg
         t0 = time.perf_counter()
@@ -464,7 +432,7 @@ def run_sweep(
 
         on_chunk(0)
         state, compile_s, run_s, executed = run_experiment(cfg, task, cache, on_chunk=on_chunk)
-        summary = _summary(cfg, task, state, compile_s, run_s, executed)
+        summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
         wall_s = time.perf_counter() - t0
         tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -18,7 +17,7 @@ import pytest
 from scipy import stats
 
 from jaxswarm import sweep as sw
-from jaxswarm.cli import build_task, write_run
+from jaxswarm.cli import build_task, train_parser, write_run
 from jaxswarm.config import TrainConfig
 from jaxswarm.metrics import makespan_lower_bound
 
@@ -345,7 +344,7 @@ def fake_run(folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6) 
     from jaxswarm.metrics import summarise
 
     rng = np.random.default_rng(seed)
-    task = build_task(cfg, argparse.Namespace(field=None, drones=None, cell_size=None))[1]
+    task = build_task(cfg, train_parser().parse_args([]))[1]
     state = fake_state(cfg, rng, solve)
     m = dict(vars(state.metrics))
     summary = summarise(m, num_cells=cfg.rows * cfg.cols, num_uavs=cfg.num_uavs)
