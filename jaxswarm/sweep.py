@@ -1195,3 +1195,7 @@ main = sweep_main
 
 def _main() -> None:  # pragma: no cover - console script shim
     raise SystemExit(sweep_main())
+
+
+if __name__ == "__main__":
+    _main()
