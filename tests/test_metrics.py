@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from jaxswarm.metrics import (
-    executed_steps,
     format_summary,
     forward_fill_curves,
     makespan_lower_bound,
@@ -87,14 +86,6 @@ def test_forward_fill_curves():
     np.testing.assert_array_equal(filled[1], forward_fill_curves(curve[::-1], steps[::-1]))
 
 
-def test_executed_steps():
-    steps = np.array([[1, 2, 3], [4, 1, 1]])
-    # chunk [0, 2): seed sums 3 and 5 -> 5; chunk [2, 3): 3 and 1 -> 3
-    assert executed_steps(steps, [(0, 2), (2, 3)]) == 8
-    assert executed_steps(steps, [(0, 3)]) == 6  # one chunk: the slower seed's 6
-    assert executed_steps(steps, [(0, 1), (1, 2), (2, 3)]) == 4 + 2 + 3
-
-
 def hand_metrics() -> dict[str, np.ndarray]:
     """2 seeds x 3 episodes x 2 UAVs on a 3x3 map (9 cells): every number below is by hand."""
     steps = np.array([[5, 9, 4], [9, 9, 9]])
@@ -109,7 +100,7 @@ def hand_metrics() -> dict[str, np.ndarray]:
 
 
 def test_summarise_by_hand():
-    s = summarise(hand_metrics(), num_cells=9, num_uavs=2, run_s=3.0, chunks=[(0, 2), (2, 3)])
+    s = summarise(hand_metrics(), num_cells=9, num_uavs=2, run_s=3.0, executed_steps=27)
     assert s["seeds"] == 2 and s["episodes"] == 3
     assert s["solutions_per_seed_mean"] == 1.0  # found 2 and 0
     assert s["solutions_per_seed_ci95"] == pytest.approx([1.0 - T975_1, 1.0 + T975_1])
@@ -124,7 +115,7 @@ def test_summarise_by_hand():
     assert s["agent_steps"] == 90
     assert s["nonfinite_episodes"] == 1
     assert s["run_s"] == 3.0 and s["agent_steps_per_s"] == pytest.approx(30.0)
-    # executed: chunk [0, 2) max(14, 18) + chunk [2, 3) max(4, 9) = 27 iterations x 2 seeds
+    # 27 loop iterations of the vmapped run, each for both seeds; 45 steps were played
     assert s["executed_env_steps"] == 54
     assert s["wasted_share"] == pytest.approx(1.0 - 45 / 54)
     text = format_summary(s, "hand")
