@@ -356,6 +356,27 @@ def test_observation_channels_after_steps_4x3():
     assert int(env.num_visitable(run.params)) == 10
 
 
+def test_judge_move_one_uav_each_action_on_4x3():
+    # The learner judges a single UAV with env.judge_move; it must follow the same rules.
+    params = env.make_params(mask_from(["...", "...", "...", "..#"]), (3, 1), 1, max_steps=10)
+    visited = np.zeros((4, 3), bool)
+    visited[3, 0] = visited[3, 1] = True
+    judge = jax.jit(env.judge_move)
+    position, revisits, unvisited = jnp.asarray([3, 1], jnp.int32), jnp.int32(2), jnp.int32(5)
+    cases = {
+        L: ((3, 0), True, False, REV - 3 / 12, 3),  # visited: counter 2 -> 3, 4x3 has 12 cells
+        U: ((2, 1), True, True, NEW * (1 + 4 / 5), 2),  # new, with the given U = 5
+        R: ((3, 1), False, False, INV, 2),  # (3, 2) is a hole
+        D: ((3, 1), False, False, INV, 2),  # row 4 is off the grid
+    }
+    for action, (cell, allowed, new_cell, reward, count) in cases.items():
+        move = judge(jnp.asarray(visited), position, jnp.int32(action), revisits, unvisited, params)
+        assert tuple(np.asarray(move.position).tolist()) == cell, action
+        assert bool(move.allowed) is allowed and bool(move.new_cell) is new_cell, action
+        np.testing.assert_allclose(float(move.reward), reward, rtol=1e-6)
+        assert int(move.revisits) == count, action
+
+
 def test_custom_rewards_are_used():
     params = env.make_params(
         np.ones((2, 5), bool),
