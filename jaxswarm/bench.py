@@ -643,17 +643,19 @@ def write_readme(path: Path, report: dict) -> None:
             "",
             "agent-steps/s = agent-steps played (from the metrics) / median run time; "
             "FLOP/s and utilisation use the counts below; `vmap` = `jit(vmap(run))` over seeds, "
-            "`loop` = `jit(run)` called once per seed from Python.",
+            "`loop` = `jit(run)` called once per seed from Python; best call = agent-steps / the "
+            "fastest timed call (closest to an unloaded machine).",
             "",
-            "| map | UAVs | ctrl | seeds | mode | steps x eps | agent-steps/s | compile s | "
-            "run s | exec GFLOP/s | exec util | paper util | GB/s |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| map | UAVs | ctrl | seeds | mode | steps x eps | agent-steps/s | best call | "
+            "compile s | run s | exec GFLOP/s | exec util | paper util | GB/s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in learners:
             lines.append(
                 f"| {r['map']} | {r['uavs']} | {r['controller']} | {r['seeds']} | {r['mode']} | "
                 f"{r['max_steps']} x {r['episodes']} | {_fmt(r['agent_steps_per_s'])} | "
-                f"{r['compile_s']:.1f} | {r['run_s']:.2f} | "
+                f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {r['compile_s']:.1f} | "
+                f"{r['run_s']:.2f} | "
                 f"{r['executed_flops_per_s'] / 1e9:.2f} | {_pct(r.get('executed_util'))} | "
                 f"{_pct(r.get('paper_util'))} | {r['bytes_per_s'] / 1e9:.2f} |"
             )
@@ -758,7 +760,9 @@ def plot_scaling(path: Path, records: list[dict]) -> bool:
         )
         if pts:
             left.loglog(*zip(*pts, strict=True), marker=marker, label=f"{uavs} UAV(s)")
-    left.set_xlabel("map cells (5x5 .. 15x15)")
+    sizes = sorted({int(r["map"].split("x")[0]) for r in by_map})
+    left.set_xticks([n * n for n in sizes], [f"{n}x{n}" for n in sizes])
+    left.set_xlabel("map (cells on a log axis)")
     left.set_ylabel("agent-steps/s (16 seeds, vmapped)")
     left.set_title("cost vs map size")
     pts = sorted((r["seeds"], r["agent_steps_per_s"]) for r in by_seed)
@@ -773,8 +777,16 @@ def plot_scaling(path: Path, records: list[dict]) -> bool:
     right.set_xlabel("seeds")
     right.set_ylabel("agent-steps/s (all seeds together)")
     right.set_title("9x9, 3 UAVs, global: cost vs seeds")
+    from matplotlib.ticker import NullLocator
+
+    ticks = [t * 10**e for e in range(1, 7) for t in (1, 2, 5)]
     for ax in (left, right):
-        ax.grid(True, which="both", alpha=0.3)
+        ax.xaxis.set_minor_locator(NullLocator())
+        low, high = ax.get_ylim()
+        shown = [t for t in ticks if low <= t <= high]
+        ax.set_yticks(shown, [f"{t:,}" for t in shown])
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.grid(True, alpha=0.3)
         ax.legend()
     fig.suptitle(f"jaxswarm learner throughput ({jax.devices()[0].platform})")
     fig.savefig(path, dpi=110)

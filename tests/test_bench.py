@@ -113,7 +113,9 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
         "mode": "vmap",
         "max_steps": 20,
         "episodes": 1,
+        "agent_steps": 3840,
         "agent_steps_per_s": 3500.0,
+        "times_s": [1.1, 1.0, 1.2],
         "compile_s": 1.0,
         "run_s": 1.0,
         "repeats": 3,
@@ -145,5 +147,5 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
     bench.write_readme(path, report)
     text = path.read_text()
     assert "keep me" in text and "old table" not in text
-    assert "| 9x9 | 3 | global | 64 | vmap |" in text
+    assert "| 9x9 | 3 | global | 64 | vmap | 20 x 1 | 3,500 | 3,840 |" in text
     assert "load average: 2.0" in text
