@@ -79,7 +79,12 @@ def make_params(
     mask = np.asarray(visitable, dtype=bool)
     if mask.ndim != 2 or mask.shape[0] < 1 or mask.shape[1] < 1:
         raise ValueError(f"visitable mask must be a non-empty 2-D array, got shape {mask.shape}")
-    start_arr = np.asarray(start, dtype=np.int64)
+    if num_uavs is not None and int(num_uavs) < 1:
+        raise ValueError(f"number of UAVs must be at least 1, got {num_uavs}")
+    start_raw = np.asarray(start)
+    if start_raw.dtype.kind not in "iuf" or not np.all(np.mod(start_raw, 1) == 0):
+        raise ValueError(f"start cell must be whole (row, col) numbers, got {start!r}")
+    start_arr = start_raw.astype(np.int64)
     if start_arr.shape == (2,):
         if num_uavs is None:
             raise ValueError("num_uavs is required when one start cell is shared by all UAVs")
@@ -96,16 +101,25 @@ def make_params(
             raise ValueError(f"start cell ({row}, {col}) is outside the {rows}x{cols} grid")
         if not mask[row, col]:
             raise ValueError(f"start cell ({row}, {col}) is not visitable")
-    if int(max_steps) < 1:
-        raise ValueError(f"step budget (max_steps) must be at least 1, got {max_steps}")
-    unknown = set(rewards) - {"new_cell_reward", "revisit_reward", "invalid_reward"}
+    if max_steps != int(max_steps) or int(max_steps) < 1:
+        raise ValueError(f"step budget (max_steps) must be a whole number >= 1, got {max_steps}")
+    defaults = {
+        "new_cell_reward": NEW_CELL_REWARD,
+        "revisit_reward": REVISIT_REWARD,
+        "invalid_reward": INVALID_REWARD,
+    }
+    unknown = set(rewards) - set(defaults)
     if unknown:
         raise ValueError(f"unknown reward names: {sorted(unknown)}")
+    # every reward a float32 leaf, given or not: one compilation, and a sweep can vmap over them
+    values = {
+        name: jnp.asarray(value, jnp.float32) for name, value in {**defaults, **rewards}.items()
+    }
     return EnvParams(
         visitable=jnp.asarray(mask),
         start=jnp.asarray(start_arr, dtype=jnp.int32),
-        max_steps=jnp.asarray(max_steps, dtype=jnp.int32),
-        **{name: jnp.asarray(value, dtype=jnp.float32) for name, value in rewards.items()},
+        max_steps=jnp.asarray(int(max_steps), dtype=jnp.int32),
+        **values,
     )
 
 
@@ -155,8 +169,7 @@ def step(
     )
     allowed, new_cell, rewards, revisits = move.allowed, move.new_cell, move.reward, move.revisits
     revisit = allowed & ~new_cell
-    target = move.position
-    positions = target
+    positions = move.position
     visited = state.visited.at[positions[:, 0], positions[:, 1]].set(True)
     state = EnvState(
         visited=visited,
@@ -207,8 +220,10 @@ def judge_move(
     learner can judge each UAV's move on its own, exactly as ``step`` does for all of them.
     """
     rows, cols = params.rows, params.cols
-    target = position + jnp.asarray(MOVES)[action]  # (2,)
+    known = (action >= 0) & (action < NUM_ACTIONS)  # any other code is an invalid move
+    target = position + jnp.asarray(MOVES)[jnp.clip(action, 0, NUM_ACTIONS - 1)]  # (2,)
     in_grid = (target[0] >= 0) & (target[0] < rows) & (target[1] >= 0) & (target[1] < cols)
+    in_grid &= known
     row_c, col_c = jnp.clip(target[0], 0, rows - 1), jnp.clip(target[1], 0, cols - 1)
     allowed = in_grid & params.visitable[row_c, col_c]
     new_cell = allowed & ~visited[row_c, col_c]

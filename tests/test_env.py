@@ -713,7 +713,6 @@ def test_other_bad_start_shapes_rejected():
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason="make_params stores default rewards as Python floats")
 def test_default_and_explicit_rewards_share_one_compilation():
     @jax.jit
     @chex.assert_max_traces(n=1)
@@ -727,12 +726,10 @@ def test_default_and_explicit_rewards_share_one_compilation():
     traced_reset(explicit)  # same shapes, same kind of task: must not retrace
 
 
-@pytest.mark.xfail(strict=True, reason="make_params truncates a fractional start silently")
 def test_fractional_start_rejected():
     one_line_error(lambda: env.make_params(np.ones((2, 5)), (0.5, 1), 1), r"start")
 
 
-@pytest.mark.xfail(strict=True, reason="negative num_uavs gives numpy's message")
 def test_negative_uav_count_message_names_uavs():
     one_line_error(lambda: env.square_params(2, 5, -1), r"(?i)UAV")
 
@@ -756,3 +753,12 @@ def test_bench_rollout_auto_resets_and_reports():
     assert row["agent_steps_per_s"] == pytest.approx(3 * row["env_steps_per_s"])
     with pytest.raises(ValueError, match="batch"):
         bench_env.env_throughput(2, 3, 2, batch=0)
+
+
+def test_unknown_action_codes_are_invalid_moves():
+    params = env.square_params(3, 3, 2, 10)
+    _, state = env.reset(jax.random.key(0), params)
+    _, state, rewards, _, info = env.step(jax.random.key(0), state, jnp.array([7, -1]), params)
+    np.testing.assert_array_equal(np.asarray(info["invalid"]), [True, True])
+    np.testing.assert_allclose(np.asarray(rewards), [env.INVALID_REWARD] * 2, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(state.positions), [[0, 0], [0, 0]])
