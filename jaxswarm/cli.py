@@ -89,6 +89,23 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _fraction(text: str) -> float:
+    value = _non_negative_float(text)
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {value}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {value}")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -113,6 +130,13 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
     p.add_argument("--cell-size", type=_positive_float, help="cell side in metres (fields)")
     p.add_argument("--rotated", action="store_true", help="grid on the minimum rotated rectangle")
+    p.add_argument(
+        "--forward-overlap", type=_fraction, help="photo overlap along the cell height, [0, 1)"
+    )
+    p.add_argument(
+        "--side-overlap", type=_fraction, help="photo overlap along the cell width, [0, 1)"
+    )
+    p.add_argument("--photo-stop", type=_non_negative_float, help="seconds per cell photo stop")
     p.add_argument("--uavs", type=_positive_int, help="number of UAVs")
     p.add_argument("--controller", choices=["global", "per-uav"])
     p.add_argument("--seeds", type=_positive_int, help="seeds run at once (vmapped)")
@@ -185,7 +209,7 @@ def build_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig,
 
 def _field_only(args: argparse.Namespace) -> None:
     """Refuse flags that only mean something for a field."""
-    for flag in ("drones", "cell_size", "rotated"):
+    for flag in ("drones", "cell_size", "rotated", "forward_overlap", "side_overlap", "photo_stop"):
         if getattr(args, flag) not in (None, False):
             raise UserError(f"--{flag.replace('_', '-')} needs --field")
 
@@ -194,7 +218,12 @@ def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig
     from jaxswarm import drone, env
 
     grid, drones = field_grid(
-        args.field, args.drones, args.map and (cfg.rows, cfg.cols), args.cell_size, args.rotated
+        args.field,
+        args.drones,
+        args.map and (cfg.rows, cfg.cols),
+        args.cell_size,
+        args.rotated,
+        overlap=(args.forward_overlap or 0.0, args.side_overlap or 0.0),
     )
     if args.uavs is None and len(drones) > 1:
         cfg = cfg.replace(num_uavs=len(drones))
@@ -202,7 +231,8 @@ def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig
         raise UserError(
             f"{len(drones)} drones given for {cfg.num_uavs} UAVs: give one spec or one per UAV"
         )
-    derivation = drone.step_budget(drones, grid.cell_size_m)
+    photo_stop = drone.DEFAULT_PHOTO_STOP_S if args.photo_stop is None else args.photo_stop
+    derivation = drone.step_budget(drones, grid.cell_size_m, photo_stop_s=photo_stop)
     if cfg.max_steps is None:
         cfg = cfg.replace(max_steps=derivation.max_steps)
         note = "battery: " + derivation.explain().replace("\n", "; ")
@@ -222,11 +252,13 @@ def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig
         "shape": [cfg.rows, cfg.cols] if args.map else None,
         "cell_size": args.cell_size,
         "rotated": bool(args.rotated),
+        "overlap": [args.forward_overlap or 0.0, args.side_overlap or 0.0],
+        "photo_stop_s": photo_stop,
     }
     return cfg, Task(params, grid, tuple(drones), note, text, recipe)
 
 
-def field_grid(field_path, drones_path, shape, cell_size, rotated):
+def field_grid(field_path, drones_path, shape, cell_size, rotated, overlap=(0.0, 0.0)):
     """Rasterise a field file for its drones; prints the rasteriser's warnings."""
     from jaxswarm import drone, field
 
@@ -244,7 +276,7 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated):
     elif cell_size is not None:
         sizing = {"cell_size_m": cell_size}
     else:
-        sizing = {"cell_size_m": drone.swarm_cell_size_m(drones)}
+        sizing = {"cell_size_m": drone.swarm_cell_size_m(drones, *overlap)}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", field.FieldWarning)
         grid = field.rasterise(spec, rotated=rotated, **sizing)
@@ -334,7 +366,24 @@ def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: 
         step_budget=cfg.step_budget,
         step_budget_from=task.budget_note,
     )
+    summary.update(classic_comparison(task, cfg.num_uavs, summary["best_makespan"]))
     return summary
+
+
+def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
+    """The classic planner's makespan and the tightest lower bound, beside the learner's best."""
+    from jaxswarm import baselines
+
+    plan = baselines.plan_classic(
+        np.asarray(task.env_params.visitable), np.asarray(task.env_params.start), num_uavs
+    )
+    return {
+        "classic_makespan": plan.makespan,
+        "classic_method": plan.method,
+        "makespan_lower_bound_tight": plan.lower_bound,
+        "classic_gap_percent": plan.gap_percent,
+        "best_gap_to_classic_percent": (100.0 * (best / plan.makespan - 1.0)) if best else None,
+    }
 
 
 def _default_out(cfg: TrainConfig, task: Task) -> Path:
@@ -441,7 +490,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
     if task.grid.georeferenced:
         seed, paths = best_paths(state)
-        stats = export_run(out, task.grid, paths, task.drones)
+        stats = export_run(out, task.grid, paths, task.drones, task.recipe.get("photo_stop_s"))
         summary["flight_plans"] = {"seed": seed, **stats}
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"run folder: {out}")
@@ -458,13 +507,15 @@ def best_paths(state) -> tuple[int, np.ndarray]:
     return seed, np.swapaxes(path, 0, 1)
 
 
-def export_run(out: Path, grid, paths: np.ndarray, drones: tuple) -> dict:
+def export_run(out: Path, grid, paths: np.ndarray, drones: tuple, photo_stop_s=None) -> dict:
     """Flight plans of ``paths`` into ``out/plans``; prints the per-UAV statistics."""
+    from jaxswarm.drone import DEFAULT_PHOTO_STOP_S
     from jaxswarm.export import export_plans
 
     k = paths.shape[0]
     per_uav = list(drones) if len(drones) == k else [drones[0]] * k
-    stats = export_plans(grid, paths, per_uav, out / "plans")
+    stop = DEFAULT_PHOTO_STOP_S if photo_stop_s is None else photo_stop_s
+    stats = export_plans(grid, paths, per_uav, out / "plans", photo_stop_s=stop)
     print(format_plan_stats(stats))
     print(f"flight plans: {out / 'plans'}")
     return {key: value for key, value in stats.items() if key != "files"}
@@ -507,14 +558,20 @@ def _load_run_task(run_dir: Path):
             "flight plans need a run with --field"
         )
     grid, drones = field_grid(
-        recipe["field"], recipe["drones"], recipe["shape"], recipe["cell_size"], recipe["rotated"]
+        recipe["field"],
+        recipe["drones"],
+        recipe["shape"],
+        recipe["cell_size"],
+        recipe["rotated"],
+        overlap=tuple(recipe.get("overlap", (0.0, 0.0))),
     )
     saved = np.load(run_dir / "paths.npz")
     if not np.array_equal(saved["visitable"], grid.visitable):
         raise UserError(
             f"the field {recipe['field']} no longer rasterises to the grid this run was trained on"
         )
-    return grid, tuple(drones) or drone.default_drones(), saved
+    photo_stop = recipe.get("photo_stop_s", drone.DEFAULT_PHOTO_STOP_S)
+    return grid, tuple(drones) or drone.default_drones(), saved, photo_stop
 
 
 @_guarded
@@ -530,7 +587,7 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", help="output folder (default RUN_DIR/plans)")
     args = p.parse_args(argv)
     run_dir = Path(args.run_dir)
-    grid, drones, saved = _load_run_task(run_dir)
+    grid, drones, saved, photo_stop = _load_run_task(run_dir)
     summary = json.loads((run_dir / "summary.json").read_text())
     best_steps = saved["best_steps"]
     seeds = best_steps.shape[0]
@@ -539,7 +596,7 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     seed = int(np.argmax(saved["best_score"])) if args.seed is None else args.seed
     path = saved["best_path"][seed, : int(best_steps[seed]) + 1]
     out = Path(args.out) if args.out else run_dir
-    stats = export_run(out, grid, np.swapaxes(path, 0, 1), drones)
+    stats = export_run(out, grid, np.swapaxes(path, 0, 1), drones, photo_stop)
     summary["flight_plans"] = {"seed": seed, **stats}
     if out == run_dir:
         (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -566,6 +623,13 @@ def plan_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
     p.add_argument("--cell-size", type=_positive_float, help="cell side in metres (fields)")
     p.add_argument("--rotated", action="store_true", help="grid on the minimum rotated rectangle")
+    p.add_argument(
+        "--forward-overlap", type=_fraction, help="photo overlap along the cell height, [0, 1)"
+    )
+    p.add_argument(
+        "--side-overlap", type=_fraction, help="photo overlap along the cell width, [0, 1)"
+    )
+    p.add_argument("--photo-stop", type=_non_negative_float, help="seconds per cell photo stop")
     p.add_argument("--uavs", type=_positive_int, help="number of UAVs")
     p.add_argument("--out", help="folder for paths.json and, for fields, the flight plans")
     args = p.parse_args(argv)
@@ -578,7 +642,10 @@ def plan_main(argv: Sequence[str] | None = None) -> int:
         k = args.uavs or 1
     else:
         shape = parse_map(args.map) if args.map else None
-        grid, drones = field_grid(args.field, args.drones, shape, args.cell_size, args.rotated)
+        overlap = (args.forward_overlap or 0.0, args.side_overlap or 0.0)
+        grid, drones = field_grid(
+            args.field, args.drones, shape, args.cell_size, args.rotated, overlap=overlap
+        )
         k = args.uavs or len(drones)
     t0 = time.perf_counter()
     plan = baselines.plan_classic(grid.visitable, grid.start, k)
@@ -600,7 +667,7 @@ def plan_main(argv: Sequence[str] | None = None) -> int:
         }
         (out / "paths.json").write_text(json.dumps(record) + "\n")
         if grid.georeferenced:
-            export_run(out, grid, baselines.paths_to_array(plan), drones)
+            export_run(out, grid, baselines.paths_to_array(plan), drones, args.photo_stop)
         print(f"plan folder: {out}")
     return 0
 

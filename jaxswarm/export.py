@@ -655,7 +655,7 @@ def _swarm_png(path: Path, grid: Grid, plans: list[_UavPlan], stats: dict[str, A
         for poly in _polygons(grid.field_m):
             for ring in [poly.exterior, *poly.interiors]:
                 xy = np.asarray(ring.coords) - offset
-                ax.plot(xy[:, 0], xy[:, 1], color="tab:green", lw=1.5, zorder=2)
+                ax.plot(xy[:, 0], xy[:, 1], color="black", ls="--", lw=1.2, zorder=2)
 
     cmap = plt.get_cmap("tab10")
     cell_min = min(grid.cell_size_m)
@@ -663,7 +663,7 @@ def _swarm_png(path: Path, grid: Grid, plans: list[_UavPlan], stats: dict[str, A
         Patch(facecolor="white", edgecolor="0.4", label="visitable"),
         Patch(facecolor="0.72", edgecolor="0.4", label="not visitable"),
         Patch(facecolor="black", label="start"),
-        Line2D([], [], color="tab:green", lw=1.5, label="field"),
+        Line2D([], [], color="black", ls="--", lw=1.2, label="field boundary"),
     ]
     num = len(plans)
     for plan, uav in zip(plans, stats["uavs"], strict=True):

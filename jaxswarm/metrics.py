@@ -85,6 +85,10 @@ def summarise(
     return summary
 
 
+def _percent(value: float | None) -> str:
+    return "-" if value is None else f"{value:+.1f}%"
+
+
 def format_summary(summary: dict[str, Any], title: str) -> str:
     """A small plain-text table for the terminal."""
 
@@ -105,6 +109,14 @@ def format_summary(summary: dict[str, Any], title: str) -> str:
         ("best makespan (steps)", fmt(s["best_makespan"])),
         ("median makespan (solved)", fmt(s["median_makespan"])),
         ("lower bound ceil((N-1)/k)", fmt(s["makespan_lower_bound"])),
+    ]
+    if "classic_makespan" in s:
+        rows += [
+            ("tightest lower bound", fmt(s["makespan_lower_bound_tight"])),
+            ("classic planner makespan", fmt(s["classic_makespan"])),
+            ("best RL vs classic", _percent(s["best_gap_to_classic_percent"])),
+        ]
+    rows += [
         ("PA = VA / TA (mean)", f"{s['pa_mean']:.3f}"),
         ("agent-steps played", fmt(s["agent_steps"])),
     ]
