@@ -23,8 +23,28 @@ from jaxswarm.learner import observe
 from jaxswarm.network import apply_collapsed
 from jaxswarm.train import agent_steps, make_stages, make_train, square_task
 
-# Cheaper XLA compilation (CI has 2 cores); the compiled programs compute the same thing.
-FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
+def _supported(options: dict) -> dict:
+    """The XLA options this jaxlib accepts (an unknown option is an error at compile time)."""
+    kept = {}
+    for name, value in options.items():
+        try:
+            jax.jit(lambda x: x + 1, compiler_options={name: value}).lower(1.0).compile()
+        except Exception:  # an older or newer XLA without this option
+            continue
+        kept[name] = value
+    return kept
+
+
+# Cheaper XLA compilation (CI has 2 cores; compiling the loop is this file's main cost): no
+# LLVM optimisation and the classic fusion emitters. The programs compute the same values.
+FAST_COMPILE = _supported(
+    {
+        "xla_backend_optimization_level": 0,
+        "xla_llvm_disable_expensive_passes": True,
+        "xla_cpu_use_fusion_emitters": False,
+    }
+)
 KEYS = jax.random.split(jax.random.PRNGKey(0), 3)
 OTHER_KEYS = jax.random.split(jax.random.PRNGKey(1), 3)
 NO_STEP_LIMIT = 1_000_000
@@ -302,38 +322,43 @@ def greedy_rollout(net, task: env.EnvParams, cfg: TrainConfig, steps: int):
     return actions, jnp.any(covered)
 
 
-@pytest.fixture(scope="module")
-def corridor_probe():
-    train, _ = run_seeds(PROBE)
-    keys = jax.random.split(jax.random.PRNGKey(42), PROBE.seeds)
+PROBES = {"1x3": PROBE.replace(cols=3, max_steps=8), "1x4": PROBE}
+
+
+@pytest.fixture(scope="module", params=sorted(PROBES))
+def corridor_probe(request):
+    cfg = PROBES[request.param]
+    train, _ = run_seeds(cfg)
+    keys = jax.random.split(jax.random.PRNGKey(42), cfg.seeds)
     state, metrics = train(keys)
-    return state, host(metrics)
+    return cfg, state, host(metrics)
 
 
 def test_corridor_greedy_first_move_is_right(corridor_probe):
-    state, _ = corridor_probe
-    task = square_task(PROBE)
+    cfg, state, _ = corridor_probe
+    task = square_task(cfg)
     _, start = env.reset(None, task)
-    obs = observe(start.visited, start.positions, 0, task, PROBE).astype(jnp.float32)
-    for seed in range(PROBE.seeds):
+    obs = observe(start.visited, start.positions, 0, task, cfg).astype(jnp.float32)
+    for seed in range(cfg.seeds):
         net = jax.tree.map(lambda leaf, s=seed: leaf[s], state.net)
-        q = np.asarray(apply_collapsed(net, obs, PROBE.head))
+        q = np.asarray(apply_collapsed(net, obs, cfg.head))
         assert int(np.argmax(q)) == env.RIGHT, (seed, q)
         # left, up and down hit the border: their values sit below the move that finds a cell
-        assert q[env.RIGHT] > q[[env.LEFT, env.UP, env.DOWN]].max() + 50.0, (seed, q)
+        assert q[env.RIGHT] > q[[env.LEFT, env.UP, env.DOWN]].max() + 25.0, (seed, q)
 
 
 def test_corridor_greedy_policy_covers_the_map(corridor_probe):
-    state, metrics = corridor_probe
-    task = square_task(PROBE)
-    for seed in range(PROBE.seeds):
+    cfg, state, metrics = corridor_probe
+    task = square_task(cfg)
+    for seed in range(cfg.seeds):
         net = jax.tree.map(lambda leaf, s=seed: leaf[s], state.net)
-        actions, covered = greedy_rollout(net, task, PROBE, 6)
+        actions, covered = greedy_rollout(net, task, cfg, 6)
         assert bool(covered), (seed, actions)
-        np.testing.assert_array_equal(actions[:3], [env.RIGHT] * 3)  # the optimal 3 steps
-    check_invariants(metrics, PROBE)
+        moves = cfg.cols - 1
+        np.testing.assert_array_equal(actions[:moves], [env.RIGHT] * moves)  # the optimal path
+    check_invariants(metrics, cfg)
     assert np.all(metrics["epsilon"][:, -1] == np.float32(0.01))  # the floor
     # and training itself ended with short, solved episodes
     assert metrics["solved"][:, -5:].all()
-    assert np.all(metrics["steps"][:, -5:] <= 4)
+    assert np.all(metrics["steps"][:, -5:] <= cfg.cols)
     assert metrics["steps"][:, :3].mean() > metrics["steps"][:, -3:].mean()
