@@ -39,13 +39,15 @@ def fill(buffer: rb.Replay, ids, push=rb.push) -> rb.Replay:
     return buffer
 
 
+push_jit = jax.jit(rb.push)
+oldest_first_jit = jax.jit(rb.oldest_first)
+valid_jit = jax.jit(rb.valid)
+
+
 def actions_in_order(buffer: rb.Replay) -> list[int]:
     """Actions of the stored transitions, oldest first (valid slots only)."""
-    order = np.asarray(rb.oldest_first(buffer))
+    order = np.asarray(oldest_first_jit(buffer))
     return [int(a) for a in np.asarray(buffer.action)[order][: int(buffer.size)]]
-
-
-push_jit = jax.jit(rb.push)
 
 
 def test_init_is_empty():
@@ -96,12 +98,12 @@ def test_matches_a_deque(capacity, ids):
     assert int(buffer.size) == len(reference)
     assert int(buffer.ptr) == len(ids) % capacity
     assert actions_in_order(buffer) == list(reference)
-    order = np.asarray(rb.oldest_first(buffer))[: len(reference)]
+    order = np.asarray(oldest_first_jit(buffer))[: len(reference)]
     expected_rewards = [10.0 * i + 0.5 for i in reference]
     np.testing.assert_allclose(np.asarray(buffer.reward)[order], expected_rewards)
-    np.testing.assert_array_equal(rb.valid(buffer), np.arange(capacity) < len(reference))
+    np.testing.assert_array_equal(valid_jit(buffer), np.arange(capacity) < len(reference))
     # oldest_first is always a permutation of the slots
-    assert sorted(np.asarray(rb.oldest_first(buffer)).tolist()) == list(range(capacity))
+    assert sorted(np.asarray(oldest_first_jit(buffer)).tolist()) == list(range(capacity))
 
 
 def test_bool_storage_round_trip():
