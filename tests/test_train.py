@@ -109,6 +109,8 @@ def test_runs_vmapped_with_the_right_shapes(which, request):
     obs_dim = cfg.rows * cfg.cols * cfg.num_channels
     expected = (s, k, obs_dim, cfg.hidden) if cfg.controller == "per-uav" else (s, obs_dim, 167)
     assert kernel.shape == expected
+    if cfg.controller == "per-uav":  # one network per UAV, initialised from its own key
+        assert not np.allclose(kernel[:, 0], kernel[:, 1])
     assert state.memory.obs.shape == (s, k, cfg.memory_size, obs_dim)
     chex.assert_tree_all_finite(state.net)
     chex.assert_tree_all_finite(state.opt_state)
