@@ -1,0 +1,156 @@
+"""Guards before and after a run: memory estimate and check, non-finite report (host only).
+
+``estimate_run_bytes`` counts the training state leaf by leaf from the config (what
+``make_stages``' ``init`` allocates) and adds the working set of one compiled chunk: the run's
+input and output states both live (no donation), plus the float32 copies of the replay memory
+and the gradients that each fit makes. The state part matches ``jax.eval_shape(init)`` to the
+byte up to the scalars; the total is checked against XLA's ``memory_analysis`` of the compiled
+chunk within a factor of 2 in ``tests/test_guards.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxswarm.config import TrainConfig
+from jaxswarm.distributed import seed_chunks  # noqa: F401  (re-exported: part of the guard API)
+
+NUM_ACTIONS = 4
+DEFAULT_FRACTION = 0.7  # of the available memory a run may plan to use
+
+
+class GuardError(ValueError):
+    """A run that cannot fit or went wrong; one line with what to change."""
+
+
+def estimate_run_bytes(cfg: TrainConfig, env_params: Any, seeds: int | None = None) -> dict:
+    """Bytes of a run of ``seeds`` (default ``cfg.seeds``) vmapped seeds, by part.
+
+    Keys: ``replay``, ``params``, ``optimizer``, ``metrics``, ``paths``, ``env``, ``state``
+    (their sum, per run), ``working`` (temporaries of one chunk), ``total``, ``per_seed``.
+    """
+    s = cfg.seeds if seeds is None else seeds
+    k = cfg.num_uavs
+    rows, cols = env_params.rows, env_params.cols
+    obs_dim = rows * cols * cfg.num_channels
+    m, h, e, t = cfg.memory_size, cfg.hidden, cfg.episodes, cfg.step_budget
+    nets = k if cfg.controller == "per-uav" else 1
+    # replay: obs + next_obs bools, action int32, reward f32, terminal bool; ptr, size
+    replay = k * (2 * m * obs_dim + m * (4 + 4 + 1) + 8)
+    weights = obs_dim * h + h * NUM_ACTIONS + h + NUM_ACTIONS
+    params = nets * 4 * weights
+    optimizer = params  # RMSprop keeps one slot (nu) per weight; the lr scale has none
+    # per episode: solved, steps, visited, epsilon, loss, nonfinite; (E, k) x 4; curve (E, T)
+    metrics = e * (1 + 4 + 4 + 4 + 4 + 1) + e * k * 4 * 4 + e * t * 4
+    paths = 2 * (t + 1) * k * 2 * 4
+    env = rows * cols + k * 2 * 4 + 4 + 3 * k * 4
+    scalars = 4 * 8 + 8 + k * 4  # episode, epsilon, losses, slots, scores, counters, key
+    per_seed = replay + params + optimizer + metrics + paths + env + scalars
+    # one fit: f32 copies of obs/next_obs, Q-values of both, targets; grads and updates
+    fit = 4 * (2 * m * obs_dim + 4 * m * NUM_ACTIONS) + 3 * 4 * weights
+    parallel = k if cfg.controller == "per-uav" else 1
+    working_per_seed = per_seed + parallel * fit  # output state + the fits of one step
+    state = s * per_seed
+    working = s * working_per_seed
+    return {
+        "replay": s * replay,
+        "params": s * params,
+        "optimizer": s * optimizer,
+        "metrics": s * metrics,
+        "paths": s * paths,
+        "env": s * env,
+        "state": state,
+        "working": working,
+        "total": state + working,
+        "per_seed": per_seed + working_per_seed,
+    }
+
+
+def state_bytes(tree: Any) -> int:
+    """Bytes of a state pytree (arrays or ``jax.eval_shape`` structs; a key counts 8 bytes)."""
+    total = 0
+    for leaf in jax.tree.leaves(tree):
+        if jax.numpy.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            total += math.prod(leaf.shape) * 8
+        else:
+            total += math.prod(leaf.shape) * np.dtype(leaf.dtype).itemsize
+    return total
+
+
+def available_bytes(device: Any = None) -> tuple[int | None, str]:
+    """Free memory of ``device`` (default the first) and where the number came from."""
+    device = device or jax.local_devices()[0]
+    stats = None
+    if device.platform != "cpu":
+        try:
+            stats = device.memory_stats()
+        except Exception:  # not every backend implements it
+            stats = None
+    if stats and "bytes_limit" in stats:
+        free = int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+        return free, f"{device.platform} memory_stats"
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024, "/proc/meminfo MemAvailable"
+    except OSError:
+        pass
+    return None, "unknown"
+
+
+def check_memory(
+    cfg: TrainConfig,
+    env_params: Any,
+    available_bytes: int | None = None,
+    *,
+    seed_chunk: int | None = None,
+    devices: int = 1,
+    fraction: float = DEFAULT_FRACTION,
+) -> dict:
+    """Raise ``GuardError`` when a group of ``seed_chunk`` seeds (all if None), spread over
+    ``devices`` devices, would need more than ``fraction`` of the free memory of one device.
+    Returns the estimate (with ``available`` and ``source``) when it fits or is unknown."""
+    group = min(cfg.seeds, seed_chunk or cfg.seeds)
+    per_device = -(-group // devices)
+    estimate = estimate_run_bytes(cfg, env_params, seeds=per_device)
+    source = "given"
+    if available_bytes is None:
+        available_bytes, source = _available()
+    estimate = {**estimate, "available": available_bytes, "source": source}
+    if available_bytes is None:
+        return estimate
+    budget = fraction * available_bytes
+    if estimate["total"] > budget:
+        fit = int(budget // estimate["per_seed"]) * devices
+        hint = (
+            f"use --seed-chunk {fit} (or fewer seeds)"
+            if fit >= 1
+            else "even one seed does not fit: use a smaller map, memory_size or hidden"
+        )
+        raise GuardError(
+            f"{group} seeds need about {_mib(estimate['total'])} per device but only "
+            f"{_mib(available_bytes)} is free ({source}); {hint}"
+        )
+    return estimate
+
+
+def _available():
+    return available_bytes()
+
+
+def _mib(n: float) -> str:
+    return f"{n / 2**20:.1f} MiB"
+
+
+def report_nonfinite(metrics: Any) -> list[tuple[int, int]]:
+    """``(seed, episode)`` pairs whose episode saw a NaN/inf parameter, Q-value or loss, from
+    the ``nonfinite`` metric of ``EpisodeMetrics`` with a leading seed axis ``(S, E)``."""
+    flags = np.asarray(metrics.nonfinite if hasattr(metrics, "nonfinite") else metrics)
+    if flags.ndim == 1:
+        flags = flags[None]
+    return [(int(s), int(e)) for s, e in zip(*np.nonzero(flags), strict=True)]

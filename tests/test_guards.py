@@ -1,0 +1,113 @@
+"""Memory estimate against the real state and XLA's own count, the memory check, seed chunks
+identical to one vmapped run, and the non-finite report on a seed with poisoned parameters."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from jaxswarm import distributed as dist
+from jaxswarm import guards
+from jaxswarm.config import TrainConfig
+from jaxswarm.train import make_stages, square_task
+
+TINY = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=3, epochs=1)
+
+
+def _leaves(tree):
+    leaves = jax.tree.leaves(tree)
+    return [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x) for x in leaves]
+
+
+@pytest.mark.parametrize("controller", ["global", "per-uav"])
+def test_state_estimate_matches_the_state_pytree(controller):
+    cfg = TrainConfig(rows=4, cols=3, num_uavs=2, episodes=3, max_steps=15, seeds=5)
+    cfg = cfg.replace(controller=controller, ego_channel=controller == "per-uav")
+    params = square_task(cfg)
+    init, _ = make_stages(cfg, params)
+    shapes = jax.eval_shape(jax.vmap(init), dist.global_keys(0, cfg.seeds))
+    measured = guards.state_bytes(shapes)
+    estimate = guards.estimate_run_bytes(cfg, params)
+    assert abs(estimate["state"] - measured) <= 0.01 * measured
+    parts = ("replay", "params", "optimizer", "metrics", "paths", "env")
+    assert sum(estimate[p] for p in parts) <= estimate["state"]
+    assert estimate["total"] == estimate["state"] + estimate["working"]
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """One compile of the tiny task's plain vmapped run, shared by the tests below."""
+    init, run = make_stages(TINY, square_task(TINY))
+    keys = dist.global_keys(TINY.seed, TINY.seeds)
+    vinit = jax.jit(jax.vmap(init))
+    vrun = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
+    start = vinit(keys)
+    final = vrun(start, TINY.episodes, 10_000)
+    return init, run, keys, vrun, start, final
+
+
+def test_total_estimate_within_factor_2_of_compiled_memory(tiny):
+    _, _, _, vrun, start, _ = tiny
+    stats = vrun.lower(start, TINY.episodes, 1).compile().memory_analysis()
+    if stats is None:
+        pytest.skip("this backend reports no memory analysis")
+    compiled = stats.argument_size_in_bytes + stats.output_size_in_bytes
+    compiled += stats.temp_size_in_bytes - stats.alias_size_in_bytes
+    estimate = guards.estimate_run_bytes(TINY, square_task(TINY))["total"]
+    assert compiled / 2 <= estimate <= 2 * compiled
+
+
+def test_check_memory_raises_one_line_with_a_seed_chunk_hint():
+    params = square_task(TINY)
+    per_seed = guards.estimate_run_bytes(TINY, params)["per_seed"]
+    big = TINY.replace(seeds=100)
+    with pytest.raises(guards.GuardError) as caught:
+        guards.check_memory(big, params, available_bytes=int(10.5 * per_seed / 0.7))
+    message = str(caught.value)
+    assert "\n" not in message and "--seed-chunk 10" in message and "100 seeds" in message
+    assert isinstance(caught.value, ValueError)
+    ok = guards.check_memory(big, params, available_bytes=10**12)
+    assert ok["available"] == 10**12 and ok["total"] > 0
+    # the suggested chunk really passes
+    guards.check_memory(big, params, available_bytes=int(10.5 * per_seed / 0.7), seed_chunk=10)
+    with pytest.raises(guards.GuardError, match="even one seed"):
+        guards.check_memory(big, params, available_bytes=per_seed // 10)
+
+
+def test_available_bytes_reads_this_machine():
+    free, source = guards.available_bytes()
+    assert free is None or free > 0
+    assert source in {"/proc/meminfo MemAvailable", "unknown"} or "memory_stats" in source
+
+
+def test_seed_chunks_cover_every_seed_once():
+    for n in range(1, 12):
+        for chunk in (None, 1, 2, 3, 5, 20):
+            parts = dist.seed_chunks(n, chunk)
+            seen = [i for part in parts for i in range(part.start, part.stop)]
+            assert seen == list(range(n))
+            assert all(part.stop - part.start <= (chunk or n) for part in parts)
+    with pytest.raises(ValueError, match="seed-chunk"):
+        dist.seed_chunks(5, 0)
+
+
+def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
+    init, run, keys, _, _, final = tiny
+    loop = dist.run_seeds(init, run, keys, episodes=TINY.episodes, chunk_steps=9, seed_chunk=2)
+    assert loop.group == 2 and loop.chunks >= 2
+    for a, b in zip(_leaves(final), _leaves(loop.finished), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_report_nonfinite_flags_exactly_the_poisoned_seed(tiny):
+    _, _, _, vrun, start, final = tiny
+    assert guards.report_nonfinite(final.metrics) == []
+    kernel = start.net["params"]["hidden"]["kernel"]
+    net = {"params": {**start.net["params"], "hidden": {**start.net["params"]["hidden"]}}}
+    net["params"]["hidden"]["kernel"] = kernel.at[1, 0, 0].set(np.inf)
+    poisoned = vrun(start.replace(net=net), TINY.episodes, 10_000)
+    flagged = guards.report_nonfinite(poisoned.metrics)
+    assert {seed for seed, _ in flagged} == {1}
+    assert (1, 0) in flagged
+    assert guards.report_nonfinite(np.array([[False, True], [False, False]])) == [(0, 1)]
