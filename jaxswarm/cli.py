@@ -146,6 +146,11 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--chunk", type=_positive_int, help="steps per compiled call between progress updates"
     )
+    p.add_argument(
+        "--seed-block",
+        type=_positive_int,
+        help="seeds vmapped together (default: 1 on CPU, all on an accelerator)",
+    )
     p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -285,46 +290,79 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated, overlap=(0.0,
     return grid, drones
 
 
-def compile_training(cfg: TrainConfig, task: Task):
-    """``(init_batch, run_batch)``: jitted over a leading seed axis; ``run_batch`` compiled."""
+def default_seed_block(seeds: int) -> int:
+    """Seeds per vmapped block: all of them on an accelerator; one at a time on a CPU.
+
+    On a CPU the learner is bound by memory traffic over each seed's weights (about 0.3 MB per
+    network with its RMSprop state), so playing the seeds one after another inside one compiled
+    call keeps each seed's working set in cache and beats one wide vmap (measured: results/bench).
+    """
+    import jax
+
+    return 1 if jax.default_backend() == "cpu" else seeds
+
+
+def compile_training(cfg: TrainConfig, task: Task, seed_block: int | None = None):
+    """``(init_batch, run_batch, seed_block)`` over a leading seed axis; ``run_batch`` compiled.
+
+    ``run_batch`` plays blocks of ``seed_block`` vmapped seeds one block after another
+    (``lax.map``); ``seed_block >= seeds`` is one plain ``vmap`` over every seed.
+    """
     import jax
 
     from jaxswarm.train import make_stages
 
+    block = min(seed_block or default_seed_block(cfg.seeds), cfg.seeds)
     init, run = make_stages(cfg, task.env_params)
     init_batch = jax.jit(jax.vmap(init))
     keys = jax.ShapeDtypeStruct((cfg.seeds,), jax.random.key(0).dtype)
     state = jax.eval_shape(init_batch, keys)
-    run_batch = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
-    return init_batch, run_batch.lower(state, cfg.episodes, 1).compile()
+    if block == cfg.seeds:
+        run_batch = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
+    else:
+
+        def run_batch(state, until, max_steps):
+            return jax.lax.map(lambda s: run(s, until, max_steps), state, batch_size=block)
+
+        run_batch = jax.jit(run_batch)
+    return init_batch, run_batch.lower(state, cfg.episodes, 1).compile(), block
 
 
-def run_chunks(run_batch, state, cfg: TrainConfig, chunk: int | None, on_chunk=None):
+def run_chunks(run_batch, state, cfg: TrainConfig, chunk: int | None, on_chunk=None, block=None):
     """Run until every seed has played all its episodes, ``chunk`` steps per call.
 
-    Returns ``(state, run seconds, loop iterations executed)``; ``on_chunk(state)`` after each.
+    Returns ``(state, run seconds, env-steps executed)``: within a vmapped block of seeds the
+    slowest sets the pace, so a block executes ``block x`` its slowest seed's steps; the excess
+    over the steps played is compute spent on finished seeds. ``on_chunk(state)`` after each.
     """
     chunk = chunk or DEFAULT_CHUNK_STEPS
+    block = block or cfg.seeds
     total = cfg.seeds * cfg.episodes
     executed = 0
     t0 = time.perf_counter()
     while True:
         before = np.asarray(state.steps_played)
         state = run_batch(state, cfg.episodes, chunk)
-        executed += int((np.asarray(state.steps_played) - before).max())  # waits for the chunk
+        delta = np.asarray(state.steps_played) - before  # waits for the chunk
+        executed += sum(
+            int(delta[a : a + block].max()) * len(delta[a : a + block])
+            for a in range(0, len(delta), block)
+        )
         if on_chunk is not None:
             on_chunk(state)
         if int(np.asarray(state.episode).sum()) == total:
             return state, time.perf_counter() - t0, executed
 
 
-def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool):
+def run_training(
+    cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool, seed_block=None
+):
     """Compile once, run in chunks of ``chunk`` steps (for progress), return the final state,
     compile and run seconds, and the loop iterations the vmapped run executed."""
     import jax
 
     t0 = time.perf_counter()
-    init_batch, run_batch = compile_training(cfg, task)
+    init_batch, run_batch, block = compile_training(cfg, task, seed_block)
     state = init_batch(jax.random.split(jax.random.key(cfg.seed), cfg.seeds))
     jax.block_until_ready(state)
     compile_s = time.perf_counter() - t0
@@ -340,10 +378,10 @@ def run_training(cfg: TrainConfig, task: Task, *, chunk: int | None, progress: b
             bar.set_postfix_str(f"solutions/seed {solved:.1f}")
             bar.update(int(np.asarray(state.episode).sum()) - bar.n)
 
-    state, run_s, executed = run_chunks(run_batch, state, cfg, chunk, show)
+    state, run_s, executed = run_chunks(run_batch, state, cfg, chunk, show, block)
     if bar is not None:
         bar.close()
-    return state, compile_s, run_s, executed
+    return state, compile_s, run_s, executed, block
 
 
 def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
@@ -482,10 +520,11 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
-    state, compile_s, run_s, executed = run_training(
-        cfg, task, chunk=args.chunk, progress=not args.quiet
+    state, compile_s, run_s, executed, block = run_training(
+        cfg, task, chunk=args.chunk, progress=not args.quiet, seed_block=args.seed_block
     )
     summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
+    summary["seed_block"] = block
     write_run(out, cfg, task, state, summary)
     print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
     if task.grid.georeferenced:

@@ -278,7 +278,7 @@ class LoopState:
     group: int
     finished: Any = None  # state pytree of seeds [0, start of ``group``), or None
     current: Any = None  # state pytree of the seeds of ``group``, or None
-    executed: int = 0  # loop iterations executed (the slowest seed of each chunk), all groups
+    executed: int = 0  # env-steps executed, padding included: seeds x their device's slowest
     chunks: int = 0  # step chunks run so far, all groups
     live: Any = None  # the group's padded, sharded device state while it plays
     n_live: int = 0  # real seeds in ``live``
@@ -325,8 +325,11 @@ def run_seeds(
         while True:
             before = np.asarray(state.steps_played)
             state = run_fn(state, episodes, chunk_steps)
-            played = np.asarray(state.steps_played)  # waits for the chunk
-            loop.executed += int((played - before).max())
+            delta = np.asarray(state.steps_played) - before  # waits for the chunk
+            block = delta.shape[0] // mesh.size  # a device's seeds run at its slowest's pace
+            loop.executed += sum(
+                int(delta[a : a + block].max()) * block for a in range(0, delta.shape[0], block)
+            )
             loop.chunks += 1
             loop.live = state
             over = bool((np.asarray(state.episode)[:n] >= episodes).all())

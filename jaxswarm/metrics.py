@@ -43,7 +43,7 @@ def summarise(
     num_uavs: int,
     num_starts: int = 1,
     run_s: float | None = None,
-    executed_steps: int | None = None,
+    executed_steps: int | None = None,  # env-steps executed over all seeds
 ) -> dict[str, Any]:
     """The run's headline numbers; ``metrics`` are host arrays with leading (seeds, episodes)."""
     solved = metrics["solved"].astype(bool)  # (S, E)
@@ -78,8 +78,8 @@ def summarise(
     if run_s is not None:  # compiled run time, without compilation
         summary["run_s"] = run_s
         summary["agent_steps_per_s"] = played / run_s if run_s > 0 else None
-    if executed_steps is not None:  # loop iterations of the vmapped run, each for every seed
-        executed = executed_steps * seeds
+    if executed_steps is not None:  # env-steps the vmapped blocks executed, finished or not
+        executed = executed_steps
         summary["executed_env_steps"] = executed
         summary["wasted_share"] = 1.0 - float(steps.sum()) / max(executed, 1)
     return summary

@@ -339,18 +339,18 @@ class CompileCache:
         self.compilations = 0
 
     def get(self, cfg: TrainConfig, task: Any, keys: Any) -> tuple[Callable, Any, bool]:
-        """``(jit(vmap(init)), compiled vmap(run))`` and whether it was cached."""
+        """``(jit(vmap(init)), (compiled run, seed block))`` and whether it was cached."""
 
         key = cfg.replace(seed=0)
         if key in self.entries:
             self.entries.move_to_end(key)
             return (*self.entries[key], True)
-        init_batch, compiled = compile_training(cfg, task)
+        init_batch, compiled, block = compile_training(cfg, task)
         self.compilations += 1
-        self.entries[key] = (init_batch, compiled)
+        self.entries[key] = (init_batch, (compiled, block))
         while len(self.entries) > self.size:
             self.entries.popitem(last=False)
-        return init_batch, compiled, False
+        return init_batch, (compiled, block), False
 
 
 def run_experiment(
@@ -368,12 +368,12 @@ def run_experiment(
 
     keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
     t0 = time.perf_counter()
-    init_batch, compiled, _ = cache.get(cfg, task, keys)
+    init_batch, (compiled, block), _ = cache.get(cfg, task, keys)
     state = init_batch(keys)
     jax.block_until_ready(state.episode)
     compile_s = time.perf_counter() - t0
     report = None if on_chunk is None else (lambda s: on_chunk(int(np.asarray(s.episode).sum())))
-    state, run_s, executed = run_chunks(compiled, state, cfg, chunk_steps, report)
+    state, run_s, executed = run_chunks(compiled, state, cfg, chunk_steps, report, block)
     return state, compile_s, run_s, executed
 
 

@@ -501,6 +501,27 @@ def test_same_seed_same_results_through_the_console(square_run, jax_cache, tmp_p
     assert (tmp_path / "other" / "params.msgpack").read_bytes() != params
 
 
+def _played(run: Path) -> int:
+    with open(run / "metrics.csv") as f:
+        return sum(int(row["steps"]) for row in csv.DictReader(f))
+
+
+def test_seed_block_layouts_play_every_seed(square_run, tmp_path, capsys):
+    """Blocks of vmapped seeds (here 1 block of 2) give a complete run; the default on CPU
+    plays the seeds one at a time and so executes exactly the steps it plays."""
+    first, _, _ = square_run
+    default = json.loads((first / "summary.json").read_text())
+    assert default["seed_block"] == 1
+    assert default["executed_env_steps"] == _played(first)
+    out = tmp_path / "block2"
+    assert cli.train_main([*SQUARE_ARGS, "--seed-block", "2", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed_block"] == 2
+    played = _played(out)
+    assert summary["executed_env_steps"] >= played
+    assert summary["wasted_share"] == pytest.approx(1 - played / summary["executed_env_steps"])
+
+
 # -------------------------------------------------------------------------------- fields ---
 
 

@@ -100,7 +100,7 @@ def hand_metrics() -> dict[str, np.ndarray]:
 
 
 def test_summarise_by_hand():
-    s = summarise(hand_metrics(), num_cells=9, num_uavs=2, run_s=3.0, executed_steps=27)
+    s = summarise(hand_metrics(), num_cells=9, num_uavs=2, run_s=3.0, executed_steps=54)
     assert s["seeds"] == 2 and s["episodes"] == 3
     assert s["solutions_per_seed_mean"] == 1.0  # found 2 and 0
     assert s["solutions_per_seed_ci95"] == pytest.approx([1.0 - T975_1, 1.0 + T975_1])
@@ -115,7 +115,7 @@ def test_summarise_by_hand():
     assert s["agent_steps"] == 90
     assert s["nonfinite_episodes"] == 1
     assert s["run_s"] == 3.0 and s["agent_steps_per_s"] == pytest.approx(30.0)
-    # 27 loop iterations of the vmapped run, each for both seeds; 45 steps were played
+    # 27 loop iterations of one vmapped block of both seeds: 54 env-steps, 45 of them played
     assert s["executed_env_steps"] == 54
     assert s["wasted_share"] == pytest.approx(1.0 - 45 / 54)
     text = format_summary(s, "hand")
