@@ -325,13 +325,13 @@ PRESET_SWITCHES = {
     "improved": {
         "target": "max",
         "terminal_targets": True,
-        "head": "linear",
+        "head": "softmax",
         "train_third_channel": "mask",
         "positions_channel": "current",
         "ego_channel": True,
         "reset_global_net_each_episode": False,
         "persist_revisit_counter": False,
-        "mask_invalid": True,
+        "mask_invalid": False,
     },
 }
 
