@@ -153,7 +153,25 @@ def train_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    scale = p.add_argument_group("scale-out and checkpoints (docs/cluster.md)")
+    scale.add_argument("--devices", type=_positive_int, help="shard seeds over the first N devices")
+    scale.add_argument("--seed-chunk", type=_positive_int, help="run seeds in groups of N")
+    scale.add_argument("--coordinator", help="jax.distributed coordinator HOST:PORT")
+    scale.add_argument("--num-processes", type=_positive_int, help="processes in the job")
+    scale.add_argument("--process-id", type=_non_negative_int, help="this process, 0..N-1")
+    scale.add_argument(
+        "--checkpoint-every", type=_positive_int, help="checkpoint every N step chunks"
+    )
+    scale.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
     return p
+
+
+def _scaled(args: argparse.Namespace) -> bool:
+    """Whether the run needs the scale-out loop (devices, processes, chunks, checkpoints)."""
+    import jax
+
+    flags = (args.devices, args.seed_chunk, args.checkpoint_every, args.resume)
+    return any(flag is not None for flag in flags) or jax.process_count() > 1
 
 
 DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates
@@ -424,6 +442,82 @@ def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
     }
 
 
+def run_training_scaled(cfg: TrainConfig, task: Task, args: argparse.Namespace, out: Path):
+    """``run_training`` over devices / processes / seed groups with checkpoints and resume
+    (jaxswarm.distributed.run_seeds); every process returns all seeds' final state."""
+    import jax
+
+    from jaxswarm import checkpoint as ckpt
+    from jaxswarm import distributed as dist
+    from jaxswarm import guards
+    from jaxswarm.train import make_stages
+
+    mesh = dist.seed_mesh(args.devices)
+    process = (jax.process_index(), jax.process_count())
+    part = dist.process_seed_slice(cfg.seeds)
+    keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
+    local = part.stop - part.start
+    guards.check_memory(
+        cfg.replace(seeds=local), task.env_params, seed_chunk=args.seed_chunk, devices=mesh.size
+    )
+    init, run = make_stages(cfg, task.env_params)
+    meta = {"config": cfg.to_dict(), "recipe": task.recipe, "seeds": [part.start, part.stop]}
+    resume = None
+    if args.resume is not None:
+        latest = ckpt.latest_checkpoint(out, process)
+        if latest is None:
+            raise UserError(f"--resume {out}: no checkpoint of process {process[0]} there")
+        saved = ckpt.read_meta(latest)
+        if saved["config"] != cfg.to_dict() or saved["recipe"] != task.recipe:
+            changed = sorted(k for k, v in cfg.to_dict().items() if saved["config"].get(k) != v)
+            raise UserError(
+                f"--resume {out}: the checkpoint was made with other settings "
+                f"({', '.join(changed) or 'task'}): pass the original flags"
+            )
+        resume, _ = ckpt.load_loop(latest, init, keys, seed_chunk=args.seed_chunk)
+        print(f"resuming from {latest} (chunk {resume.chunks})")
+    bar = None
+    if not args.quiet and process[0] == 0:
+        from tqdm import tqdm
+
+        bar = tqdm(total=local * cfg.episodes, unit="episode", desc="training", file=sys.stderr)
+    every = args.checkpoint_every
+
+    def on_chunk(loop) -> None:
+        if every is not None and loop.chunks % every == 0:
+            ckpt.save_loop(out, loop, meta, seed_chunk=args.seed_chunk, process=process)
+        if bar is not None:
+            done = 0 if loop.finished is None else int(np.asarray(loop.finished.episode).sum())
+            if loop.live is not None:
+                done += int(np.asarray(loop.live.episode)[: loop.n_live].sum())
+            bar.update(done - bar.n)
+
+    t0 = time.perf_counter()
+    loop = dist.run_seeds(
+        init,
+        run,
+        keys,
+        episodes=cfg.episodes,
+        chunk_steps=args.chunk or DEFAULT_CHUNK_STEPS,
+        mesh=mesh,
+        seed_chunk=args.seed_chunk,
+        resume=resume,
+        on_chunk=on_chunk,
+    )
+    run_s = time.perf_counter() - t0  # includes the compile (it happens on the first chunk)
+    if every is not None:  # the finished state: a --resume of a finished run only rewrites it
+        ckpt.save_loop(out, loop, meta, seed_chunk=args.seed_chunk, process=process)
+    if bar is not None:
+        bar.close()
+    state = dist.gather_seeds(loop.finished, cfg.seeds)
+    executed = loop.executed
+    if process[1] > 1:
+        from jax.experimental import multihost_utils
+
+        executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
+    return state, 0.0, run_s, executed, args.seed_chunk or cfg.seeds
+
+
 def _default_out(cfg: TrainConfig, task: Task) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = f"{stamp}-{cfg.rows}x{cfg.cols}-{cfg.num_uavs}uav-{cfg.controller}"
@@ -509,6 +603,14 @@ def metrics_csv(m: dict[str, np.ndarray]) -> str:
 def train_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-train"""
     args = train_parser().parse_args(argv)
+    from jaxswarm import distributed, guards
+
+    # before anything touches JAX: jax.distributed must start first
+    distributed.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
+    if args.resume is not None:
+        if args.out is not None and Path(args.out) != Path(args.resume):
+            raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")
+        args.out = args.resume
     cfg = resolve_config(args)
     cfg, task = build_task(cfg, args)
     from jaxswarm.metrics import format_summary
@@ -520,11 +622,24 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
-    state, compile_s, run_s, executed, block = run_training(
-        cfg, task, chunk=args.chunk, progress=not args.quiet, seed_block=args.seed_block
-    )
+    if _scaled(args):
+        state, compile_s, run_s, executed, block = run_training_scaled(cfg, task, args, out)
+    else:
+        guards.check_memory(cfg, task.env_params)
+        state, compile_s, run_s, executed, block = run_training(
+            cfg, task, chunk=args.chunk, progress=not args.quiet, seed_block=args.seed_block
+        )
+    import jax
+
+    if jax.process_index() != 0:  # process 0 writes the run folder for everyone
+        return 0
     summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
     summary["seed_block"] = block
+    bad = guards.report_nonfinite(state.metrics)
+    summary["nonfinite_episodes"] = [list(pair) for pair in bad]
+    if bad:
+        seeds = sorted({seed for seed, _ in bad})
+        print(f"warning: NaN/inf in {len(bad)} episode(s) of seed(s) {seeds}", file=sys.stderr)
     write_run(out, cfg, task, state, summary)
     print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
     if task.grid.georeferenced:
