@@ -186,11 +186,14 @@ def learner_throughput(
     repeats: int = 3,
     min_agent_steps: int = 600,
     return_state: bool = False,
+    seed_block: int | None = None,
 ):
     """Agent-steps/s of ``init`` + ``run`` with the paper's hyperparameters (``TrainConfig``).
 
     ``looped=False``: ``jit(vmap(run))`` over ``seeds``; ``looped=True``: ``jit(run)`` of one seed
-    called ``seeds`` times in a Python loop (dispatch is asynchronous; blocks at the end).
+    called ``seeds`` times in a Python loop (dispatch is asynchronous; blocks at the end);
+    ``seed_block=B``: one compiled call playing blocks of ``B`` vmapped seeds one after another
+    (``lax.map(..., batch_size=B)``, the CLI's default layout on a CPU with ``B = 1``).
     """
     work = fixed_work(rows, cols, uavs, seeds, min_agent_steps)
     cfg = _learner_cfg(rows, cols, uavs, seeds, controller, work)
@@ -213,7 +216,14 @@ def learner_throughput(
     else:
         init_c = jax.jit(jax.vmap(init)).lower(keys).compile()
         states = jax.block_until_ready(init_c(keys))
-        run_c = jax.jit(jax.vmap(run, in_axes=(0, None))).lower(states, until).compile()
+        if seed_block:
+
+            def blocks(states, until):
+                return jax.lax.map(lambda s: run(s, until), states, batch_size=seed_block)
+
+            run_c = jax.jit(blocks).lower(states, until).compile()
+        else:
+            run_c = jax.jit(jax.vmap(run, in_axes=(0, None))).lower(states, until).compile()
         compile_s = time.perf_counter() - start
         run_s, times = _median_time(lambda: run_c(states, until), repeats)
         final = run_c(states, until)
@@ -227,7 +237,7 @@ def learner_throughput(
         "uavs": uavs,
         "seeds": seeds,
         "controller": controller,
-        "mode": "loop" if looped else "vmap",
+        "mode": "loop" if looped else f"block{seed_block}" if seed_block else "vmap",
         "max_steps": cfg.max_steps,
         "episodes": cfg.episodes,
         "agent_steps": played,
@@ -457,9 +467,20 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
             rec = bench_env.env_throughput(rows, cols, uavs, batch, plan.env_steps, plan.repeats)
             add({**rec, "controller": "random"})
 
-    def learner(rows, cols, uavs, seeds, controller, looped=False, tag=None, state=False):
+    def learner(
+        rows, cols, uavs, seeds, controller, looped=False, tag=None, state=False, block=None
+    ):
         result = learner_throughput(
-            rows, cols, uavs, seeds, controller, looped, plan.repeats, plan.min_agent_steps, state
+            rows,
+            cols,
+            uavs,
+            seeds,
+            controller,
+            looped,
+            plan.repeats,
+            plan.min_agent_steps,
+            state,
+            seed_block=block,
         )
         record, extra = (result[0], result[1:]) if state else (result, ())
         record = _annotate(record, peak, bandwidth)
@@ -477,6 +498,8 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
                 done[key], *states[key] = learner(*key, state=True)
             else:
                 done[key] = learner(*key)
+            if key[3] in (16, 64):  # the CLI's CPU layout: seeds one at a time in one call
+                learner(*key, tag="block", block=1)
     if "loop" in cases:
         for rows, cols, uavs, seeds, controller in plan.loop:
             looped = learner(rows, cols, uavs, seeds, controller, looped=True)
