@@ -549,3 +549,7 @@ main = plot_main
 
 def _main() -> None:  # pragma: no cover - console script shim
     raise SystemExit(plot_main())
+
+
+if __name__ == "__main__":
+    _main()
