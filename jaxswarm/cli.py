@@ -311,9 +311,9 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated, overlap=(0.0,
 def default_seed_block(seeds: int) -> int:
     """Seeds per vmapped block: all of them on an accelerator; one at a time on a CPU.
 
-    On a CPU the learner is bound by memory traffic over each seed's weights (about 0.3 MB per
-    network with its RMSprop state), so playing the seeds one after another inside one compiled
-    call keeps each seed's working set in cache and beats one wide vmap (measured: results/bench).
+    On a CPU, playing the seeds one after another inside one compiled call is about as fast per
+    agent-step as one wide vmap (within about 15%, results/bench), and it spends nothing on
+    seeds whose episodes have already finished, which cost a vmapped batch 21-41% in real runs.
     """
     import jax
 
