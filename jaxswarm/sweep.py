@@ -360,10 +360,10 @@ def run_experiment(
     *,
     chunk_steps: int | None = None,
     on_chunk: Callable[[int], None] | None = None,
-) -> tuple[Any, float, float, int]:
+) -> tuple[Any, float, float, int, int]:
     """All seeds of one experiment as one vmapped call, in chunks of ``chunk_steps`` steps
     (as ``cli.run_training``, with the compile cache): ``(state, compile_s, run_s, executed
-    loop steps)``; ``on_chunk(episodes finished over all seeds)`` reports progress."""
+    env-steps, seed block)``; ``on_chunk(episodes finished over all seeds)`` reports progress."""
     import jax
 
     keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
@@ -374,7 +374,7 @@ def run_experiment(
     compile_s = time.perf_counter() - t0
     report = None if on_chunk is None else (lambda s: on_chunk(int(np.asarray(s.episode).sum())))
     state, run_s, executed = run_chunks(compiled, state, cfg, chunk_steps, report, block)
-    return state, compile_s, run_s, executed
+    return state, compile_s, run_s, executed, block
 
 
 def work_bound(cfg: TrainConfig) -> float:
@@ -431,8 +431,11 @@ def run_sweep(
                 bar.set_description_str(f"{doing} {done}/{total}")
 
         on_chunk(0)
-        state, compile_s, run_s, executed = run_experiment(cfg, task, cache, on_chunk=on_chunk)
+        state, compile_s, run_s, executed, block = run_experiment(
+            cfg, task, cache, on_chunk=on_chunk
+        )
         summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
+        summary["seed_block"] = block
         wall_s = time.perf_counter() - t0
         tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
