@@ -116,16 +116,8 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def train_parser() -> argparse.ArgumentParser:
-    p = _Parser(
-        prog="jaxswarm-train",
-        description="Train the Deep Q-learner on many seeds at once and write a run folder. "
-        "With no arguments: the paper's 5x5 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
-    )
-    p.add_argument(
-        "--config", help="TOML config file, or a preset: paper | original-code | improved"
-    )
-    p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
+def _add_field_flags(p: argparse.ArgumentParser) -> None:
+    """The flags of a real field (train and plan); ``_field_only`` refuses them without one."""
     p.add_argument("--field", help="field boundary: GeoJSON, WKT or the original data.json")
     p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
     p.add_argument("--cell-size", type=_positive_float, help="cell side in metres (fields)")
@@ -137,6 +129,19 @@ def train_parser() -> argparse.ArgumentParser:
         "--side-overlap", type=_fraction, help="photo overlap along the cell width, [0, 1)"
     )
     p.add_argument("--photo-stop", type=_non_negative_float, help="seconds per cell photo stop")
+
+
+def train_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="jaxswarm-train",
+        description="Train the Deep Q-learner on many seeds at once and write a run folder. "
+        "With no arguments: the paper's 5x5 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
+    )
+    p.add_argument(
+        "--config", help="TOML config file, or a preset: paper | original-code | improved"
+    )
+    p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
+    _add_field_flags(p)
     p.add_argument("--uavs", type=_positive_int, help="number of UAVs")
     p.add_argument("--controller", choices=["global", "per-uav"])
     p.add_argument("--seeds", type=_positive_int, help="seeds run at once (vmapped)")
@@ -773,17 +778,7 @@ def plan_main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--method", choices=["classic"], default="classic")
     p.add_argument("--map", help="all-visitable map RxC, start (0, 0)")
-    p.add_argument("--field", help="field boundary: GeoJSON, WKT or the original data.json")
-    p.add_argument("--drones", help="drone specs (TOML or data.json); default: the field's own")
-    p.add_argument("--cell-size", type=_positive_float, help="cell side in metres (fields)")
-    p.add_argument("--rotated", action="store_true", help="grid on the minimum rotated rectangle")
-    p.add_argument(
-        "--forward-overlap", type=_fraction, help="photo overlap along the cell height, [0, 1)"
-    )
-    p.add_argument(
-        "--side-overlap", type=_fraction, help="photo overlap along the cell width, [0, 1)"
-    )
-    p.add_argument("--photo-stop", type=_non_negative_float, help="seconds per cell photo stop")
+    _add_field_flags(p)
     p.add_argument("--uavs", type=_positive_int, help="number of UAVs")
     p.add_argument("--out", help="folder for paths.json and, for fields, the flight plans")
     args = p.parse_args(argv)
