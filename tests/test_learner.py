@@ -29,32 +29,12 @@ from jaxswarm.learner import (
     training_input,
 )
 from jaxswarm.network import QNetwork, apply_collapsed, init_params
+from tests.xla_options import FAST_COMPILE
 
 L, U, R, D = env.LEFT, env.UP, env.RIGHT, env.DOWN
 NEW, REV, INV = env.NEW_CELL_REWARD, env.REVISIT_REWARD, env.INVALID_REWARD
 
 
-def _supported(options: dict) -> dict:
-    """The XLA options this jaxlib accepts (an unknown option is an error at compile time)."""
-    kept = {}
-    for name, value in options.items():
-        try:
-            jax.jit(lambda x: x + 1, compiler_options={name: value}).lower(1.0).compile()
-        except Exception:  # an older or newer XLA without this option
-            continue
-        kept[name] = value
-    return kept
-
-
-# Cheaper XLA compilation (CI has 2 cores; compiling is this file's main cost): no
-# LLVM optimisation and the classic fusion emitters. The programs compute the same values.
-FAST_COMPILE = _supported(
-    {
-        "xla_backend_optimization_level": 0,
-        "xla_llvm_disable_expensive_passes": True,
-        "xla_cpu_use_fusion_emitters": False,
-    }
-)
 fit_jit = jax.jit(fit, static_argnames="cfg", compiler_options=FAST_COMPILE)
 push_jit = jax.jit(rb.push)
 

@@ -22,29 +22,8 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.learner import observe
 from jaxswarm.network import apply_collapsed
 from jaxswarm.train import agent_steps, make_stages, make_train, square_task
+from tests.xla_options import FAST_COMPILE
 
-
-def _supported(options: dict) -> dict:
-    """The XLA options this jaxlib accepts (an unknown option is an error at compile time)."""
-    kept = {}
-    for name, value in options.items():
-        try:
-            jax.jit(lambda x: x + 1, compiler_options={name: value}).lower(1.0).compile()
-        except Exception:  # an older or newer XLA without this option
-            continue
-        kept[name] = value
-    return kept
-
-
-# Cheaper XLA compilation (CI has 2 cores; compiling the loop is this file's main cost): no
-# LLVM optimisation and the classic fusion emitters. The programs compute the same values.
-FAST_COMPILE = _supported(
-    {
-        "xla_backend_optimization_level": 0,
-        "xla_llvm_disable_expensive_passes": True,
-        "xla_cpu_use_fusion_emitters": False,
-    }
-)
 KEYS = jax.random.split(jax.random.PRNGKey(0), 3)
 OTHER_KEYS = jax.random.split(jax.random.PRNGKey(1), 3)
 NO_STEP_LIMIT = 1_000_000
