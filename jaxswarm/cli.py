@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 import warnings
@@ -69,51 +70,31 @@ class Task:
     recipe: dict  # how to rebuild the grid (task.json; jaxswarm-export uses it)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+def _number(cast: type, low: float, low_ok: bool, high: float = math.inf, name: str = ""):
+    """An argparse type: ``cast(text)`` within ``[low or (low, high)``, else one clear line."""
+    kind = "a whole number" if cast is int else "a number"
+    bounds = f"in {'[' if low_ok else '('}{low:g}, {high:g})" if high < math.inf else None
+    need = bounds or (f"at least {low:g}" if low_ok else f"greater than {low:g}")
+
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}") from None
+        inside = (value >= low if low_ok else value > low) and value < high
+        if not inside or (cast is float and not math.isfinite(value)):
+            raise argparse.ArgumentTypeError(f"must be {need}, got {value}")
+        return value
+
+    parse.__name__ = name or f"{cast.__name__} {need}"  # argparse names the type in errors
+    return parse
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be non-negative, got {value}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    value = _non_negative_float(text)
-    if value >= 1:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {value}")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
+_positive_int = _number(int, 1, True, name="positive int")
+_non_negative_int = _number(int, 0, True, name="non-negative int")
+_positive_float = _number(float, 0, False, name="positive number")
+_non_negative_float = _number(float, 0, True, name="non-negative number")
+_fraction = _number(float, 0, True, 1, name="fraction")
 
 
 def _add_field_flags(p: argparse.ArgumentParser) -> None:
