@@ -71,7 +71,7 @@ class Task:
 
 
 def _number(cast: type, low: float, low_ok: bool, high: float = math.inf, name: str = ""):
-    """An argparse type: ``cast(text)`` within ``[low or (low, high)``, else one clear line."""
+    """An argparse type: ``cast(text)``, at least (or above) ``low`` and below ``high``."""
     kind = "a whole number" if cast is int else "a number"
     bounds = f"in {'[' if low_ok else '('}{low:g}, {high:g})" if high < math.inf else None
     need = bounds or (f"at least {low:g}" if low_ok else f"greater than {low:g}")
