@@ -137,15 +137,20 @@ def config_from_dict(values: dict[str, Any], base: TrainConfig | None = None) ->
     return dataclasses.replace(base or TrainConfig(), **flat)
 
 
+def read_toml(path: Path, what: str, error: type[ValueError] = ConfigError) -> dict[str, Any]:
+    """A TOML file's content; a missing or malformed file raises ``error`` with one line."""
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{what} file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} file {path} is not valid TOML: {exc}") from None
+
+
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
     """Read a TOML config file (see ``configs/``)."""
     path = Path(path)
-    try:
-        values = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"config file {path} is not valid TOML: {error}") from None
+    values = read_toml(path, "config")
     try:
         return config_from_dict(values, base)
     except ConfigError as error:

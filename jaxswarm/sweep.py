@@ -20,7 +20,6 @@ import os
 import shutil
 import sys
 import time
-import tomllib
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -42,7 +41,14 @@ from jaxswarm.cli import (
     train_parser,
     write_run,
 )
-from jaxswarm.config import KEYS, ConfigError, TrainConfig, config_from_dict, load_config
+from jaxswarm.config import (
+    KEYS,
+    ConfigError,
+    TrainConfig,
+    config_from_dict,
+    load_config,
+    read_toml,
+)
 
 HASH_OF = "sha256 of the canonical JSON of {config, seeds, version}"
 EXPERIMENT_FILE = "experiment.json"
@@ -179,12 +185,7 @@ def _points(where: str, group: dict[str, Any]) -> list[tuple[dict[str, Any], lis
 def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | None = None) -> Sweep:
     """Parse and validate a sweep file; ``seeds`` / ``episodes`` override it (the CLI flags)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as error:
-        raise SweepError(f"sweep file {path} is not valid TOML: {error}") from None
+    data = read_toml(path, "sweep", SweepError)
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise SweepError(
