@@ -1,45 +1,54 @@
 """Seeds across devices, processes and sequential chunks (host-side orchestration only).
 
-Seeds are independent, so scaling out needs no communication while training:
+Seeds are independent, so scaling out needs no communication while training. ``SeedRunner`` is
+the one way seeds are played, by ``jaxswarm-train`` (with or without devices, processes, seed
+chunks and checkpoints) and by ``jaxswarm-sweep``:
 
-- ``seed_mesh`` + ``make_sharded_runner``: the leading seed axis of the training state is split
-  over the local devices with ``shard_map``; each device runs its own ``while_loop`` over its
-  seeds (no cross-device reduction per step, no device waits for another inside a chunk).
-- ``process_seed_slice``: with ``jax.distributed`` each process takes a contiguous block of the
-  seeds. Keys always come from the GLOBAL seed index (``global_keys``), and blocks are padded to
-  one size, so per-seed results do not depend on how the seeds were split.
-- ``seed_chunks`` / ``run_seeds``: seeds run in sequential groups of vmapped seeds when all of
-  them do not fit in memory at once.
+- the seeds of a process are cut into sequential groups (``--seed-chunk``, else one group);
+- a group is split over the local devices of a 1-D ``Mesh`` (axis ``"seeds"``) into contiguous
+  blocks of one width, and its state is one global ``jax.Array`` per leaf with a
+  ``NamedSharding`` over that mesh;
+- each device plays its block ``block`` vmapped seeds at a time (``lax.map``), in calls of a
+  fixed number of steps (``train.make_stages``' ``run``).
 
-Padding repeats the last seed (a duplicate does the same work, never different work) and
-``unpad`` drops it. Groups are padded to one shape, so one compilation serves every group.
+Per-seed results depend only on the seed, the config and ``block``: not on the number of
+devices, processes or seed chunks, nor on checkpoints and resumes. Two measured facts shape the
+design (CPU, jax 0.10.2, ``tests/test_distributed.py``):
 
-Reproducibility (measured on CPU, jax 0.10.2): a one-device mesh gives bit-identical results to
-``jax.jit(jax.vmap(...))``; vmapped batches of 2 or more seeds give identical per-seed results
-whatever the batch size, but a batch of exactly one seed does not (XLA drops the unit batch
-axis and fuses differently), hence groups are padded to at least 2. A mesh of 2+ devices
-compiles one multi-partition program whose fusions differ from the single-device one: per-seed
-results then differ in the last bits (3e-9 in a bias after one step), and training may diverge
-from there. Processes with one device each (the usual cluster layout: one process per GPU or
-node) run the single-device program and are bit-identical to a one-process run.
+- XLA's numerics depend on the vmap width (a batched fit is not the unbatched fit bit for bit),
+  so every device plays exactly ``block`` seeds per ``lax.map`` step; a device's block is padded
+  to a multiple of ``block`` by repeating its last seed (a duplicate does the same work, never
+  different work) and the padding is dropped on the way out.
+- One SPMD program over a mesh of 2+ devices (``shard_map``, ``jit`` with shardings or ``pmap``)
+  is compiled with ``num_partitions > 1``, and XLA then rewrites a few ops differently (a
+  division in the softmax/MSE backward pass stays a division instead of a multiplication by the
+  reciprocal): per-seed results drift from the one-device run in the last bits (3e-9 in a bias
+  after one step), then chaotically. So each device runs the single-device executable on its
+  shard (``addressable_shards``), dispatched asynchronously so the devices run at once. The
+  price is one compilation per device; on GPU jax's persistent compilation cache
+  (``JAX_COMPILATION_CACHE_DIR``) ignores the device id, so devices 2..N load the first one's.
+
+Processes (``jax.distributed``) each take a contiguous block of the seeds (``process_seed_slice``)
+with keys from the GLOBAL seed index (``global_keys``), and ``gather_seeds`` collects them.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
+from jax.sharding import Mesh, NamedSharding, SingleDeviceSharding
 from jax.sharding import PartitionSpec as P
 
 SEED_AXIS = "seeds"
-MIN_BATCH = 2  # a vmapped batch of one seed compiles to different numerics (see above)
 
 
 class DistributedError(ValueError):
@@ -52,31 +61,6 @@ class DistributedError(ValueError):
 def is_key(x: Any) -> bool:
     """True for a typed PRNG key array (``jax.random.key``)."""
     return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
-
-
-def _take(x, index):
-    return x[index]
-
-
-def pad_seeds(tree: Any, multiple: int) -> tuple[Any, int]:
-    """Repeat the last seed until the leading axis is a multiple of ``multiple`` (at least
-    ``MIN_BATCH``); works for a key array ``(S,)`` or a whole state. Returns ``(padded, S)``."""
-    leaves = jax.tree.leaves(tree)
-    if not leaves:
-        raise DistributedError("pad_seeds: empty pytree")
-    n = leaves[0].shape[0]
-    if n < 1:
-        raise DistributedError("pad_seeds: no seeds to pad")
-    target = max(math.ceil(n / multiple) * multiple, MIN_BATCH)
-    if target == n:
-        return tree, n
-    index = np.minimum(np.arange(target), n - 1)
-    return jax.tree.map(lambda x: _take(x, index), tree), n
-
-
-def unpad(tree: Any, n_real: int) -> Any:
-    """The first ``n_real`` seeds of every leaf (drops the padding of ``pad_seeds``)."""
-    return jax.tree.map(lambda x: x[:n_real], tree)
 
 
 def to_host(tree: Any) -> Any:
@@ -93,10 +77,6 @@ def concat_seeds(trees: list[Any]) -> Any:
         return jnp.concatenate(xs) if is_key(xs[0]) else np.concatenate([np.asarray(x) for x in xs])
 
     return jax.tree.map(cat, *trees)
-
-
-def slice_seeds(tree: Any, part: slice) -> Any:
-    return jax.tree.map(lambda x: x[part], tree)
 
 
 # ------------------------------------------------------------------------------- devices ---
@@ -122,35 +102,176 @@ def seed_sharding(mesh: Mesh) -> NamedSharding:
     return NamedSharding(mesh, P(SEED_AXIS))
 
 
-def shard_state(state: Any, mesh: Mesh) -> Any:
-    """Place every leaf's leading seed axis over the mesh (its length must divide evenly)."""
-    n = jax.tree.leaves(state)[0].shape[0]
-    if n % mesh.size:
-        raise DistributedError(f"{n} seeds do not split over {mesh.size} devices: pad_seeds first")
-    return jax.device_put(state, seed_sharding(mesh))
+def default_seed_block(seeds_per_device: int, platform: str | None = None) -> int:
+    """Seeds vmapped together: one at a time on a CPU, all of a device's seeds on an accelerator.
 
-
-def make_sharded_runner(
-    init: Callable, run: Callable, mesh: Mesh
-) -> tuple[Callable[[jax.Array], Any], Callable[[Any, Any, Any], Any]]:
-    """Jitted ``init_fn(keys (S,)) -> state`` and ``run_fn(state, until_episode, max_steps)``
-    over the seed axis of ``mesh`` (``S`` a multiple of ``mesh.size``: see ``pad_seeds``).
-
-    ``shard_map`` rather than ``jit`` with shardings: under GSPMD the batched ``while_loop``'s
-    stop test (``any`` over seeds) becomes a cross-device all-reduce at every step; here each
-    device loops over its own seeds until they finish the chunk.
+    On a CPU, playing the seeds one after another inside one compiled call is about as fast per
+    agent-step as one wide vmap (within about 15%, results/bench), and it spends nothing on
+    seeds whose episodes have already finished, which cost a vmapped batch 21-41% in real runs.
     """
-    spec = P(SEED_AXIS)
-    init_fn = jax.jit(jax.shard_map(jax.vmap(init), mesh=mesh, in_specs=spec, out_specs=spec))
-    run_fn = jax.jit(
-        jax.shard_map(
-            jax.vmap(run, in_axes=(0, None, None)),
-            mesh=mesh,
-            in_specs=(spec, P(), P()),
-            out_specs=spec,
-        )
-    )
-    return init_fn, run_fn
+    return 1 if (platform or jax.default_backend()) == "cpu" else seeds_per_device
+
+
+@dataclass
+class Group:
+    """A group of seeds on the devices: ``state`` has global leaves sharded over the mesh,
+    ``devices x width`` seeds of which ``real`` (positions, in seed order) are not padding."""
+
+    state: Any
+    real: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.real)
+
+    def host(self) -> Any:
+        """The real seeds' state as host arrays (typed keys rebuilt from their data)."""
+
+        def take(x):
+            if is_key(x):
+                data = np.asarray(jax.random.key_data(x))[self.real]
+                return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+            return np.asarray(x)[self.real]
+
+        return jax.tree.map(take, self.state)
+
+    def episodes_done(self) -> int:
+        return int(np.asarray(self.state.episode)[self.real].sum())
+
+
+class SeedRunner:
+    """Plays groups of at most ``group`` seeds over the devices of ``mesh`` (module docstring).
+
+    ``init(key) -> state`` and ``run(state, until_episode, max_steps) -> state`` are the per-seed
+    stages of ``train.make_stages``. Every device holds ``width`` seeds (a multiple of
+    ``block``) whatever the group's real size, so one compilation per device serves all groups.
+    """
+
+    def __init__(
+        self,
+        init: Callable,
+        run: Callable,
+        *,
+        group: int,
+        episodes: int,
+        block: int | None = None,
+        mesh: Mesh | None = None,
+    ):
+        if group < 1:
+            raise DistributedError(f"need at least one seed per group, got {group}")
+        self.mesh = mesh or seed_mesh(1)
+        self.devices = tuple(self.mesh.devices.flat)
+        self.group, self.episodes = group, episodes
+        per_device = math.ceil(group / len(self.devices))
+        platform = self.devices[0].platform
+        self.block = min(block or default_seed_block(per_device, platform), per_device)
+        self.width = math.ceil(per_device / self.block) * self.block
+        batch = self.block
+
+        def blocks(state, until, max_steps):
+            return jax.lax.map(lambda s: run(s, until, max_steps), state, batch_size=batch)
+
+        self.init = init  # per seed: checkpoints take their template from it
+        self._init_jit, self._run_jit = jax.jit(jax.vmap(init)), jax.jit(blocks)
+        self._compiled: dict[Any, tuple[Any, Any]] = {}
+        self.compile_s = 0.0
+
+    def compile(self) -> float:
+        """Compile ``init`` and ``run`` for every device ahead of time (one thread per device);
+        returns the seconds it took (0 once compiled)."""
+        if self._compiled:
+            return 0.0
+        t0 = time.perf_counter()
+        key_dtype = jax.random.key(0).dtype
+
+        def one(device):
+            on = SingleDeviceSharding(device)
+            keys = jax.ShapeDtypeStruct((self.width,), key_dtype, sharding=on)
+            state = jax.tree.map(
+                lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=on),
+                jax.eval_shape(self._init_jit, keys),
+            )
+            init = self._init_jit.lower(keys).compile()
+            return init, self._run_jit.lower(state, self.episodes, 1).compile()
+
+        if len(self.devices) == 1:
+            compiled = [one(self.devices[0])]
+        else:
+            with ThreadPoolExecutor(len(self.devices)) as pool:
+                compiled = list(pool.map(one, self.devices))
+        self._compiled = dict(zip(self.devices, compiled, strict=True))
+        self.compile_s = time.perf_counter() - t0
+        return self.compile_s
+
+    def _slots(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Which seed fills each of the ``devices x width`` slots, and the slots of real seeds:
+        contiguous blocks of ``ceil(n / devices)`` seeds, each padded with its last seed."""
+        if not 1 <= n <= self.group:
+            raise DistributedError(f"a group of {n} seeds for a runner of {self.group}")
+        per = math.ceil(n / len(self.devices))
+        index, real = [], []
+        for d in range(len(self.devices)):
+            lo = d * per
+            count = max(0, min(per, n - lo))
+            if count == 0:  # more devices than seeds: this one only repeats the last seed
+                index.append(np.full(self.width, n - 1))
+                continue
+            index.append(lo + np.minimum(np.arange(self.width), count - 1))
+            real.append(d * self.width + np.arange(count))
+        return np.concatenate(index), np.concatenate(real)
+
+    def place(self, start: Any, n: int) -> Group:
+        """A group of ``n`` seeds on the devices: ``start`` is their keys ``(n,)`` (initialised
+        on the devices) or their host state (a resume)."""
+        if not self._compiled:
+            self.compile()
+        index, real = self._slots(n)
+        fresh = is_key(start)
+        pieces = []
+        for d, device in enumerate(self.devices):
+            rows = index[d * self.width : (d + 1) * self.width]
+            piece = jax.device_put(jax.tree.map(lambda x, rows=rows: x[rows], start), device)
+            pieces.append(self._compiled[device][0](piece) if fresh else piece)
+        return Group(self._assemble(pieces), real)
+
+    def _assemble(self, pieces: list[Any]) -> Any:
+        sharding = seed_sharding(self.mesh)
+
+        def glue(*xs):
+            shape = (len(xs) * xs[0].shape[0], *xs[0].shape[1:])
+            return jax.make_array_from_single_device_arrays(shape, sharding, list(xs))
+
+        return jax.tree.map(glue, *pieces)
+
+    def _pieces(self, state: Any) -> list[Any]:
+        """Each device's block of ``state`` (its shard: no copy)."""
+        return [jax.tree.map(lambda x, d=d: _shard_on(x, d), state) for d in self.devices]
+
+    def play(self, group: Group, max_steps: int) -> tuple[Group, int]:
+        """Up to ``max_steps`` more steps on every device (dispatched to all, then one wait).
+
+        Returns the group and the env-steps executed: a block of ``block`` vmapped seeds runs at
+        its slowest seed's pace, so it executes ``block x`` that seed's steps (padding included).
+        """
+        before = np.asarray(group.state.steps_played)
+        outs = [
+            self._compiled[device][1](piece, self.episodes, max_steps)
+            for device, piece in zip(self.devices, self._pieces(group.state), strict=True)
+        ]
+        state = self._assemble(outs)
+        delta = np.asarray(state.steps_played) - before  # waits for every device
+        executed = int(delta.reshape(-1, self.block).max(axis=1).sum()) * self.block
+        return Group(state, group.real), executed
+
+    def finished(self, group: Group) -> bool:
+        return bool((np.asarray(group.state.episode)[group.real] >= self.episodes).all())
+
+
+def _shard_on(x: jax.Array, device: Any) -> jax.Array:
+    for shard in x.addressable_shards:
+        if shard.device == device:
+            return shard.data
+    raise DistributedError(f"no shard of the state on {device}")
 
 
 # ----------------------------------------------------------------------------- processes ---
@@ -278,66 +399,62 @@ class LoopState:
     group: int
     finished: Any = None  # state pytree of seeds [0, start of ``group``), or None
     current: Any = None  # state pytree of the seeds of ``group``, or None
-    executed: int = 0  # env-steps executed, padding included: seeds x their device's slowest
+    executed: int = 0  # env-steps executed, padding included (SeedRunner.play)
     chunks: int = 0  # step chunks run so far, all groups
-    live: Any = None  # the group's padded, sharded device state while it plays
-    n_live: int = 0  # real seeds in ``live``
+    live: Group | None = None  # the group being played, on the devices
 
     def current_state(self) -> Any:
         """The current group's state as host arrays (None between groups)."""
+        return self.live.host() if self.live is not None else self.current
+
+    def episodes_done(self) -> int:
+        """Episodes finished over all seeds so far (progress)."""
+        done = 0 if self.finished is None else int(np.asarray(self.finished.episode).sum())
+        return done + (self.live.episodes_done() if self.live is not None else 0)
+
+    def solved(self) -> np.ndarray:
+        """Solutions found so far per seed of the finished groups and the live one."""
+        parts = [] if self.finished is None else [np.asarray(self.finished.metrics.solved)]
         if self.live is not None:
-            return to_host(unpad(self.live, self.n_live))
-        return self.current
+            parts.append(np.asarray(self.live.state.metrics.solved)[self.live.real])
+        return np.concatenate(parts).sum(axis=1) if parts else np.zeros(0)
 
 
 def run_seeds(
-    init: Callable,
-    run: Callable,
+    runner: SeedRunner,
     keys: jax.Array,
     *,
-    episodes: int,
     chunk_steps: int,
-    mesh: Mesh | None = None,
     seed_chunk: int | None = None,
     resume: LoopState | None = None,
     on_chunk: Callable[[LoopState], None] | None = None,
 ) -> LoopState:
-    """Train every seed of ``keys`` to the end: groups of ``seed_chunk`` seeds one after another,
-    each padded and sharded over ``mesh``, played in calls of ``chunk_steps`` steps.
+    """Train every seed of ``keys`` to the end: groups of ``seed_chunk`` (default
+    ``runner.group``) seeds one after another, each placed over the runner's devices and played
+    in calls of ``chunk_steps`` steps.
 
     ``on_chunk(loop)`` runs on the host after every call (progress, checkpoints: ``loop`` is
-    consistent then; ``loop.live`` is the group's device state). ``resume`` continues from a
-    snapshot. Returns the final loop state, ``loop.finished`` holding all seeds (host arrays).
+    consistent then). ``resume`` continues from a snapshot. Returns the final loop state,
+    ``loop.finished`` holding all seeds (host arrays).
     """
-    mesh = mesh or seed_mesh(1)
-    groups = seed_chunks(keys.shape[0], seed_chunk)
-    width = max(groups[0].stop - groups[0].start, mesh.size)  # one shape for every group
-    init_fn, run_fn = make_sharded_runner(init, run, mesh)
+    groups = seed_chunks(keys.shape[0], seed_chunk or runner.group)
+    runner.compile()
     loop = resume or LoopState(group=0)
     while loop.group < len(groups):
         part = groups[loop.group]
-        n = part.stop - part.start
         start = keys[part] if loop.current is None else loop.current
-        padded, _ = pad_seeds(pad_seeds(start, mesh.size)[0], width)
-        state = shard_state(padded, mesh)
-        state = init_fn(state) if loop.current is None else state
-        loop.current, loop.live, loop.n_live = None, state, n
+        live = runner.place(start, part.stop - part.start)
+        loop.current, loop.live = None, live
         while True:
-            before = np.asarray(state.steps_played)
-            state = run_fn(state, episodes, chunk_steps)
-            delta = np.asarray(state.steps_played) - before  # waits for the chunk
-            block = delta.shape[0] // mesh.size  # a device's seeds run at its slowest's pace
-            loop.executed += sum(
-                int(delta[a : a + block].max()) * block for a in range(0, delta.shape[0], block)
-            )
+            live, executed = runner.play(live, chunk_steps)
+            loop.executed += executed
             loop.chunks += 1
-            loop.live = state
-            over = bool((np.asarray(state.episode)[:n] >= episodes).all())
+            loop.live = live
+            over = runner.finished(live)
             if over:
-                done = to_host(unpad(state, n))
-                before_group = [] if loop.finished is None else [loop.finished]
-                loop.finished = concat_seeds([*before_group, done])
-                loop.live, loop.n_live = None, 0
+                before = [] if loop.finished is None else [loop.finished]
+                loop.finished = concat_seeds([*before, live.host()])
+                loop.live = None
                 loop.group += 1
             if on_chunk is not None:
                 on_chunk(loop)

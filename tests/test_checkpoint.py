@@ -142,8 +142,8 @@ def on_chunk(loop):
     ckpt.save_loop(run_dir, loop, {"config": cfg.to_dict()}, seed_chunk=2)
     time.sleep(slow)
 
-loop = dist.run_seeds(init, run, keys, episodes=cfg.episodes, chunk_steps=6, seed_chunk=2,
-                      resume=resume, on_chunk=on_chunk)
+runner = dist.SeedRunner(init, run, group=2, episodes=cfg.episodes)
+loop = dist.run_seeds(runner, keys, chunk_steps=6, resume=resume, on_chunk=on_chunk)
 leaves = [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x)
           for x in jax.tree.leaves(loop.finished)]
 np.savez(f"{run_dir}/final.npz", *leaves, executed=loop.executed, chunks=loop.chunks)

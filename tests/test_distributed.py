@@ -1,5 +1,6 @@
-"""Seeds over devices and processes: padding, process blocks, the one-device runner against the
-plain vmapped run, a 2-device mesh, and two processes on 127.0.0.1 against one process.
+"""Seeds over devices and processes: the one-device runner against the plain mapped run, a
+2-device mesh (with padding and seed chunks) and two processes on 127.0.0.1 against one device,
+bit for bit; the slot layout; process blocks; bad settings.
 
 The device and process runs happen in subprocesses (``XLA_FLAGS`` and ``jax.distributed`` must
 be set before JAX starts); the task is tiny so compile + run stays short on 2 cores.
@@ -14,7 +15,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
 
@@ -31,28 +31,33 @@ from jaxswarm.train import make_stages, square_task
 
 CFG = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=4, epochs=1)
 INIT, RUN = make_stages(CFG, square_task(CFG))
+KEYS = dist.global_keys(CFG.seed, CFG.seeds)
 
 def leaves(tree):
     return [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x)
             for x in jax.tree.leaves(tree)]
 
-def train(num_seeds, mesh):
-    keys = dist.global_keys(CFG.seed, CFG.seeds)[:num_seeds]
-    loop = dist.run_seeds(INIT, RUN, keys, episodes=CFG.episodes, chunk_steps=7, mesh=mesh)
+def runner(devices, block=1):
+    mesh = dist.seed_mesh(devices)
+    return dist.SeedRunner(INIT, RUN, group=4, episodes=CFG.episodes, block=block, mesh=mesh)
+
+def train(runner, num_seeds=CFG.seeds, seed_chunk=None):
+    loop = dist.run_seeds(runner, KEYS[:num_seeds], chunk_steps=7, seed_chunk=seed_chunk)
     return loop.finished
 """
 
 DEVICES = """
 out = sys.argv[1]
 assert len(jax.devices()) == 2
-keys = dist.global_keys(CFG.seed, CFG.seeds)
-plain = jax.jit(jax.vmap(RUN, in_axes=(0, None, None)))(jax.jit(jax.vmap(INIT))(keys), 2, 10**4)
-one = train(3, dist.seed_mesh(1))
-two3, two4 = train(3, dist.seed_mesh(2)), train(4, dist.seed_mesh(2))
-init_fn, _ = dist.make_sharded_runner(INIT, RUN, dist.seed_mesh(2))
-placed = init_fn(dist.shard_state(keys, dist.seed_mesh(2)))
-assert len(placed.steps_played.sharding.device_set) == 2
-for name, tree in {"plain": plain, "one": one, "two3": two3, "two4": two4}.items():
+plain = jax.jit(lambda s: jax.lax.map(lambda x: RUN(x, 2, 10**4), s, batch_size=1))(
+    jax.jit(jax.vmap(INIT))(KEYS))
+one, two, one_b2, two_b2 = runner(1), runner(2), runner(1, 2), runner(2, 2)
+runs = {"plain": plain, "one": train(one), "two": train(two), "two3": train(two, 3),
+        "two_chunked": train(two, seed_chunk=3), "one_b2": train(one_b2), "two_b2": train(two_b2)}
+placed = two.place(KEYS, 4)
+assert len(placed.state.steps_played.sharding.device_set) == 2
+assert placed.state.steps_played.sharding.spec == jax.sharding.PartitionSpec("seeds")
+for name, tree in runs.items():
     np.savez(f"{out}/{name}.npz", *leaves(tree))
 """
 
@@ -66,8 +71,8 @@ assert dist.initialize_from_env_or_flags(f"127.0.0.1:{port}", 2, pid)  # before 
 PROCESS = """
 assert jax.process_count() == 2 and len(jax.local_devices()) == 1
 part = dist.process_seed_slice(3)
-keys = dist.global_keys(CFG.seed, CFG.seeds)[:3][part]
-loop = dist.run_seeds(INIT, RUN, keys, episodes=CFG.episodes, chunk_steps=7)
+keys = KEYS[:3][part]
+loop = dist.run_seeds(runner(1), keys, chunk_steps=7)
 everything = dist.gather_seeds(loop.finished, 3)
 if pid == 0:
     np.savez(f"{out}/multi.npz", *leaves(everything))
@@ -116,7 +121,7 @@ def runs(tmp_path_factory):
     for p, (_, err) in zip((devices, *procs), results, strict=True):
         assert p.returncode == 0, err[-3000:]
     assert "process 1 slice(2, 3, None)" in results[2][0]
-    names = ("plain", "one", "two3", "two4", "multi")
+    names = ("plain", "one", "two", "two3", "two_chunked", "one_b2", "two_b2", "multi")
     return {name: np.load(out / f"{name}.npz") for name in names}
 
 
@@ -124,47 +129,45 @@ def _arrays(npz, n=None):
     return [npz[f"arr_{i}"][:n] for i in range(len(npz.files))]
 
 
-def test_one_device_runner_is_bit_identical_to_the_plain_vmapped_run(runs):
-    for a, b in zip(_arrays(runs["plain"], 3), _arrays(runs["one"]), strict=True):
-        np.testing.assert_array_equal(a, b)
+def _assert_same(a, b, n=None):
+    a, b = _arrays(a, n), _arrays(b)
+    assert len(a) == len(b) and len(a[0]) == len(b[0])
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
 
 
-def test_two_devices_padding_path_equals_the_unpadded_seeds(runs):
-    """3 seeds on 2 devices (padded to 4) are exactly the first 3 of a 4-seed 2-device run."""
-    assert len(_arrays(runs["two3"])[0]) == 3
-    for a, b in zip(_arrays(runs["two4"], 3), _arrays(runs["two3"]), strict=True):
-        np.testing.assert_array_equal(a, b)
+def test_one_device_runner_is_bit_identical_to_the_plain_mapped_run(runs):
+    _assert_same(runs["plain"], runs["one"])
 
 
-def test_two_devices_agree_with_one_device_up_to_rounding(runs):
-    """A 2-partition program fuses differently (see distributed.py): the same integers where the
-    trajectories agree, floats within rounding; not promised bit for bit."""
-    plain, two = _arrays(runs["plain"]), _arrays(runs["two4"])
-    integer = [i for i, a in enumerate(plain) if a.dtype.kind in "biu"]
-    same = sum(np.array_equal(plain[i], two[i]) for i in integer)
-    assert same >= len(integer) // 2  # most integer leaves (metrics, paths, counters) agree
-    for a, b in zip(plain, two, strict=True):
-        assert a.shape == b.shape and a.dtype == b.dtype
+def test_two_devices_are_bit_identical_to_one_device(runs):
+    """Each device runs the single-device executable on its shard: the same bits per seed."""
+    _assert_same(runs["one"], runs["two"])
+    _assert_same(runs["one_b2"], runs["two_b2"])
+
+
+def test_padding_and_seed_chunks_over_two_devices_change_no_seed(runs):
+    """3 seeds (one padded slot), and groups of 3 + 1 seeds (a device holding only padding)."""
+    _assert_same(runs["one"], runs["two3"], 3)
+    _assert_same(runs["one"], runs["two_chunked"])
 
 
 def test_two_processes_match_one_process_bit_for_bit(runs):
-    """One device per process runs the single-device program: identical to one process."""
-    for a, b in zip(_arrays(runs["one"]), _arrays(runs["multi"]), strict=True):
-        np.testing.assert_array_equal(a, b)
+    """One device per process: each runs the single-device program, identical to one process."""
+    _assert_same(runs["one"], runs["multi"], 3)
 
 
-def test_pad_and_unpad_repeat_the_last_seed():
-    keys = jax.random.split(jax.random.key(1), 3)
-    padded, n = dist.pad_seeds(keys, 2)
-    assert n == 3 and padded.shape == (4,)
-    data = np.asarray(jax.random.key_data(padded))
-    assert np.array_equal(data[3], data[2])
-    assert np.array_equal(np.asarray(jax.random.key_data(dist.unpad(padded, n))), data[:3])
-    tree = {"a": np.arange(5), "b": np.ones((5, 2))}
-    same, n = dist.pad_seeds(tree, 5)
-    assert same is tree and n == 5
-    single, n = dist.pad_seeds(np.arange(1), 1)
-    assert n == 1 and single.tolist() == [0, 0]  # a batch of one compiles differently
+def test_slots_split_contiguously_and_pad_with_each_devices_last_seed():
+    runner = object.__new__(dist.SeedRunner)
+    runner.devices, runner.group, runner.block = ("d0", "d1"), 5, 2
+    runner.width = 4  # ceil(5 / 2) = 3 per device, rounded up to a multiple of the block
+    index, real = runner._slots(5)
+    assert index.tolist() == [0, 1, 2, 2, 3, 4, 4, 4]
+    assert real.tolist() == [0, 1, 2, 4, 5]
+    index, real = runner._slots(1)  # the second device holds only padding
+    assert index.tolist() == [0, 0, 0, 0, 0, 0, 0, 0] and real.tolist() == [0]
+    with pytest.raises(ValueError, match="a group of 6 seeds"):
+        runner._slots(6)
 
 
 def test_process_seed_slices_are_contiguous_and_cover_all_seeds():
@@ -192,9 +195,3 @@ def test_bad_device_and_process_settings_are_one_line_errors(monkeypatch):
     with pytest.raises(ValueError, match="--devices 9"):
         dist.seed_mesh(9)
     assert dist.seed_mesh(1).shape == {"seeds": 1}
-    with pytest.raises(ValueError, match="pad_seeds"):
-        dist.shard_state(np.arange(3), _TwoDevices())
-
-
-class _TwoDevices:  # only the size of a mesh is read before the check
-    size = 2

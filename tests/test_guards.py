@@ -94,7 +94,8 @@ def test_seed_chunks_cover_every_seed_once():
 
 def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
     init, run, keys, _, _, final = tiny
-    loop = dist.run_seeds(init, run, keys, episodes=TINY.episodes, chunk_steps=9, seed_chunk=2)
+    runner = dist.SeedRunner(init, run, group=2, episodes=TINY.episodes, block=TINY.seeds)
+    loop = dist.run_seeds(runner, keys, chunk_steps=9)
     assert loop.group == 2 and loop.chunks >= 2
     for a, b in zip(_leaves(final), _leaves(loop.finished), strict=True):
         np.testing.assert_array_equal(a, b)
