@@ -30,20 +30,57 @@ class _Parser(argparse.ArgumentParser):
         raise UserError(message)
 
 
+RUN_FOLDER: dict[str, Path] = {}  # a main's output folder once it exists (for crash reports)
+CRASH_LOG = "error.log"
+
+
+def _first_line(error: BaseException) -> str:
+    return str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
+
+
+def _crash_log(prog: str, folder: Path | None) -> Path:
+    """Write the current exception's traceback to ``folder/error.log`` (else a temp file)."""
+    import tempfile
+    import traceback
+
+    text = traceback.format_exc()
+    if folder is not None:
+        try:
+            (folder / CRASH_LOG).write_text(text)
+            return folder / CRASH_LOG
+        except OSError:
+            pass
+    fd, name = tempfile.mkstemp(prefix=f"jaxswarm-{prog}-", suffix=".log")
+    with open(fd, "w") as f:
+        f.write(text)
+    return Path(name)
+
+
 def _guarded(main: Callable[[Sequence[str] | None], int]) -> Callable[..., int]:
-    """Turn user errors (any ValueError with a message) into one line and exit code 2."""
+    """User errors (any ValueError or OSError with a message): one line, exit code 2. Anything
+    else is a bug: one line naming the run folder and the log holding the traceback, exit 1."""
 
     def wrapper(argv: Sequence[str] | None = None) -> int:
         prog = main.__name__.removesuffix("_main").replace("_", "-")
+        RUN_FOLDER.pop(prog, None)
         try:
             return main(argv)
         except KeyboardInterrupt:
             print(f"jaxswarm-{prog}: interrupted", file=sys.stderr)
             return 130
         except (ValueError, OSError) as error:
-            message = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
-            print(f"jaxswarm-{prog}: error: {message}", file=sys.stderr)
+            print(f"jaxswarm-{prog}: error: {_first_line(error)}", file=sys.stderr)
             return 2
+        except Exception as error:  # noqa: BLE001 - the report of last resort
+            folder = RUN_FOLDER.get(prog)
+            log = _crash_log(prog, folder)
+            where = "" if folder is None else f"; run folder {folder} (checkpoints, if any, stay)"
+            print(
+                f"jaxswarm-{prog}: internal error: {type(error).__name__}: {_first_line(error)}"
+                f"; traceback in {log}{where}; please report it",
+                file=sys.stderr,
+            )
+            return 1
 
     wrapper.__name__ = main.__name__
     wrapper.__doc__ = main.__doc__
@@ -150,14 +187,6 @@ def train_parser() -> argparse.ArgumentParser:
     )
     scale.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
     return p
-
-
-def _scaled(args: argparse.Namespace) -> bool:
-    """Whether the run needs the scale-out loop (devices, processes, chunks, checkpoints)."""
-    import jax
-
-    flags = (args.devices, args.seed_chunk, args.checkpoint_every, args.resume)
-    return any(flag is not None for flag in flags) or jax.process_count() > 1
 
 
 DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates
@@ -294,98 +323,130 @@ def field_grid(field_path, drones_path, shape, cell_size, rotated, overlap=(0.0,
     return grid, drones
 
 
-def default_seed_block(seeds: int) -> int:
-    """Seeds per vmapped block: all of them on an accelerator; one at a time on a CPU.
+def run_training(
+    cfg: TrainConfig,
+    task: Task,
+    *,
+    chunk: int | None = None,
+    progress: bool = True,
+    seed_block: int | None = None,
+    devices: int | None = None,
+    seed_chunk: int | None = None,
+    checkpoint_every: int | None = None,
+    resume: bool = False,
+    out: Path | None = None,
+):
+    """Train every seed of ``cfg`` with ``distributed.SeedRunner``: this process's seeds, in
+    groups of ``seed_chunk``, over the first ``devices`` local devices, ``seed_block`` vmapped
+    seeds at a time, ``chunk`` steps per call; checkpoints every ``checkpoint_every`` calls into
+    ``out`` (and ``resume`` from there). Every process returns all seeds' final state.
 
-    On a CPU, playing the seeds one after another inside one compiled call is about as fast per
-    agent-step as one wide vmap (within about 15%, results/bench), and it spends nothing on
-    seeds whose episodes have already finished, which cost a vmapped batch 21-41% in real runs.
+    Returns ``(state, compile seconds, run seconds, env-steps executed, seed block)``.
     """
     import jax
 
-    return 1 if jax.default_backend() == "cpu" else seeds
-
-
-def compile_training(cfg: TrainConfig, task: Task, seed_block: int | None = None):
-    """``(init_batch, run_batch, seed_block)`` over a leading seed axis; ``run_batch`` compiled.
-
-    ``run_batch`` plays blocks of ``seed_block`` vmapped seeds one block after another
-    (``lax.map``); ``seed_block >= seeds`` is one plain ``vmap`` over every seed.
-    """
-    import jax
-
+    from jaxswarm import checkpoint as ckpt
+    from jaxswarm import distributed as dist
+    from jaxswarm import guards
     from jaxswarm.train import make_stages
 
-    block = min(seed_block or default_seed_block(cfg.seeds), cfg.seeds)
+    mesh = dist.seed_mesh(devices)
+    process = (jax.process_index(), jax.process_count())
+    part = dist.process_seed_slice(cfg.seeds)
+    keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
+    local = part.stop - part.start
+    guards.check_memory(
+        cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
+    )
     init, run = make_stages(cfg, task.env_params)
-    init_batch = jax.jit(jax.vmap(init))
-    keys = jax.ShapeDtypeStruct((cfg.seeds,), jax.random.key(0).dtype)
-    state = jax.eval_shape(init_batch, keys)
-    if block == cfg.seeds:
-        run_batch = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
-    else:
-
-        def run_batch(state, until, max_steps):
-            return jax.lax.map(lambda s: run(s, until, max_steps), state, batch_size=block)
-
-        run_batch = jax.jit(run_batch)
-    return init_batch, run_batch.lower(state, cfg.episodes, 1).compile(), block
-
-
-def run_chunks(run_batch, state, cfg: TrainConfig, chunk: int | None, on_chunk=None, block=None):
-    """Run until every seed has played all its episodes, ``chunk`` steps per call.
-
-    Returns ``(state, run seconds, env-steps executed)``: within a vmapped block of seeds the
-    slowest sets the pace, so a block executes ``block x`` its slowest seed's steps; the excess
-    over the steps played is compute spent on finished seeds. ``on_chunk(state)`` after each.
-    """
-    chunk = chunk or DEFAULT_CHUNK_STEPS
-    block = block or cfg.seeds
-    total = cfg.seeds * cfg.episodes
-    executed = 0
-    t0 = time.perf_counter()
-    while True:
-        before = np.asarray(state.steps_played)
-        state = run_batch(state, cfg.episodes, chunk)
-        delta = np.asarray(state.steps_played) - before  # waits for the chunk
-        executed += sum(
-            int(delta[a : a + block].max()) * len(delta[a : a + block])
-            for a in range(0, len(delta), block)
-        )
-        if on_chunk is not None:
-            on_chunk(state)
-        if int(np.asarray(state.episode).sum()) == total:
-            return state, time.perf_counter() - t0, executed
-
-
-def run_training(
-    cfg: TrainConfig, task: Task, *, chunk: int | None, progress: bool, seed_block=None
-):
-    """Compile once, run in chunks of ``chunk`` steps (for progress), return the final state,
-    compile and run seconds, and the loop iterations the vmapped run executed."""
-    import jax
-
-    t0 = time.perf_counter()
-    init_batch, run_batch, block = compile_training(cfg, task, seed_block)
-    state = init_batch(jax.random.split(jax.random.key(cfg.seed), cfg.seeds))
-    jax.block_until_ready(state)
-    compile_s = time.perf_counter() - t0
+    group = min(seed_chunk or local, local)
+    runner = dist.SeedRunner(
+        init, run, group=group, episodes=cfg.episodes, block=seed_block, mesh=mesh
+    )
+    meta = {
+        "config": cfg.to_dict(),
+        "recipe": task.recipe,
+        "seeds": [part.start, part.stop],
+        "seed_block": runner.block,
+    }
+    loop, run_before = None, 0.0  # a resumed run's time includes the sessions before
+    if resume:
+        loop, run_before = _resume_loop(out, meta, init, keys, seed_chunk, process)
+    compile_s = runner.compile()
     bar = None
-    if progress:
+    if progress and process[0] == 0:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.seeds * cfg.episodes, unit="episode", desc="training", file=sys.stderr)
+        bar = tqdm(total=local * cfg.episodes, unit="episode", desc="training", file=sys.stderr)
+        if loop is not None:
+            bar.update(loop.episodes_done())
 
-    def show(state) -> None:
+    def save(loop) -> None:
+        run_s = run_before + time.perf_counter() - t0
+        ckpt.save_loop(out, loop, {**meta, "run_s": run_s}, seed_chunk=seed_chunk, process=process)
+
+    warned: set[int] = set()
+
+    def warn_nonfinite(loop) -> None:  # at once, not only in the summary at the end
+        if loop.live is None:
+            return
+        bad = np.asarray(loop.live.state.metrics.nonfinite)[loop.live.real]
+        offset = part.start + (0 if loop.finished is None else len(loop.finished.episode))
+        for index, episode in zip(*np.nonzero(bad), strict=True):
+            if (seed := offset + int(index)) not in warned:
+                warned.add(seed)
+                line = f"warning: seed {seed} became non-finite (NaN/inf) in episode {episode}"
+                (print if bar is None else bar.write)(line, file=sys.stderr)
+
+    def on_chunk(loop) -> None:
+        if checkpoint_every is not None and loop.chunks % checkpoint_every == 0:
+            save(loop)
+        warn_nonfinite(loop)
         if bar is not None:
-            solved = np.asarray(state.metrics.solved).sum(axis=1).mean()
-            bar.set_postfix_str(f"solutions/seed {solved:.1f}")
-            bar.update(int(np.asarray(state.episode).sum()) - bar.n)
+            bar.set_postfix_str(f"solutions/seed {loop.solved().mean():.1f}")
+            bar.update(loop.episodes_done() - bar.n)
 
-    state, run_s, executed = run_chunks(run_batch, state, cfg, chunk, show, block)
+    t0 = time.perf_counter()
+    loop = dist.run_seeds(
+        runner, keys, chunk_steps=chunk or DEFAULT_CHUNK_STEPS, resume=loop, on_chunk=on_chunk
+    )
+    if checkpoint_every is not None:  # the finished state: a --resume of it only rewrites it
+        save(loop)
+    run_s = run_before + time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    return state, compile_s, run_s, executed, block
+    state = dist.gather_seeds(loop.finished, cfg.seeds)
+    executed = loop.executed
+    if process[1] > 1:
+        from jax.experimental import multihost_utils
+
+        executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
+    return state, compile_s, run_s, executed, runner.block
+
+
+def _resume_loop(out: Path, meta: dict, init, keys, seed_chunk, process):
+    """The loop state of the newest checkpoint in ``out`` and the run seconds spent before it;
+    refuses a checkpoint made with other settings."""
+    from jaxswarm import checkpoint as ckpt
+
+    latest = ckpt.latest_checkpoint(out, process)
+    if latest is None:
+        raise UserError(f"--resume {out}: no checkpoint of process {process[0]} there")
+    saved = ckpt.read_meta(latest)
+    if saved["config"] != meta["config"] or saved["recipe"] != meta["recipe"]:
+        changed = sorted(k for k, v in meta["config"].items() if saved["config"].get(k) != v)
+        raise UserError(
+            f"--resume {out}: the checkpoint was made with other settings "
+            f"({', '.join(changed) or 'task'}): pass the original flags"
+        )
+    if saved.get("seed_block", meta["seed_block"]) != meta["seed_block"]:
+        raise UserError(
+            f"--resume {out}: the checkpoint was made with --seed-block {saved['seed_block']} "
+            "(it changes the rounding): pass it again"
+        )
+    loop, _ = ckpt.load_loop(latest, init, keys, seed_chunk=seed_chunk)
+    print(f"resuming from {latest} (chunk {loop.chunks})")
+    return loop, float(saved.get("run_s", 0.0))
 
 
 def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
@@ -426,82 +487,6 @@ def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
         "classic_gap_percent": plan.gap_percent,
         "best_gap_to_classic_percent": (100.0 * (best / plan.makespan - 1.0)) if best else None,
     }
-
-
-def run_training_scaled(cfg: TrainConfig, task: Task, args: argparse.Namespace, out: Path):
-    """``run_training`` over devices / processes / seed groups with checkpoints and resume
-    (jaxswarm.distributed.run_seeds); every process returns all seeds' final state."""
-    import jax
-
-    from jaxswarm import checkpoint as ckpt
-    from jaxswarm import distributed as dist
-    from jaxswarm import guards
-    from jaxswarm.train import make_stages
-
-    mesh = dist.seed_mesh(args.devices)
-    process = (jax.process_index(), jax.process_count())
-    part = dist.process_seed_slice(cfg.seeds)
-    keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
-    local = part.stop - part.start
-    guards.check_memory(
-        cfg.replace(seeds=local), task.env_params, seed_chunk=args.seed_chunk, devices=mesh.size
-    )
-    init, run = make_stages(cfg, task.env_params)
-    meta = {"config": cfg.to_dict(), "recipe": task.recipe, "seeds": [part.start, part.stop]}
-    resume = None
-    if args.resume is not None:
-        latest = ckpt.latest_checkpoint(out, process)
-        if latest is None:
-            raise UserError(f"--resume {out}: no checkpoint of process {process[0]} there")
-        saved = ckpt.read_meta(latest)
-        if saved["config"] != cfg.to_dict() or saved["recipe"] != task.recipe:
-            changed = sorted(k for k, v in cfg.to_dict().items() if saved["config"].get(k) != v)
-            raise UserError(
-                f"--resume {out}: the checkpoint was made with other settings "
-                f"({', '.join(changed) or 'task'}): pass the original flags"
-            )
-        resume, _ = ckpt.load_loop(latest, init, keys, seed_chunk=args.seed_chunk)
-        print(f"resuming from {latest} (chunk {resume.chunks})")
-    bar = None
-    if not args.quiet and process[0] == 0:
-        from tqdm import tqdm
-
-        bar = tqdm(total=local * cfg.episodes, unit="episode", desc="training", file=sys.stderr)
-    every = args.checkpoint_every
-
-    def on_chunk(loop) -> None:
-        if every is not None and loop.chunks % every == 0:
-            ckpt.save_loop(out, loop, meta, seed_chunk=args.seed_chunk, process=process)
-        if bar is not None:
-            done = 0 if loop.finished is None else int(np.asarray(loop.finished.episode).sum())
-            if loop.live is not None:
-                done += int(np.asarray(loop.live.episode)[: loop.n_live].sum())
-            bar.update(done - bar.n)
-
-    t0 = time.perf_counter()
-    loop = dist.run_seeds(
-        init,
-        run,
-        keys,
-        episodes=cfg.episodes,
-        chunk_steps=args.chunk or DEFAULT_CHUNK_STEPS,
-        mesh=mesh,
-        seed_chunk=args.seed_chunk,
-        resume=resume,
-        on_chunk=on_chunk,
-    )
-    run_s = time.perf_counter() - t0  # includes the compile (it happens on the first chunk)
-    if every is not None:  # the finished state: a --resume of a finished run only rewrites it
-        ckpt.save_loop(out, loop, meta, seed_chunk=args.seed_chunk, process=process)
-    if bar is not None:
-        bar.close()
-    state = dist.gather_seeds(loop.finished, cfg.seeds)
-    executed = loop.executed
-    if process[1] > 1:
-        from jax.experimental import multihost_utils
-
-        executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
-    return state, 0.0, run_s, executed, args.seed_chunk or cfg.seeds
 
 
 def _default_out(cfg: TrainConfig, task: Task) -> Path:
@@ -604,17 +589,25 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
     print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
     out = Path(args.out) if args.out else _default_out(cfg, task)
+    if args.resume is not None and not out.is_dir():
+        raise UserError(f"--resume {out}: no such run folder")
     try:  # a bad output folder must fail now, not after the training
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
-    if _scaled(args):
-        state, compile_s, run_s, executed, block = run_training_scaled(cfg, task, args, out)
-    else:
-        guards.check_memory(cfg, task.env_params)
-        state, compile_s, run_s, executed, block = run_training(
-            cfg, task, chunk=args.chunk, progress=not args.quiet, seed_block=args.seed_block
-        )
+    RUN_FOLDER["train"] = out
+    state, compile_s, run_s, executed, block = run_training(
+        cfg,
+        task,
+        chunk=args.chunk,
+        progress=not args.quiet,
+        seed_block=args.seed_block,
+        devices=args.devices,
+        seed_chunk=args.seed_chunk,
+        checkpoint_every=args.checkpoint_every,
+        resume=args.resume is not None,
+        out=out,
+    )
     import jax
 
     if jax.process_index() != 0:  # process 0 writes the run folder for everyone

@@ -31,12 +31,12 @@ import numpy as np
 
 from jaxswarm import __version__
 from jaxswarm.cli import (
+    DEFAULT_CHUNK_STEPS,
     UserError,
     _guarded,
+    _non_negative_float,
     _Parser,
     build_task,
-    compile_training,
-    run_chunks,
     summarise_run,
     train_parser,
     write_run,
@@ -54,6 +54,16 @@ HASH_OF = "sha256 of the canonical JSON of {config, seeds, version}"
 EXPERIMENT_FILE = "experiment.json"
 PAPER_EPISODES = 30
 PRESET_ORDER = ("paper", "original-code", "improved")
+
+
+def _shown(path: Path | str) -> str:
+    """A path as recorded in results: relative to the working folder when inside it (so a
+    committed sweep names ``configs/paper.toml``, not one machine's absolute path)."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 class SweepError(ValueError):
@@ -266,7 +276,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
                 seen[cfg] = eid
                 ids.add(eid)
                 experiments.append(
-                    Experiment(eid, preset, str(file), label or cfg.controller, index, cfg)
+                    Experiment(eid, preset, _shown(file), label or cfg.controller, index, cfg)
                 )
     return Sweep(name, path, tuple(preset_cfgs), tuple(experiments))
 
@@ -331,27 +341,35 @@ def _remove_stale_temps(out: Path) -> None:
 
 
 class CompileCache:
-    """Compiled ``(vmapped init, vmapped run)`` per config without its ``seed``: experiments
-    that differ only in the base seed share one compilation. Keeps the last ``size``."""
+    """A compiled ``distributed.SeedRunner`` per config without its ``seed``: experiments that
+    differ only in the base seed share one compilation. Keeps the last ``size``."""
 
     def __init__(self, size: int = 4):
         self.size = size
-        self.entries: OrderedDict[TrainConfig, tuple[Callable, Any]] = OrderedDict()
+        self.entries: OrderedDict[TrainConfig, Any] = OrderedDict()
         self.compilations = 0
 
-    def get(self, cfg: TrainConfig, task: Any, keys: Any) -> tuple[Callable, Any, bool]:
-        """``(jit(vmap(init)), (compiled run, seed block))`` and whether it was cached."""
+    def get(self, cfg: TrainConfig, task: Any) -> tuple[Any, bool]:
+        """``(compiled runner, whether it was cached)``."""
+        from jaxswarm.distributed import SeedRunner
+        from jaxswarm.train import make_stages
 
         key = cfg.replace(seed=0)
         if key in self.entries:
             self.entries.move_to_end(key)
-            return (*self.entries[key], True)
-        init_batch, compiled, block = compile_training(cfg, task)
+            return self.entries[key], True
+        init, run = make_stages(cfg, task.env_params)
+        runner = SeedRunner(init, run, group=cfg.seeds, episodes=cfg.episodes)
+        runner.compile()
         self.compilations += 1
-        self.entries[key] = (init_batch, (compiled, block))
+        self.entries[key] = runner
         while len(self.entries) > self.size:
             self.entries.popitem(last=False)
-        return init_batch, (compiled, block), False
+        return runner, False
+
+
+PARTIAL_PREFIX = ".partial-"  # an experiment's checkpoints while it runs (never a result)
+DEFAULT_CHECKPOINT_S = 60.0
 
 
 def run_experiment(
@@ -361,21 +379,55 @@ def run_experiment(
     *,
     chunk_steps: int | None = None,
     on_chunk: Callable[[int], None] | None = None,
-) -> tuple[Any, float, float, int, int]:
-    """All seeds of one experiment as one vmapped call, in chunks of ``chunk_steps`` steps
-    (as ``cli.run_training``, with the compile cache): ``(state, compile_s, run_s, executed
-    env-steps, seed block)``; ``on_chunk(episodes finished over all seeds)`` reports progress."""
-    import jax
+    partial: Path | None = None,
+    partial_meta: dict | None = None,
+    checkpoint_s: float = DEFAULT_CHECKPOINT_S,
+    log: Callable[[str], None] = print,
+) -> tuple[Any, float, float, int, int, int | None]:
+    """All seeds of one experiment in one compiled runner (as ``cli.run_training``, with the
+    compile cache), in calls of ``chunk_steps`` steps: ``(state, compile_s, run_s, executed
+    env-steps, seed block, chunk resumed from or None)``; ``on_chunk(episodes finished over all
+    seeds)`` reports progress.
 
-    keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
+    With ``partial`` (a folder), the loop is checkpointed there whenever ``checkpoint_s``
+    seconds have passed since the last save, and a checkpoint found there with the same
+    ``partial_meta["hash"]`` and seed block is resumed (``run_s`` then adds the time before).
+    """
+    from jaxswarm import checkpoint as ckpt
+    from jaxswarm import distributed as dist
+
+    keys = dist.global_keys(cfg.seed, cfg.seeds)
     t0 = time.perf_counter()
-    init_batch, (compiled, block), _ = cache.get(cfg, task, keys)
-    state = init_batch(keys)
-    jax.block_until_ready(state.episode)
+    runner, _ = cache.get(cfg, task)
     compile_s = time.perf_counter() - t0
-    report = None if on_chunk is None else (lambda s: on_chunk(int(np.asarray(s.episode).sum())))
-    state, run_s, executed = run_chunks(compiled, state, cfg, chunk_steps, report, block)
-    return state, compile_s, run_s, executed, block
+    meta = {**(partial_meta or {}), "seed_block": runner.block}
+    resume, run_before, resumed_from = None, 0.0, None
+    latest = None if partial is None else ckpt.latest_checkpoint(partial)
+    if latest is not None:
+        saved = ckpt.read_meta(latest)
+        if all(saved.get(k) == v for k, v in meta.items()):
+            resume, _ = ckpt.load_loop(latest, runner.init, keys, seed_chunk=None)
+            run_before, resumed_from = saved.get("run_s", 0.0), resume.chunks
+            log(f"resuming {partial.name[len(PARTIAL_PREFIX) :]} from chunk {resume.chunks}")
+        else:  # another config or layout: a stale partial run, never mixed in
+            shutil.rmtree(partial, ignore_errors=True)
+    t0 = last_save = time.perf_counter()
+
+    def report(loop) -> None:
+        nonlocal last_save
+        now = time.perf_counter()
+        if partial is not None and now - last_save >= checkpoint_s and loop.live is not None:
+            run_s = run_before + now - t0
+            ckpt.save_loop(partial, loop, {**meta, "run_s": run_s}, seed_chunk=None)
+            last_save = time.perf_counter()
+        if on_chunk is not None:
+            on_chunk(loop.episodes_done())
+
+    loop = dist.run_seeds(
+        runner, keys, chunk_steps=chunk_steps or DEFAULT_CHUNK_STEPS, resume=resume, on_chunk=report
+    )
+    run_s = run_before + time.perf_counter() - t0
+    return loop.finished, compile_s, run_s, loop.executed, runner.block, resumed_from
 
 
 def work_bound(cfg: TrainConfig) -> float:
@@ -391,9 +443,13 @@ def run_sweep(
     only: str | None = None,
     progress: bool = True,
     keep_params: bool = False,
+    checkpoint_s: float = DEFAULT_CHECKPOINT_S,
     log: Callable[[str], None] = print,
 ) -> dict[str, int]:
-    """Run the selected experiments not yet in ``out``; returns counts of ran / skipped."""
+    """Run the selected experiments not yet in ``out``; returns counts of ran / skipped.
+
+    The experiment being played is checkpointed every ``checkpoint_s`` seconds into
+    ``out/.partial-<id>``, so a killed sweep resumes it instead of starting it over."""
     chosen = select(sweep.experiments, only)
     status = {e.id: experiment_status(out, e) for e in chosen}  # refuses before any work
     out.mkdir(parents=True, exist_ok=True)
@@ -432,8 +488,16 @@ def run_sweep(
                 bar.set_description_str(f"{doing} {done}/{total}")
 
         on_chunk(0)
-        state, compile_s, run_s, executed, block = run_experiment(
-            cfg, task, cache, on_chunk=on_chunk
+        partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
+        state, compile_s, run_s, executed, block, resumed = run_experiment(
+            cfg,
+            task,
+            cache,
+            on_chunk=on_chunk,
+            partial=partial,
+            partial_meta={"hash": experiment.hash},
+            checkpoint_s=checkpoint_s,
+            log=log if bar is None else (lambda line: bar.write(line, file=sys.stdout)),
         )
         summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
         summary["seed_block"] = block
@@ -451,10 +515,12 @@ def run_sweep(
             "wall_s": wall_s,
             "compile_s": compile_s,
             "run_s": run_s,
+            "resumed_from_chunk": resumed,
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
         (tmp / EXPERIMENT_FILE).write_text(json.dumps(meta, indent=2) + "\n")
         os.replace(tmp, out / experiment.id)  # atomic: the folder is whole or absent
+        shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
         best = summary["best_makespan"]
         line = (
             f"[{number}/{len(todo)}] {experiment.id}: {cfg.seeds} seeds x {cfg.episodes} "
@@ -1153,6 +1219,12 @@ def sweep_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="list experiments and their status")
     p.add_argument("--keep-params", action="store_true", help="keep params.msgpack per experiment")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--checkpoint-s",
+        type=_non_negative_float,
+        default=DEFAULT_CHECKPOINT_S,
+        help="checkpoint the running experiment every S seconds (default 60; 0: every chunk)",
+    )
     p.add_argument("--table", metavar="OUT_DIR", help="write table3.md/csv for a sweep folder")
     return p
 
@@ -1184,7 +1256,12 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         print(f"{len(chosen)} experiment(s), {todo} to run, out {out}")
         return 0
     counts = run_sweep(
-        sweep, out, only=args.only, progress=not args.quiet, keep_params=args.keep_params
+        sweep,
+        out,
+        only=args.only,
+        progress=not args.quiet,
+        keep_params=args.keep_params,
+        checkpoint_s=args.checkpoint_s,
     )
     md, _ = write_table3(out)
     print(

@@ -15,8 +15,10 @@ import io
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -24,6 +26,7 @@ import numpy as np
 import pytest
 
 from jaxswarm import baselines, cli, drone
+from jaxswarm import checkpoint as ckpt
 from jaxswarm.config import PAPER_AGENT_STEP_BUDGET, TrainConfig
 
 REPO = Path(__file__).resolve().parent.parent
@@ -71,16 +74,18 @@ PLAN_FILES = ("uav0.plan", "uav0.geojson", "uav0.kml", "uav0.waypoints")
 PLAN_FILES += ("swarm.geojson", "swarm.png")
 
 
-class TrainingStarted(Exception):
-    """Raised by the stub in place of training: the CLI got past its argument checks."""
+class TrainingStarted(BaseException):
+    """Raised by the stub in place of training: the CLI got past its argument checks (a
+    BaseException, so the CLI's report of internal errors lets it through)."""
 
 
 @pytest.fixture
-def no_training(monkeypatch):
+def no_training(monkeypatch, tmp_path):
     def stub(*args, **kwargs):
         raise TrainingStarted
 
     monkeypatch.setattr(cli, "run_training", stub)
+    monkeypatch.chdir(tmp_path)  # the default run folder is relative: keep it out of the repo
 
 
 def _error_line(capsys, prog: str) -> str:
@@ -639,3 +644,92 @@ def test_plan_field_writes_flight_plans(tmp_path, capsys):
     paths = [np.asarray(p) for p in record["paths"]]
     assert len(paths) == 2
     baselines.validate_paths(grid.visitable, grid.start, paths)
+
+
+# ------------------------------------------------------------------ checkpoints and resume ---
+
+
+def test_sigkilled_console_run_resumes_to_the_uninterrupted_run(jax_cache, tmp_path):
+    """``--checkpoint-every 1 --chunk 1`` checkpoints after every step; a SIGKILL at a random
+    checkpoint, then ``--resume``, gives the same metrics, parameters and executed steps as the
+    same run without checkpoints (one execution path: checkpoints do not change the rounding)."""
+    argv = [*SQUARE_ARGS, "--episodes", "6"]
+    straight = _console(
+        "train_main", [*argv, "--out", str(tmp_path / "straight")], tmp_path, **jax_cache
+    )
+    assert straight.returncode == 0, straight.stderr
+    run_dir = tmp_path / "killed"
+    flags = [*argv, "--chunk", "1", "--checkpoint-every", "1", "--out", str(run_dir)]
+    code = f"from jaxswarm.cli import train_main; raise SystemExit(train_main({flags!r}))"
+    victim = subprocess.Popen(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=_subprocess_env(**jax_cache),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    target = np.random.default_rng().integers(1, 6)
+    deadline = time.monotonic() + 240
+    while victim.poll() is None:
+        found = ckpt.list_checkpoints(run_dir)
+        if found and int(found[-1].name[5:13]) >= target:
+            break
+        assert time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.002)
+    victim.send_signal(signal.SIGKILL)
+    _, err = victim.communicate(timeout=60)
+    assert victim.returncode == -signal.SIGKILL, f"the run ended before the kill: {err[-2000:]}"
+    assert not (run_dir / "metrics.csv").exists()
+    resumed = _console("train_main", [*flags[:-2], "--resume", str(run_dir)], tmp_path, **jax_cache)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resuming from" in resumed.stdout
+    for name in ("metrics.csv", "params.msgpack"):
+        assert (run_dir / name).read_bytes() == (tmp_path / "straight" / name).read_bytes(), name
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (tmp_path / "straight", run_dir))
+    assert a["executed_env_steps"] == b["executed_env_steps"]
+    assert a["solutions_per_seed_mean"] == b["solutions_per_seed_mean"]
+
+
+def test_resume_with_other_settings_is_a_one_line_error(jax_cache, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    flags = [*SQUARE_ARGS, "--checkpoint-every", "50", "--out", str(run_dir)]
+    assert cli.train_main(flags) == 0
+    capsys.readouterr()
+    changes = ((["--episodes", "3"], "episodes"), (["--seed-block", "2"], "--seed-block 1"))
+    for change, named in changes:
+        assert cli.train_main([*SQUARE_ARGS, *change, "--resume", str(run_dir)]) == 2
+        assert named in _error_line(capsys, "train")
+    assert cli.train_main([*SQUARE_ARGS, "--resume", str(tmp_path / "nothing")]) == 2
+    assert "no such run folder" in _error_line(capsys, "train")
+    (tmp_path / "empty").mkdir()
+    assert cli.train_main([*SQUARE_ARGS, "--resume", str(tmp_path / "empty")]) == 2
+    assert "no checkpoint" in _error_line(capsys, "train")
+
+
+def test_internal_error_names_the_run_folder_and_the_log(monkeypatch, tmp_path, capsys):
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom in the trainer")
+
+    monkeypatch.setattr(cli, "run_training", broken)
+    out = tmp_path / "run"
+    assert cli.train_main([*SQUARE_ARGS, "--out", str(out)]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in lines[0]
+    assert "internal error: RuntimeError: boom in the trainer" in lines[0]
+    assert f"traceback in {out / cli.CRASH_LOG}" in lines[0] and f"run folder {out}" in lines[0]
+    assert "boom in the trainer" in (out / cli.CRASH_LOG).read_text()
+    assert "Traceback" in (out / cli.CRASH_LOG).read_text()
+
+
+def test_non_finite_seeds_are_named_during_the_run_and_in_the_summary(tmp_path, capsys):
+    config = tmp_path / "explode.toml"
+    config.write_text("[run]\nlearning_rate = 1e38\n")  # RMSprop steps overflow at once
+    out = tmp_path / "run"
+    argv = [*SQUARE_ARGS[2:], "--config", str(config), "--chunk", "5", "--out", str(out)]
+    assert cli.train_main(argv) == 0
+    err = capsys.readouterr().err
+    assert "warning: seed 0 became non-finite (NaN/inf) in episode 0" in err  # mid-run
+    assert "NaN/inf in" in err  # and the report at the end
+    summary = json.loads((out / "summary.json").read_text())
+    assert [0, 0] in summary["nonfinite_episodes"] and [1, 0] in summary["nonfinite_episodes"]

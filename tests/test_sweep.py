@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from jaxswarm import checkpoint as ckpt
 from jaxswarm import sweep as sw
 from jaxswarm.cli import build_task, train_parser, write_run
 from jaxswarm.config import TrainConfig
@@ -174,10 +175,8 @@ def _sweep_cmd(path: Path, out: Path) -> list[str]:
     return [sys.executable, "-c", code, str(path), "--out", str(out), "--quiet"]
 
 
-def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
-    path = sweep_file(tmp_path, RESUME)
-    out = tmp_path / "out"
-    env = {
+def _env(tmp_path: Path) -> dict[str, str]:
+    return {
         **os.environ,
         "PYTHONPATH": str(ROOT),
         "JAX_PLATFORMS": "cpu",
@@ -186,6 +185,12 @@ def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
         "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
     }
+
+
+def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
+    path = sweep_file(tmp_path, RESUME)
+    out = tmp_path / "out"
+    env = _env(tmp_path)
     first = out / "paper-4x4-1uav-global-seed0"
     proc = subprocess.Popen(
         _sweep_cmd(path, out), cwd=tmp_path, env=env, stdout=subprocess.PIPE, text=True
@@ -234,6 +239,51 @@ def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
         sw.run_sweep(sw.load_sweep(changed), out, progress=False, log=lambda _: None)
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == names
     assert (first / "experiment.json").read_text() == meta
+
+
+LONG = (  # one experiment of 1000 episodes: long enough to be killed in flight
+    RESUME.replace('"resume"', '"long"')
+    .replace("seed = [0, 1, 2]\n", "")
+    .replace("episodes = 300", "episodes = 1000")
+)
+
+
+def test_sigkill_inside_an_experiment_resumes_it_from_its_checkpoint(tmp_path, presets):
+    """``--checkpoint-s 0`` checkpoints the running experiment after every chunk; killed at a
+    random early checkpoint, the rerun resumes it and ends with the uninterrupted results."""
+    path, env = sweep_file(tmp_path, LONG), _env(tmp_path)
+    name = "paper-4x4-1uav-global"
+    straight = tmp_path / "straight"
+    run = subprocess.run(
+        _sweep_cmd(path, straight), cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    out = tmp_path / "killed"
+    cmd = [*_sweep_cmd(path, out), "--checkpoint-s", "0"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, text=True)
+    partial, target = out / f"{sw.PARTIAL_PREFIX}{name}", np.random.default_rng().integers(1, 4)
+    deadline = time.monotonic() + 180
+    while proc.poll() is None:
+        found = ckpt.list_checkpoints(partial)
+        if found and int(found[-1].name[5:13]) >= target:
+            break
+        assert time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.002)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the experiment ended before the kill"
+    assert not (out / name).exists() and ckpt.latest_checkpoint(partial) is not None
+    rerun = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"resuming {name} from chunk" in rerun.stdout
+    assert not partial.exists()  # removed once the result is in place
+    for file in ("metrics.csv", "paths.npz"):
+        assert (out / name / file).read_bytes() == (straight / name / file).read_bytes(), file
+    meta = json.loads((out / name / "experiment.json").read_text())
+    assert meta["resumed_from_chunk"] >= 1
+    assert (
+        json.loads((straight / name / "experiment.json").read_text())["resumed_from_chunk"] is None
+    )
 
 
 def test_foreign_folder_and_stale_temp(tmp_path, presets):
