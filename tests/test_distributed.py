@@ -59,6 +59,10 @@ assert len(placed.state.steps_played.sharding.device_set) == 2
 assert placed.state.steps_played.sharding.spec == jax.sharding.PartitionSpec("seeds")
 for name, tree in runs.items():
     np.savez(f"{out}/{name}.npz", *leaves(tree))
+from jaxswarm import cli  # the same through the console entry point, 1 and 2 devices
+base = ["--map", "3x3", "--uavs", "1", "--seeds", "3", "--episodes", "2", "--max-steps", "20"]
+assert cli.train_main([*base, "--quiet", "--out", f"{out}/cli1"]) == 0
+assert cli.train_main([*base, "--quiet", "--devices", "2", "--out", f"{out}/cli2"]) == 0
 """
 
 INIT_PROCESS = """
@@ -122,7 +126,10 @@ def runs(tmp_path_factory):
         assert p.returncode == 0, err[-3000:]
     assert "process 1 slice(2, 3, None)" in results[2][0]
     names = ("plain", "one", "two", "two3", "two_chunked", "one_b2", "two_b2", "multi")
-    return {name: np.load(out / f"{name}.npz") for name in names}
+    found = {name: np.load(out / f"{name}.npz") for name in names}
+    for run in ("cli1", "cli2"):
+        found[run] = {f: (out / run / f).read_bytes() for f in ("metrics.csv", "params.msgpack")}
+    return found
 
 
 def _arrays(npz, n=None):
@@ -144,6 +151,10 @@ def test_two_devices_are_bit_identical_to_one_device(runs):
     """Each device runs the single-device executable on its shard: the same bits per seed."""
     _assert_same(runs["one"], runs["two"])
     _assert_same(runs["one_b2"], runs["two_b2"])
+
+
+def test_train_with_devices_2_writes_the_same_run_as_one_device(runs):
+    assert runs["cli1"] == runs["cli2"]
 
 
 def test_padding_and_seed_chunks_over_two_devices_change_no_seed(runs):
