@@ -177,7 +177,12 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     scale = p.add_argument_group("scale-out and checkpoints (docs/cluster.md)")
-    scale.add_argument("--devices", type=_positive_int, help="shard seeds over the first N devices")
+    scale.add_argument(
+        "--devices",
+        type=_positive_int,
+        help="split the seeds over the first N devices (on a CPU: N CPU devices, e.g. one per "
+        "core; compile N times, run up to N times faster)",
+    )
     scale.add_argument("--seed-chunk", type=_positive_int, help="run seeds in groups of N")
     scale.add_argument("--coordinator", help="jax.distributed coordinator HOST:PORT")
     scale.add_argument("--num-processes", type=_positive_int, help="processes in the job")
@@ -341,7 +346,8 @@ def run_training(
     seeds at a time, ``chunk`` steps per call; checkpoints every ``checkpoint_every`` calls into
     ``out`` (and ``resume`` from there). Every process returns all seeds' final state.
 
-    Returns ``(state, compile seconds, run seconds, env-steps executed, seed block)``.
+    Returns ``(state, compile seconds, run seconds, env-steps executed, seed block, devices)``
+    (devices: how many this process split its seeds over).
     """
     import jax
 
@@ -350,11 +356,11 @@ def run_training(
     from jaxswarm import guards
     from jaxswarm.train import make_stages
 
-    mesh = dist.seed_mesh(devices)
     process = (jax.process_index(), jax.process_count())
     part = dist.process_seed_slice(cfg.seeds)
     keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
     local = part.stop - part.start
+    mesh = dist.seed_mesh(devices, seeds=min(seed_chunk or local, local))
     guards.check_memory(
         cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
     )
@@ -421,7 +427,7 @@ def run_training(
         from jax.experimental import multihost_utils
 
         executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
-    return state, compile_s, run_s, executed, runner.block
+    return state, compile_s, run_s, executed, runner.block, mesh.size
 
 
 def _resume_loop(out: Path, meta: dict, init, keys, seed_chunk, process):
@@ -576,13 +582,15 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     args = train_parser().parse_args(argv)
     from jaxswarm import distributed, guards
 
-    # before anything touches JAX: jax.distributed must start first
-    distributed.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
             raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")
         args.out = args.resume
-    cfg = resolve_config(args)
+    cfg = resolve_config(args)  # plain Python: JAX has not started yet
+    # before anything touches JAX: on a CPU, --devices N makes N CPU devices; then jax.distributed
+    if args.devices is not None:
+        distributed.claim_cpu_cores(args.devices)
+    distributed.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
     cfg, task = build_task(cfg, args)
     from jaxswarm.metrics import format_summary
 
@@ -596,7 +604,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
     RUN_FOLDER["train"] = out
-    state, compile_s, run_s, executed, block = run_training(
+    state, compile_s, run_s, executed, block, devices = run_training(
         cfg,
         task,
         chunk=args.chunk,
@@ -613,7 +621,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     if jax.process_index() != 0:  # process 0 writes the run folder for everyone
         return 0
     summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
-    summary["seed_block"] = block
+    summary.update(seed_block=block, devices=devices)
     bad = guards.report_nonfinite(state.metrics)
     summary["nonfinite_episodes"] = [list(pair) for pair in bad]
     if bad:

@@ -82,12 +82,46 @@ def concat_seeds(trees: list[Any]) -> Any:
 # ------------------------------------------------------------------------------- devices ---
 
 
-def seed_mesh(num_devices: int | None = None) -> Mesh:
-    """A 1-D mesh (axis ``"seeds"``) over the first ``num_devices`` local devices (all if None).
+CPU_FLAG = "--xla_force_host_platform_device_count"
+
+
+def cpu_cores() -> int:
+    """Cores this process may run on (its affinity mask, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def claim_cpu_cores(count: int) -> int | None:
+    """Give JAX ``count`` CPU devices, so that seeds can be split over CPU cores like over GPUs.
+
+    XLA runs one training on a CPU device mostly on one core (its ops are small); with one
+    device per core ``SeedRunner`` plays the cores' seeds at once, with unchanged per-seed
+    results. Measured on 2 cores (results/bench/README.md): run time 1.9x shorter, but compile
+    time 2.1x longer (one executable per device), so it pays for runs longer than a minute.
+    Must run before JAX starts its backends: returns the count set, or None when it could not
+    (JAX already started, as in a test session) or should not (``XLA_FLAGS`` sets a host device
+    count itself). On a GPU machine it only adds CPU devices, which go unused.
+    """
+    if CPU_FLAG in os.environ.get("XLA_FLAGS", ""):
+        return None
+    try:
+        jax.config.update("jax_num_cpu_devices", max(1, count))
+    except RuntimeError:  # backends already initialised: keep what they have
+        return None
+    return max(1, count)
+
+
+def seed_mesh(num_devices: int | None = None, seeds: int | None = None) -> Mesh:
+    """A 1-D mesh (axis ``"seeds"``) over the first ``num_devices`` local devices (if None: all
+    of them, but no more than ``seeds``, so no device holds only padding).
 
     Local devices: under ``jax.distributed`` each process shards its own block of seeds.
     """
     devices = jax.local_devices()
+    if num_devices is None and seeds is not None:
+        devices = devices[: max(1, seeds)]
     if num_devices is not None:
         if num_devices < 1 or num_devices > len(devices):
             raise DistributedError(

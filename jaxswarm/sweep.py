@@ -36,6 +36,7 @@ from jaxswarm.cli import (
     _guarded,
     _non_negative_float,
     _Parser,
+    _positive_int,
     build_task,
     summarise_run,
     train_parser,
@@ -344,14 +345,14 @@ class CompileCache:
     """A compiled ``distributed.SeedRunner`` per config without its ``seed``: experiments that
     differ only in the base seed share one compilation. Keeps the last ``size``."""
 
-    def __init__(self, size: int = 4):
-        self.size = size
+    def __init__(self, size: int = 4, devices: int | None = None):
+        self.size, self.devices = size, devices
         self.entries: OrderedDict[TrainConfig, Any] = OrderedDict()
         self.compilations = 0
 
     def get(self, cfg: TrainConfig, task: Any) -> tuple[Any, bool]:
         """``(compiled runner, whether it was cached)``."""
-        from jaxswarm.distributed import SeedRunner
+        from jaxswarm.distributed import SeedRunner, seed_mesh
         from jaxswarm.train import make_stages
 
         key = cfg.replace(seed=0)
@@ -359,7 +360,8 @@ class CompileCache:
             self.entries.move_to_end(key)
             return self.entries[key], True
         init, run = make_stages(cfg, task.env_params)
-        runner = SeedRunner(init, run, group=cfg.seeds, episodes=cfg.episodes)
+        mesh = seed_mesh(self.devices, seeds=cfg.seeds)  # default: all (a CPU: one per core)
+        runner = SeedRunner(init, run, group=cfg.seeds, episodes=cfg.episodes, mesh=mesh)
         runner.compile()
         self.compilations += 1
         self.entries[key] = runner
@@ -370,6 +372,7 @@ class CompileCache:
 
 PARTIAL_PREFIX = ".partial-"  # an experiment's checkpoints while it runs (never a result)
 DEFAULT_CHECKPOINT_S = 60.0
+MAX_DEFAULT_CPU_DEVICES = 8  # each device compiles its own executable: bound that cost
 
 
 def run_experiment(
@@ -383,11 +386,11 @@ def run_experiment(
     partial_meta: dict | None = None,
     checkpoint_s: float = DEFAULT_CHECKPOINT_S,
     log: Callable[[str], None] = print,
-) -> tuple[Any, float, float, int, int, int | None]:
+) -> tuple[Any, float, float, int, int, int | None, int]:
     """All seeds of one experiment in one compiled runner (as ``cli.run_training``, with the
     compile cache), in calls of ``chunk_steps`` steps: ``(state, compile_s, run_s, executed
-    env-steps, seed block, chunk resumed from or None)``; ``on_chunk(episodes finished over all
-    seeds)`` reports progress.
+    env-steps, seed block, chunk resumed from or None, devices)``; ``on_chunk(episodes finished
+    over all seeds)`` reports progress.
 
     With ``partial`` (a folder), the loop is checkpointed there whenever ``checkpoint_s``
     seconds have passed since the last save, and a checkpoint found there with the same
@@ -427,7 +430,8 @@ def run_experiment(
         runner, keys, chunk_steps=chunk_steps or DEFAULT_CHUNK_STEPS, resume=resume, on_chunk=report
     )
     run_s = run_before + time.perf_counter() - t0
-    return loop.finished, compile_s, run_s, loop.executed, runner.block, resumed_from
+    devices = runner.mesh.size
+    return loop.finished, compile_s, run_s, loop.executed, runner.block, resumed_from, devices
 
 
 def work_bound(cfg: TrainConfig) -> float:
@@ -444,6 +448,7 @@ def run_sweep(
     progress: bool = True,
     keep_params: bool = False,
     checkpoint_s: float = DEFAULT_CHECKPOINT_S,
+    devices: int | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, int]:
     """Run the selected experiments not yet in ``out``; returns counts of ran / skipped.
@@ -470,7 +475,7 @@ def run_sweep(
             file=sys.stderr,
             bar_format="sweep {percentage:3.0f}%|{bar}| {desc} [{elapsed}<{remaining}]",
         )
-    cache = CompileCache()
+    cache = CompileCache(devices=devices)
     tasks: dict[TrainConfig, Any] = {}
     noargs = train_parser().parse_args([])  # a square map: no field flags
     for number, experiment in enumerate(todo, 1):
@@ -489,7 +494,7 @@ def run_sweep(
 
         on_chunk(0)
         partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
-        state, compile_s, run_s, executed, block, resumed = run_experiment(
+        state, compile_s, run_s, executed, block, resumed, devices = run_experiment(
             cfg,
             task,
             cache,
@@ -500,7 +505,7 @@ def run_sweep(
             log=log if bar is None else (lambda line: bar.write(line, file=sys.stdout)),
         )
         summary = summarise_run(cfg, task, state, compile_s, run_s, executed)
-        summary["seed_block"] = block
+        summary.update(seed_block=block, devices=devices)
         wall_s = time.perf_counter() - t0
         tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -1220,6 +1225,12 @@ def sweep_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-params", action="store_true", help="keep params.msgpack per experiment")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
+        "--devices",
+        type=_positive_int,
+        help=f"split each experiment's seeds over N devices (default: on a CPU one per core, "
+        f"at most {MAX_DEFAULT_CPU_DEVICES}; on a GPU machine all GPUs)",
+    )
+    p.add_argument(
         "--checkpoint-s",
         type=_non_negative_float,
         default=DEFAULT_CHECKPOINT_S,
@@ -1246,6 +1257,10 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         if value is not None and value < 1:
             raise UserError(f"--{flag} must be at least 1, got {value}")
     sweep = load_sweep(args.sweep, seeds=args.seeds, episodes=args.episodes)
+    from jaxswarm.distributed import claim_cpu_cores, cpu_cores
+
+    most_seeds = max(e.cfg.seeds for e in sweep.experiments)
+    claim_cpu_cores(args.devices or min(cpu_cores(), MAX_DEFAULT_CPU_DEVICES, most_seeds))
     out = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
     if args.dry_run:
         chosen = select(sweep.experiments, args.only)
@@ -1262,6 +1277,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         progress=not args.quiet,
         keep_params=args.keep_params,
         checkpoint_s=args.checkpoint_s,
+        devices=args.devices,
     )
     md, _ = write_table3(out)
     print(

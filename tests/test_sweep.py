@@ -20,6 +20,7 @@ from jaxswarm import checkpoint as ckpt
 from jaxswarm import sweep as sw
 from jaxswarm.cli import build_task, train_parser, write_run
 from jaxswarm.config import TrainConfig
+from jaxswarm.distributed import cpu_cores
 from jaxswarm.metrics import makespan_lower_bound
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -281,6 +282,8 @@ def test_sigkill_inside_an_experiment_resumes_it_from_its_checkpoint(tmp_path, p
         assert (out / name / file).read_bytes() == (straight / name / file).read_bytes(), file
     meta = json.loads((out / name / "experiment.json").read_text())
     assert meta["resumed_from_chunk"] >= 1
+    summary = json.loads((out / name / "summary.json").read_text())
+    assert summary["devices"] == min(cpu_cores(), 2)  # one CPU device per core, for 2 seeds
     assert (
         json.loads((straight / name / "experiment.json").read_text())["resumed_from_chunk"] is None
     )
