@@ -63,11 +63,6 @@ def is_key(x: Any) -> bool:
     return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
-def to_host(tree: Any) -> Any:
-    """Leaves as NumPy arrays (typed keys stay JAX arrays: NumPy has no key dtype)."""
-    return jax.tree.map(lambda x: x if is_key(x) else np.asarray(x), tree)
-
-
 def concat_seeds(trees: list[Any]) -> Any:
     """Concatenate states along the seed axis (NumPy leaves, keys with ``jnp``)."""
     if len(trees) == 1:

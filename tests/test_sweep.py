@@ -475,3 +475,27 @@ def test_table3_with_partial_results(tmp_path):
     (tmp_path / "empty").mkdir()
     assert "No finished experiments" in sw.write_table3(tmp_path / "empty")[0].read_text()
     assert sw.main(["--table", str(tmp_path / "missing")]) == 2
+
+
+def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
+    """sweeps/defect_ablation.toml: each experiment is the paper preset with one setting taken
+    from configs/original-code.toml, and that setting is one the two presets disagree on."""
+    from jaxswarm.config import load_config
+
+    s = sw.load_sweep(ROOT / "sweeps" / "defect_ablation.toml")
+    paper, coded = (
+        load_config(ROOT / "configs" / "paper.toml"),
+        load_config(ROOT / "configs" / "original-code.toml"),
+    )
+    switched = []
+    for e in s.experiments:
+        base = paper.replace(
+            rows=e.cfg.rows, cols=e.cfg.cols, num_uavs=e.cfg.num_uavs, seeds=e.cfg.seeds
+        )
+        base = base.replace(controller=e.cfg.controller, episodes=e.cfg.episodes)
+        diff = [f for f in vars(base) if getattr(base, f) != getattr(e.cfg, f)]
+        assert len(diff) == 1, (e.id, diff)
+        assert getattr(e.cfg, diff[0]) == getattr(coded, diff[0]) != getattr(paper, diff[0])
+        switched.append(diff[0])
+    defects = {f for f in vars(paper) if getattr(paper, f) != getattr(coded, f)}
+    assert set(switched) == defects and len(switched) == len(defects)
