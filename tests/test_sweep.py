@@ -498,4 +498,4 @@ def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
         assert getattr(e.cfg, diff[0]) == getattr(coded, diff[0]) != getattr(paper, diff[0])
         switched.append(diff[0])
     defects = {f for f in vars(paper) if getattr(paper, f) != getattr(coded, f)}
-    assert set(switched) == defects and len(switched) == len(defects)
+    assert set(switched) == defects  # every defect, each alone (one also with a global net)
