@@ -360,12 +360,12 @@ def run_training(
     part = dist.process_seed_slice(cfg.seeds)
     keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
     local = part.stop - part.start
-    mesh = dist.seed_mesh(devices, seeds=min(seed_chunk or local, local))
+    group = min(seed_chunk or local, local)  # seeds played at once
+    mesh = dist.seed_mesh(devices, seeds=group)
     guards.check_memory(
         cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
     )
     init, run = make_stages(cfg, task.env_params)
-    group = min(seed_chunk or local, local)
     runner = dist.SeedRunner(
         init, run, group=group, episodes=cfg.episodes, block=seed_block, mesh=mesh
     )

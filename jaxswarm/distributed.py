@@ -203,7 +203,6 @@ class SeedRunner:
         self.init = init  # per seed: checkpoints take their template from it
         self._init_jit, self._run_jit = jax.jit(jax.vmap(init)), jax.jit(blocks)
         self._compiled: dict[Any, tuple[Any, Any]] = {}
-        self.compile_s = 0.0
 
     def compile(self) -> float:
         """Compile ``init`` and ``run`` for every device ahead of time (one thread per device);
@@ -229,8 +228,7 @@ class SeedRunner:
             with ThreadPoolExecutor(len(self.devices)) as pool:
                 compiled = list(pool.map(one, self.devices))
         self._compiled = dict(zip(self.devices, compiled, strict=True))
-        self.compile_s = time.perf_counter() - t0
-        return self.compile_s
+        return time.perf_counter() - t0
 
     def _slots(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Which seed fills each of the ``devices x width`` slots, and the slots of real seeds:
