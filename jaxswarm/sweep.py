@@ -1063,17 +1063,22 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     _atomic_write(path, buffer.getvalue())
 
 
-def write_table3(out: str | Path) -> tuple[Path, Path]:
-    """``table3.md`` and ``table3.csv`` (+ ``table3_tests.csv``) in the sweep folder ``out``."""
+def write_table3(out: str | Path, dest: str | Path | None = None) -> tuple[Path, Path]:
+    """``table3.md``, ``table3.csv`` and ``table3_tests.csv`` of the sweep folder ``out``.
+
+    They are written to ``dest`` (created if missing), by default ``out`` itself.
+    """
     out = Path(out)
     rows, ctx = table3_rows(out)
     tests = _tests_global_vs_per_uav(ctx["presets"], ctx["runs"])
     growth = _growth(ctx["presets"], ctx["runs"])
     md = _table3_markdown(rows, tests, growth, ctx)
-    _atomic_write(out / "table3.md", md)
-    _write_csv(out / "table3.csv", rows)
-    _write_csv(out / "table3_tests.csv", tests + growth)
-    return out / "table3.md", out / "table3.csv"
+    dest = out if dest is None else Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    _atomic_write(dest / "table3.md", md)
+    _write_csv(dest / "table3.csv", rows)
+    _write_csv(dest / "table3_tests.csv", tests + growth)
+    return dest / "table3.md", dest / "table3.csv"
 
 
 def _table3_markdown(rows, tests, growth, ctx) -> str:
@@ -1236,7 +1241,12 @@ def sweep_parser() -> argparse.ArgumentParser:
         default=DEFAULT_CHECKPOINT_S,
         help="checkpoint the running experiment every S seconds (default 60; 0: every chunk)",
     )
-    p.add_argument("--table", metavar="OUT_DIR", help="write table3.md/csv for a sweep folder")
+    p.add_argument(
+        "--table", metavar="SWEEP_DIR", help="write table3.md/csv/_tests.csv for a sweep folder"
+    )
+    p.add_argument(
+        "--table-out", metavar="DIR", help="with --table: write the tables here (default SWEEP_DIR)"
+    )
     return p
 
 
@@ -1246,12 +1256,14 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
     args = sweep_parser().parse_args(argv)
     if args.table is not None:
         if args.sweep is not None:
-            raise UserError("--table OUT_DIR takes no sweep file")
-        md, table = write_table3(args.table)
+            raise UserError("--table SWEEP_DIR takes no sweep file")
+        md, table = write_table3(args.table, args.table_out)
         print(f"wrote {md} and {table}")
         return 0
+    if args.table_out is not None:
+        raise UserError("--table-out DIR needs --table SWEEP_DIR")
     if args.sweep is None:
-        raise UserError("give a sweep file (e.g. sweeps/paper_table2.toml) or --table OUT_DIR")
+        raise UserError("give a sweep file (e.g. sweeps/paper_table2.toml) or --table SWEEP_DIR")
     for flag in ("seeds", "episodes"):
         value = getattr(args, flag)
         if value is not None and value < 1:

@@ -475,6 +475,12 @@ def test_table3_with_partial_results(tmp_path):
     (tmp_path / "empty").mkdir()
     assert "No finished experiments" in sw.write_table3(tmp_path / "empty")[0].read_text()
     assert sw.main(["--table", str(tmp_path / "missing")]) == 2
+    # --table-out writes the same three files elsewhere, leaving the sweep folder as it was
+    dest = tmp_path / "published"
+    assert sw.main(["--table", str(out), "--table-out", str(dest)]) == 0
+    for name in ("table3.md", "table3.csv", "table3_tests.csv"):
+        assert (dest / name).read_text() == (out / name).read_text()
+    assert sw.main(["--table-out", str(dest), "sweeps/paper_table2.toml"]) == 2
 
 
 def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():

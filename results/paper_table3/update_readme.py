@@ -1,6 +1,7 @@
-"""Refresh README.md's per-map row tables and experiment count from sweep/table3.csv.
+"""Refresh README.md's per-map row tables and experiment count from table3.csv.
 
-Run from the repository root after ``jaxswarm-sweep --table results/paper_table3/sweep``:
+Run from the repository root after
+``jaxswarm-sweep --table results/paper_table3/sweep --table-out results/paper_table3``:
 python results/paper_table3/update_readme.py. A block ``<!-- rows 8x8 -->...<!-- /rows -->``
 in README.md is replaced by that map's finished rows; ``<!-- count -->N<!-- /count -->`` by the
 number of finished experiments.
@@ -39,7 +40,7 @@ def rows_of(table: list[dict[str, str]], name: str) -> str:
 
 
 def main() -> None:
-    with open(FOLDER / "sweep" / "table3.csv") as f:
+    with open(FOLDER / "table3.csv") as f:
         table = list(csv.DictReader(f))
     readme = FOLDER / "README.md"
     text = readme.read_text()
