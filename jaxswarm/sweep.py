@@ -759,6 +759,26 @@ def loglog_slope(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.dot(dx, ly - ly.mean()) / np.dot(dx, dx))
 
 
+def spearman_exact(x: Sequence[float], y: Sequence[float]) -> tuple[float, float]:
+    """Spearman's rho of ``x`` and ``y`` with its exact two-sided permutation p-value.
+
+    Across a handful of maps the usual t approximation is meaningless (it gives p = 0 for a
+    perfect rank order of 4 points); the exact p over all n! pairings cannot go below 2 / n!.
+    """
+    from scipy import stats
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if x.size < 3:
+        return math.nan, math.nan
+    result = stats.permutation_test(
+        (y,),
+        lambda b: stats.spearmanr(x, b).statistic,
+        permutation_type="pairings",
+        n_resamples=math.factorial(min(x.size, 8)),
+    )
+    return float(result.statistic), float(result.pvalue)
+
+
 def bootstrap_slope(
     cells: Sequence[float],
     per_seed: Sequence[Sequence[np.ndarray]],
@@ -1002,8 +1022,6 @@ LINES += (("global", "global", 2), ("global", "global", 3))
 
 
 def _growth(presets, runs) -> list[dict[str, Any]]:
-    from scipy import stats
-
     paper = paper_table3()
     growth = []
     for preset in presets:
@@ -1028,13 +1046,9 @@ def _growth(presets, runs) -> list[dict[str, Any]]:
             if row["maps"] >= 2:
                 slope, low, high = bootstrap_slope(cells, per_seed)
                 ok = np.isfinite(medians)
-                rho = stats.spearmanr(np.array(cells)[ok], np.array(medians)[ok])
+                rho, rho_p = spearman_exact(np.array(cells)[ok], np.array(medians)[ok])
                 row.update(
-                    slope=slope,
-                    slope_low=low,
-                    slope_high=high,
-                    spearman_rho=float(rho.statistic),
-                    spearman_p=float(rho.pvalue),
+                    slope=slope, slope_low=low, slope_high=high, spearman_rho=rho, spearman_p=rho_p
                 )
             growth.append(row)
     return growth
@@ -1163,7 +1177,9 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
         "",
         "Slope a of log(median makespan over solved episodes) on log(cells) across maps "
         "(time ~ cells^a), with a 95% percentile bootstrap CI (1000 resamples of seeds within "
-        "each map), and Spearman's rank correlation of cells and median makespan. a > 1: grows "
+        "each map), and Spearman's rank correlation of cells and median makespan (exact "
+        "permutation p over the maps: with 4 maps it cannot go below 0.083, with 5 below "
+        "0.017). a > 1: grows "
         "faster than the number of cells (the paper's claim, from its compute times: "
         "'paper slope'); the lower bound's own slope is shown for reference.",
         "",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -342,6 +343,21 @@ def test_bootstrap_slope_recovers_the_exponent_of_exact_power_law_data():
     assert low < slope < high and 1.0 < slope < 2.0
     empty = [[np.zeros(0)] * 4 for _ in cells[1:]]
     assert math.isnan(sw.bootstrap_slope(cells, [per_seed[0], *empty])[0])
+
+
+def test_spearman_exact_counts_every_pairing():
+    # a perfect order of n maps has an exact two-sided p of 2 / n!, never the t-approximation's 0
+    assert sw.spearman_exact([25, 36, 49, 64], [1.0, 2.0, 3.0, 9.0]) == pytest.approx((1.0, 1 / 12))
+    assert sw.spearman_exact([25, 36, 49, 64, 81], [5, 4, 3, 2, 1]) == pytest.approx((-1.0, 1 / 60))
+    # a partial order, against brute force over all 120 pairings
+    x, y = np.arange(5.0), np.array([2.0, 1.0, 4.0, 3.0, 5.0])
+    rho = stats.spearmanr(x, y).statistic
+    hits = [
+        abs(stats.spearmanr(x, np.array(p)).statistic) >= abs(rho) - 1e-12
+        for p in itertools.permutations(y)
+    ]
+    assert sw.spearman_exact(x, y) == pytest.approx((0.8, np.mean(hits)))
+    assert all(math.isnan(v) for v in sw.spearman_exact([25, 36], [1, 2]))
 
 
 # ------------------------------------------------------------------- fake run folders ---
