@@ -2,11 +2,15 @@
 
 1. The share of seeds that solve an episode early (episodes 1-5) and late (26-30), per experiment.
 2. The median over seeds of each seed's best makespan per map, and its log-log slope on cells.
+3. How the solution count depends on the step budget: solutions per seed counting only those of
+   at most a quarter, half and three quarters of the budget. An approximation of a run with a
+   shorter budget, which would also train on shorter episodes.
 
 Run from the repository root: python results/paper_table3/extra_stats.py
 """
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +46,15 @@ def median_best(folder: Path) -> float:
     return float(np.median(list(best.values()))) if best else float("nan")
 
 
+def within_budget(folder: Path, fractions: tuple[float, ...]) -> tuple[int, list[float]]:
+    rows = episodes(folder)
+    seeds = 1 + max(int(r["seed"]) for r in rows)
+    budget = json.loads((folder / "summary.json").read_text())["step_budget"]
+    steps = np.array([int(r["steps"]) if int(r["solved"]) else 1 << 30 for r in rows])
+    steps = steps.reshape(seeds, -1)
+    return budget, [float((steps <= f * budget).sum(axis=1).mean()) for f in fractions]
+
+
 def main() -> None:
     print("share of seeds solving: episodes 1-5 -> last 5")
     for folder in sorted(p for p in SWEEP.iterdir() if (p / "metrics.csv").exists()):
@@ -59,6 +72,12 @@ def main() -> None:
             if len(cells) >= 2:
                 slope = loglog_slope(np.array(cells), np.array(medians))
                 print(f"  {preset} {line}: {dict(zip(cells, medians, strict=True))}, {slope:.2f}")
+    fractions = (0.25, 0.5, 0.75, 1.0)
+    print(f"solutions per seed within {', '.join(map(str, fractions))} of the step budget")
+    for folder in sorted(p for p in SWEEP.iterdir() if (p / "metrics.csv").exists()):
+        budget, counts = within_budget(folder, fractions)
+        shown = ", ".join(f"{c:.2f}" for c in counts)
+        print(f"  {folder.name} (budget {budget} steps): {shown}")
 
 
 if __name__ == "__main__":
