@@ -1047,8 +1047,19 @@ def _growth(presets, runs) -> list[dict[str, Any]]:
                 slope, low, high = bootstrap_slope(cells, per_seed)
                 ok = np.isfinite(medians)
                 rho, rho_p = spearman_exact(np.array(cells)[ok], np.array(medians)[ok])
+                # each seed's best makespan, the analogue of the paper's minimum time; seeds
+                # without a solution drop out
+                best = [[s.min(keepdims=True) if s.size else s for s in ss] for ss in per_seed]
+                best_slope, best_low, best_high = bootstrap_slope(cells, best)
                 row.update(
-                    slope=slope, slope_low=low, slope_high=high, spearman_rho=rho, spearman_p=rho_p
+                    slope=slope,
+                    slope_low=low,
+                    slope_high=high,
+                    spearman_rho=rho,
+                    spearman_p=rho_p,
+                    best_slope=best_slope,
+                    best_slope_low=best_low,
+                    best_slope_high=best_high,
                 )
             growth.append(row)
     return growth
@@ -1181,20 +1192,28 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
         "permutation p over the maps: with 4 maps it cannot go below 0.083, with 5 below "
         "0.017). a > 1: grows "
         "faster than the number of cells (the paper's claim, from its compute times: "
-        "'paper slope'); the lower bound's own slope is shown for reference.",
+        "'paper slope'); the lower bound's own slope is shown for reference. The median over "
+        "all solved episodes is censored by the step budget (a solved episode fits in it), "
+        "which flattens the slope where solutions get rare; the best-per-seed slope fits the "
+        "median over seeds of each seed's best makespan (the analogue of the paper's minimum "
+        "time; seeds without a solution drop out), bootstrapped the same way.",
         "",
-        "| preset | line | maps | slope a [95% CI] | Spearman rho (p) | paper slope "
-        "| bound slope |",
-        "|" + "---|" * 7,
+        "| preset | line | maps | slope a [95% CI] | Spearman rho (p) | best-per-seed slope "
+        "[95% CI] | paper slope | bound slope |",
+        "|" + "---|" * 8,
     ]
     for g in growth:
         if "slope" in g:
             slope = f"{_num(g['slope'])} [{_num(g['slope_low'])}, {_num(g['slope_high'])}]"
             rho = f"{_num(g['spearman_rho'])} ({_p(g['spearman_p'])})"
+            best = (
+                f"{_num(g['best_slope'])} [{_num(g['best_slope_low'])}, "
+                f"{_num(g['best_slope_high'])}]"
+            )
         else:
-            slope, rho = "not enough maps solved", "-"
+            slope, rho, best = "not enough maps solved", "-", "-"
         lines.append(
-            f"| {g['preset']} | {g['line']} | {g['maps']} | {slope} | {rho} | "
+            f"| {g['preset']} | {g['line']} | {g['maps']} | {slope} | {rho} | {best} | "
             f"{_num(g['paper_time_slope'])} | {_num(g['lower_bound_slope'])} |"
         )
     return "\n".join(lines) + "\n"

@@ -487,6 +487,15 @@ def test_table3_with_partial_results(tmp_path):
     assert float(pair["solutions_p"]) == pytest.approx(ref.pvalue)
     growth = next(t for t in tests if t.get("line") == "baseline 1 UAV(s)")
     assert int(growth["maps"]) == 3 and growth["slope"] != ""
+    # the best-per-seed slope fits the median over seeds of each seed's best makespan
+    folders = [f"paper-{m}-1uav-global" for m in ("5x5", "6x6", "7x7")]
+    best = [
+        np.median([s.min() for s in sw.load_run(out / f).solved_makespans if s.size])
+        for f in folders
+    ]
+    expected = sw.loglog_slope(np.array([25, 36, 49]), np.array(best))
+    assert float(growth["best_slope"]) == pytest.approx(expected)
+    assert float(growth["best_slope_low"]) <= expected <= float(growth["best_slope_high"])
     # an empty folder still gives a table, saying so
     (tmp_path / "empty").mkdir()
     assert "No finished experiments" in sw.write_table3(tmp_path / "empty")[0].read_text()
