@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import csv
 import fnmatch
+import functools
 import hashlib
 import io
 import json
@@ -921,6 +922,31 @@ def _table_runs(out: Path) -> tuple[list[str], dict[tuple[str, int, int, int, st
     return known + [p for p in presets if p not in known], runs
 
 
+@functools.lru_cache(maxsize=64)
+def _walk_found(rows: int, cols: int, k: int, budget: int, seeds: int, episodes: int, seed: int):
+    import jax
+
+    from jaxswarm.env import square_params
+    from jaxswarm.random_walk import make_random_walk
+
+    walk = jax.jit(jax.vmap(make_random_walk(square_params(rows, cols, k, budget), episodes)))
+    m = jax.device_get(walk(jax.random.split(jax.random.key(seed), seeds)))
+    solved = m.steps[m.solved]
+    return m.solved.sum(axis=1), solved
+
+
+def random_walk(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The chance baseline of an experiment (``jaxswarm.random_walk``): uniform random moves on
+    its square map, UAVs, step budget, seeds and episodes, nothing learning.
+
+    Returns ``(solutions per seed (seeds,), makespans of every solved episode)``. Deterministic
+    (the seeds' keys are the run's) and cached per shape, so a table computes each once.
+    """
+    return _walk_found(
+        cfg.rows, cfg.cols, cfg.num_uavs, cfg.step_budget, cfg.seeds, cfg.episodes, cfg.seed
+    )
+
+
 def table3_rows(out: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """One dict per (preset, paper row): the paper's numbers beside ours, and the context."""
     from jaxswarm.metrics import makespan_lower_bound, mean_ci
@@ -970,7 +996,25 @@ def table3_rows(out: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                     median_flight_s=None if median is None else median * per_step,
                     median_pa=float(np.median(run.pa)),
                 )
+                walk_found, walk_solved = random_walk(run.cfg)
+                walk_mean, walk_low, walk_high = mean_ci(walk_found)
+                vs_walk = mann_whitney(found, walk_found)
+                row.update(
+                    walk_solutions_mean=walk_mean,
+                    walk_solutions_ci_low=walk_low,
+                    walk_solutions_ci_high=walk_high,
+                    walk_best_makespan=float(walk_solved.min()) if walk_solved.size else None,
+                    walk_median_makespan=(
+                        float(np.median(walk_solved)) if walk_solved.size else None
+                    ),
+                    vs_walk_p=vs_walk.p,
+                    vs_walk_effect=vs_walk.effect,
+                )
             rows.append(row)
+    for preset in presets:  # Holm over the finished experiments of a preset
+        block = [r for r in rows if r["preset"] == preset and r["status"] == "done"]
+        for r, adjusted in zip(block, holm([r["vs_walk_p"] for r in block]), strict=True):
+            r["vs_walk_p_holm"] = adjusted
     return rows, {"presets": presets, "runs": runs, "seconds_per_step": per_step, "note": note}
 
 
@@ -1116,7 +1160,12 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
         "steps of a solved episode (best and median over all solved episodes of all seeds); "
         "'seeds >= paper' is the share of seeds whose solution count matches or beats the "
         "paper's count; PA = valid / total actions per seed, median across seeds; bound = "
-        "ceil((cells - 1) / UAVs).",
+        "ceil((cells - 1) / UAVs). Random walk: the chance baseline (jaxswarm.random_walk), "
+        "every UAV moving uniformly at random with nothing learning, on the same map, budget, "
+        "seeds and episodes: its solutions per seed, mean [95% t-CI]; 'vs walk' is the "
+        "two-sided Mann-Whitney U test of the learner's solutions per seed against the walk's, "
+        "P(L>W) = U / n^2 the chance that a learner seed solves more (0.5: no difference), "
+        "Holm-adjusted over the finished experiments of a preset.",
         "",
         f"Flight time of a makespan for the default drones: {ctx['note']}.",
         "",
@@ -1125,21 +1174,21 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
         lines += ["No finished experiments in this folder.", ""]
     head = (
         "| map | ANN | UAVs | paper solutions | paper min time | solutions/seed [95% CI] "
-        "(min-max) | seeds >= paper | best / median makespan | flight time best / median | "
-        "median PA | bound |"
+        "(min-max) | seeds >= paper | random walk [95% CI] | vs walk: P(L>W), p (Holm) | "
+        "best / median makespan | flight time best / median | median PA | bound |"
     )
     for preset in ctx["presets"]:
         block = [r for r in rows if r["preset"] == preset]
         done = [r for r in block if r["status"] == "done"]
         sizes = sorted({(r["seeds"], r["episodes"]) for r in done})
         size = ", ".join(f"{s} seeds x {e} episodes" for s, e in sizes) or "nothing run"
-        lines += [f"## Preset `{preset}` ({size})", "", head, "|" + "---|" * 11]
+        lines += [f"## Preset `{preset}` ({size})", "", head, "|" + "---|" * 13]
         for r in block:
             paper = f"{r['paper_solutions']} / {r['paper_episodes']}"
             start = f"| {r['map']} | {r['controller']} | {r['uavs']} | {paper} | "
             start += f"{r['paper_min_time']} | "
             if r["status"] != "done":
-                lines.append(start + "not run | | | | | " + f"{r['lower_bound']} |")
+                lines.append(start + "not run |" + " |" * 6 + f" {r['lower_bound']} |")
                 continue
             sol = (
                 f"{r['solutions_mean']:.2f} / {r['episodes']} [{r['solutions_ci_low']:.2f}, "
@@ -1148,10 +1197,24 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
             span = f"{_num(r['best_makespan'], 0)} / {_num(r['median_makespan'], 1)}"
             flight = f"{_clock(r['best_flight_s'])} / {_clock(r['median_flight_s'])}"
             share = f"{100 * r['share_seeds_ge_paper']:.0f}%"
-            lines.append(
-                start + f"{sol} | {share} | {span} | {flight} | {r['median_pa']:.3f} | "
-                f"{r['lower_bound']} |"
+            walk = (
+                f"{r['walk_solutions_mean']:.2f} [{r['walk_solutions_ci_low']:.2f}, "
+                f"{r['walk_solutions_ci_high']:.2f}]"
             )
+            vs = f"{_num(r['vs_walk_effect'])}, {_p(r['vs_walk_p_holm'])}"
+            lines.append(
+                start + f"{sol} | {share} | {walk} | {vs} | {span} | {flight} | "
+                f"{r['median_pa']:.3f} | {r['lower_bound']} |"
+            )
+        if done:
+            sig = [r for r in done if r["vs_walk_p_holm"] < 0.05]
+            more = sum(r["vs_walk_effect"] > 0.5 for r in sig)
+            lines += [
+                "",
+                f"Against the random walk (Holm, 5%): the learner solves more episodes in {more}, "
+                f"fewer in {len(sig) - more}, and no significantly different number in "
+                f"{len(done) - len(sig)} of {len(done)} experiments.",
+            ]
         if any(r["status"] == "done" and r["episodes"] != PAPER_EPISODES for r in block):
             lines += ["", f"Note: episodes differ from the paper's {PAPER_EPISODES}."]
         lines.append("")

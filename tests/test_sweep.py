@@ -13,16 +13,19 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
+import jax
 import numpy as np
 import pytest
 from scipy import stats
 
 from jaxswarm import checkpoint as ckpt
+from jaxswarm import env
 from jaxswarm import sweep as sw
 from jaxswarm.cli import build_task, train_parser, write_run
 from jaxswarm.config import TrainConfig
 from jaxswarm.distributed import cpu_cores
 from jaxswarm.metrics import makespan_lower_bound
+from jaxswarm.random_walk import make_random_walk
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = (
@@ -478,6 +481,14 @@ def test_table3_with_partial_results(tmp_path):
     per_step, _ = sw.seconds_per_step()
     assert float(row["best_flight_s"]) == pytest.approx(solved.min() * per_step)
     assert row["lower_bound"] == "24" and row["paper_min_time"] == "00:00:40"
+    # the random-walk baseline of the same map, budget, seeds and episodes, and the test against it
+    walk = make_random_walk(env.square_params(5, 5, 1, 200), 30)
+    walk_found = np.asarray(jax.vmap(walk)(jax.random.split(jax.random.key(0), 6)).solved).sum(1)
+    assert float(row["walk_solutions_mean"]) == pytest.approx(walk_found.mean())
+    ref_walk = stats.mannwhitneyu(first.found, walk_found, alternative="two-sided")
+    assert float(row["vs_walk_p"]) == pytest.approx(ref_walk.pvalue)
+    assert float(row["vs_walk_p_holm"]) >= float(row["vs_walk_p"])
+    assert "random walk" in md and "Against the random walk (Holm, 5%)" in md
     assert "not run" in md and "Mann-Whitney" in md and "bootstrap" in md
     assert "| paper | 5x5 | 2 |" in md  # the one global/per-uav pair that exists is tested
     tests = list(csv_module.DictReader((out / "table3_tests.csv").open()))

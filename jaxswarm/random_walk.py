@@ -1,0 +1,60 @@
+"""The chance baseline of Table 3: every UAV moves uniformly at random and nothing learns.
+
+The paper counts the training episodes that cover the map within the step budget. A learner
+whose count is no better than this walk's, on the same map, UAVs and budget, shows nothing that
+the budget alone did not give it. The walk plays ``env.step``, the environment the trainer plays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxswarm import env
+
+
+class WalkMetrics(struct.PyTreeNode):
+    """Per episode (leading axis ``episodes``)."""
+
+    solved: jax.Array  # bool: every visitable cell visited within the budget
+    steps: jax.Array  # int32: simultaneous steps played; the makespan where solved
+    visited: jax.Array  # int32: visitable cells visited at the end
+
+
+def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Array], WalkMetrics]:
+    """``walk(key) -> WalkMetrics`` of ``episodes`` independent random-walk episodes.
+
+    Pure and unbatched in the seed: ``jax.jit(jax.vmap(walk))(keys)`` plays many seeds at once.
+    The step budget is ``params.max_steps``, read here on the host as the scan's static length.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    budget = int(params.max_steps)
+    k = params.num_uavs
+
+    def episode(key: jax.Array) -> WalkMetrics:
+        _, first = env.reset(key, params)
+
+        def body(carry, step_key):
+            state, done = carry
+            actions = jax.random.randint(step_key, (k,), 0, env.NUM_ACTIONS)
+            _, moved, _, now_done, _ = env.step(step_key, state, actions, params)
+            state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, moved)
+            return (state, done | now_done), None
+
+        (last, _), _ = jax.lax.scan(
+            body, (first, jnp.zeros((), bool)), jax.random.split(key, budget)
+        )
+        return WalkMetrics(
+            solved=env.num_unvisited(last.visited, params) == 0,
+            steps=last.step_count,
+            visited=jnp.sum(last.visited & params.visitable, dtype=jnp.int32),
+        )
+
+    def walk(key: jax.Array) -> WalkMetrics:
+        return jax.vmap(episode)(jax.random.split(key, episodes))
+
+    return walk
