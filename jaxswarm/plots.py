@@ -31,7 +31,7 @@ SIZES = {  # inches (width, height); the PNG is SIZE x DPI pixels
     "steps": (8.0, 6.0),
     "pa": (8.0, 5.0),
     "time_vs_cells": (15.0, 8.5),
-    "solutions": (15.0, 5.0),
+    "solutions": (15.0, 6.0),
 }
 STYLE = {
     "font.size": 11,
@@ -474,6 +474,7 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
                     rx, ry = zip(*ref, strict=True)
                     ax.plot(rx, ry, ls=":", mfc="none", color=style["color"],
                             marker=style["marker"], ms=8)  # fmt: skip
+            _plot_random_walk(ax, [r for line in by[preset].values() for r in line])
             ax.plot([], [], "k:", marker="o", mfc="none", label="paper (one run; hollow)")
             episodes = sorted({r.cfg.episodes for line in by[preset].values() for r in line})
             ax.set_title(f"preset {preset} ({', '.join(map(str, episodes))} episodes)")
@@ -481,11 +482,31 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
             ax.set_ylabel("episodes solved per seed (%)")
             ax.set_ylim(-2, 102)
             ax.grid(alpha=0.3)
-            ax.legend(loc="upper right", fontsize=8)
+        seen: dict[str, object] = {}  # one legend for all panels, below them, off the data
+        for ax in axes:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                seen.setdefault(label, handle)
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=5)
         fig.suptitle(
-            "Share of episodes solved per seed (mean, 95% t-CI across seeds) vs. the paper's run"
+            "Share of episodes solved per seed (mean, 95% t-CI across seeds) vs. the paper's run "
+            "and a random walk"
         )
         return _save(fig, path)
+
+
+def _plot_random_walk(ax, runs: list[RunData]) -> None:
+    """The chance baseline (``jaxswarm.sweep.random_walk``) per UAV count, as dashed grey lines."""
+    from jaxswarm.sweep import random_walk
+
+    shapes = {}
+    for r in runs:
+        shapes.setdefault(r.cfg.num_uavs, {}).setdefault(r.cfg.rows * r.cfg.cols, r.cfg)
+    greys = {1: "0.15", 2: "0.45", 3: "0.7"}
+    for k, by_cells in sorted(shapes.items()):
+        cells = np.array(sorted(by_cells))
+        share = [100 * random_walk(by_cells[c])[0].mean() / by_cells[c].episodes for c in cells]
+        ax.plot(cells, share, ls="--", lw=1.3, color=greys.get(k, "0.5"),
+                label=f"random walk, {k} UAV{'s' if k > 1 else ''}")  # fmt: skip
 
 
 def plot_sweep(
