@@ -16,7 +16,7 @@ PRESETS = {"paper": 0, "original-code": 1, "improved": 2}
 CONTROLLERS = {"baseline": 0, "per-uav": 1, "global": 2}
 HEADER = (
     "| experiment | paper | ours: solutions/seed [95% CI] (min-max) | seeds >= paper "
-    "| best / median makespan | bound | median PA |\n|---|---|---|---|---|---|---|"
+    "| random walk | best / median makespan | bound | median PA |\n" + "|---" * 8 + "|"
 )
 
 
@@ -34,7 +34,8 @@ def rows_of(table: list[dict[str, str]], name: str) -> str:
         makespan = f"{float(r['best_makespan']):.0f} / {float(r['median_makespan']):g}"
         lines.append(
             f"| {r['preset']}, {name}, {what} | {r['paper_solutions']}/30 | {solutions} | {share} "
-            f"| {makespan} | {r['lower_bound']} | {float(r['median_pa']):.3f} |"
+            f"| {float(r['walk_solutions_mean']):.2f} | {makespan} | {r['lower_bound']} "
+            f"| {float(r['median_pa']):.3f} |"
         )
     return "\n".join(lines)
 
