@@ -8,6 +8,7 @@ the budget alone did not give it. The walk plays ``env.step``, the environment t
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +25,30 @@ class WalkMetrics(struct.PyTreeNode):
     visited: jax.Array  # int32: visitable cells visited at the end
 
 
+def play(
+    params: env.EnvParams,
+    choose: Callable[[env.EnvState, Any], jax.Array],
+    xs: Any = None,
+    length: int | None = None,
+) -> WalkMetrics:
+    """One episode from ``env.reset``: ``actions = choose(state, x)`` for each ``x`` of ``xs``
+    (or ``length`` times with ``x = None``), the state frozen once the episode is done."""
+    _, first = env.reset(jax.random.key(0), params)  # the key is unused: the start is fixed
+
+    def body(carry, x):
+        state, done = carry
+        _, moved, _, now_done, _ = env.step(x, state, choose(state, x), params)
+        state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, moved)
+        return (state, done | now_done), None
+
+    (last, _), _ = jax.lax.scan(body, (first, jnp.zeros((), bool)), xs, length=length)
+    return WalkMetrics(
+        solved=env.num_unvisited(last.visited, params) == 0,
+        steps=last.step_count,
+        visited=jnp.sum(last.visited & params.visitable, dtype=jnp.int32),
+    )
+
+
 def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Array], WalkMetrics]:
     """``walk(key) -> WalkMetrics`` of ``episodes`` independent random-walk episodes.
 
@@ -35,24 +60,12 @@ def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Arra
     budget = int(params.max_steps)
     k = params.num_uavs
 
+    def random_moves(state: env.EnvState, step_key: jax.Array) -> jax.Array:
+        del state
+        return jax.random.randint(step_key, (k,), 0, env.NUM_ACTIONS)
+
     def episode(key: jax.Array) -> WalkMetrics:
-        _, first = env.reset(key, params)
-
-        def body(carry, step_key):
-            state, done = carry
-            actions = jax.random.randint(step_key, (k,), 0, env.NUM_ACTIONS)
-            _, moved, _, now_done, _ = env.step(step_key, state, actions, params)
-            state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, moved)
-            return (state, done | now_done), None
-
-        (last, _), _ = jax.lax.scan(
-            body, (first, jnp.zeros((), bool)), jax.random.split(key, budget)
-        )
-        return WalkMetrics(
-            solved=env.num_unvisited(last.visited, params) == 0,
-            steps=last.step_count,
-            visited=jnp.sum(last.visited & params.visitable, dtype=jnp.int32),
-        )
+        return play(params, random_moves, jax.random.split(key, budget))
 
     def walk(key: jax.Array) -> WalkMetrics:
         return jax.vmap(episode)(jax.random.split(key, episodes))
