@@ -15,15 +15,13 @@ import jax.numpy as jnp
 
 from jaxswarm import env
 from jaxswarm.config import TrainConfig
-from jaxswarm.learner import allowed_actions, observe
+from jaxswarm.learner import allowed_actions, observe, select_action
 from jaxswarm.network import apply_collapsed
-from jaxswarm.random_walk import WalkMetrics, play
+from jaxswarm.random_walk import Outcome, play
 
 
-def make_greedy_episode(
-    cfg: TrainConfig, env_params: env.EnvParams
-) -> Callable[[dict], WalkMetrics]:
-    """``play(net) -> WalkMetrics`` of one greedy episode (scalar leaves; vmap over seeds).
+def make_greedy_episode(cfg: TrainConfig, env_params: env.EnvParams) -> Callable[[dict], Outcome]:
+    """``play(net) -> Outcome`` of one greedy episode (scalar leaves; vmap over seeds).
 
     ``net`` is ``TrainState.net``: one network, or with ``controller = "per-uav"`` leaves with a
     leading ``(num_uavs,)`` axis. The step budget is ``cfg.step_budget``, as in training.
@@ -37,14 +35,14 @@ def make_greedy_episode(
     def act(net, state: env.EnvState, uav):
         obs = observe(state.visited, state.positions, uav, params, cfg)
         q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
-        if cfg.mask_invalid:
-            q = jnp.where(allowed_actions(state.positions[uav], params), q, -jnp.inf)
-        return jnp.argmax(q).astype(jnp.int32)
+        allowed = allowed_actions(state.positions[uav], params) if cfg.mask_invalid else None
+        # training's own action choice with epsilon 0: the key's draws are never used
+        return select_action(jax.random.key(0), q, jnp.zeros(()), allowed)
 
     net_axis = 0 if cfg.controller == "per-uav" else None
     actions = jax.vmap(act, in_axes=(net_axis, None, 0))
 
-    def play_greedy(net: dict) -> WalkMetrics:
+    def play_greedy(net: dict) -> Outcome:
         return play(params, lambda state, _: actions(net, state, jnp.arange(k)), length=budget)
 
     return play_greedy

@@ -17,8 +17,8 @@ from flax import struct
 from jaxswarm import env
 
 
-class WalkMetrics(struct.PyTreeNode):
-    """Per episode (leading axis ``episodes``)."""
+class Outcome(struct.PyTreeNode):
+    """How an episode ended (scalar leaves; batched episodes or seeds add leading axes)."""
 
     solved: jax.Array  # bool: every visitable cell visited within the budget
     steps: jax.Array  # int32: simultaneous steps played; the makespan where solved
@@ -30,7 +30,7 @@ def play(
     choose: Callable[[env.EnvState, Any], jax.Array],
     xs: Any = None,
     length: int | None = None,
-) -> WalkMetrics:
+) -> Outcome:
     """One episode from ``env.reset``: ``actions = choose(state, x)`` for each ``x`` of ``xs``
     (or ``length`` times with ``x = None``), the state frozen once the episode is done."""
     _, first = env.reset(jax.random.key(0), params)  # the key is unused: the start is fixed
@@ -42,15 +42,15 @@ def play(
         return (state, done | now_done), None
 
     (last, _), _ = jax.lax.scan(body, (first, jnp.zeros((), bool)), xs, length=length)
-    return WalkMetrics(
+    return Outcome(
         solved=env.num_unvisited(last.visited, params) == 0,
         steps=last.step_count,
         visited=jnp.sum(last.visited & params.visitable, dtype=jnp.int32),
     )
 
 
-def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Array], WalkMetrics]:
-    """``walk(key) -> WalkMetrics`` of ``episodes`` independent random-walk episodes.
+def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Array], Outcome]:
+    """``walk(key) -> Outcome`` of ``episodes`` independent random-walk episodes.
 
     Pure and unbatched in the seed: ``jax.jit(jax.vmap(walk))(keys)`` plays many seeds at once.
     The step budget is ``params.max_steps``, read here on the host as the scan's static length.
@@ -64,10 +64,10 @@ def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Arra
         del state
         return jax.random.randint(step_key, (k,), 0, env.NUM_ACTIONS)
 
-    def episode(key: jax.Array) -> WalkMetrics:
+    def episode(key: jax.Array) -> Outcome:
         return play(params, random_moves, jax.random.split(key, budget))
 
-    def walk(key: jax.Array) -> WalkMetrics:
+    def walk(key: jax.Array) -> Outcome:
         return jax.vmap(episode)(jax.random.split(key, episodes))
 
     return walk

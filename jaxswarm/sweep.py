@@ -765,6 +765,7 @@ def spearman_exact(x: Sequence[float], y: Sequence[float]) -> tuple[float, float
 
     Across a handful of maps the usual t approximation is meaningless (it gives p = 0 for a
     perfect rank order of 4 points); the exact p over all n! pairings cannot go below 2 / n!.
+    Exact up to 8 points; beyond, 40,320 random pairings with a fixed seed (deterministic).
     """
     from scipy import stats
 
@@ -776,6 +777,7 @@ def spearman_exact(x: Sequence[float], y: Sequence[float]) -> tuple[float, float
         lambda b: stats.spearmanr(x, b).statistic,
         permutation_type="pairings",
         n_resamples=math.factorial(min(x.size, 8)),
+        rng=0,
     )
     return float(result.statistic), float(result.pvalue)
 
