@@ -18,6 +18,9 @@ from typing import Any, Literal, get_args, get_origin
 # by 40 / 24 = 1.67 s, so the cap allowed at least 1800 / 1.67 = 1,080 agent-steps per episode.
 PAPER_AGENT_STEP_BUDGET = 1080
 
+# The presets (paper, original-code, improved) beside the package, in the source checkout.
+CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+
 
 class ConfigError(ValueError):
     """A bad configuration value or file; the message is one line naming the key."""

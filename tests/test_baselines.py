@@ -1,4 +1,4 @@
-"""Tests of the classic coverage planners and lower bounds (jaxswarm.baselines)."""
+"""Tests of the classic coverage planners and lower bounds (jaxswarm.classic.planner)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxswarm import env
-from jaxswarm.baselines import (
+from jaxswarm.classic.planner import (
     BaselineInputError,
     ClassicPlan,
     actions_from_path,
@@ -20,6 +19,7 @@ from jaxswarm.baselines import (
     reachable_mask,
     validate_paths,
 )
+from jaxswarm.core import env
 
 
 def l_shape() -> np.ndarray:

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from jaxswarm import bench
+from jaxswarm.bench import run as bench
 from jaxswarm.config import TrainConfig
 
 

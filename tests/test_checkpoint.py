@@ -17,10 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import checkpoint as ckpt
-from jaxswarm import distributed as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.train import make_stages, square_task
+from jaxswarm.core.train import make_stages, square_task
+from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import devices as dist
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -123,9 +123,10 @@ def test_five_save_load_five_equals_ten_straight(controller, uavs, tmp_path):
 SCRIPT = """
 import sys, time
 import jax, numpy as np
-from jaxswarm import checkpoint as ckpt, distributed as dist
+from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.train import make_stages, square_task
+from jaxswarm.core.train import make_stages, square_task
 
 run_dir, slow = sys.argv[1], float(sys.argv[2])
 cfg = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=12, max_steps=20, seeds=3, epochs=1)

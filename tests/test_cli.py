@@ -25,9 +25,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxswarm import baselines, cli, drone
-from jaxswarm import checkpoint as ckpt
+from jaxswarm.classic import planner as baselines
+from jaxswarm.cli import common as cli
 from jaxswarm.config import PAPER_AGENT_STEP_BUDGET, TrainConfig
+from jaxswarm.geo import drone
+from jaxswarm.runtime import checkpoint as ckpt
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "tests" / "data"
@@ -116,7 +118,7 @@ def _subprocess_env(**extra: str) -> dict[str, str]:
 
 def _console(main: str, argv: list[str], cwd: Path, **env: str) -> subprocess.CompletedProcess:
     """Run ``jaxswarm.cli.<main>`` as the console script does: exit code from SystemExit."""
-    code = f"from jaxswarm.cli import {main}; raise SystemExit({main}({argv!r}))"
+    code = f"from jaxswarm.cli.common import {main}; raise SystemExit({main}({argv!r}))"
     return subprocess.run(
         [sys.executable, "-c", code],
         cwd=cwd,
@@ -660,7 +662,7 @@ def test_sigkilled_console_run_resumes_to_the_uninterrupted_run(jax_cache, tmp_p
     assert straight.returncode == 0, straight.stderr
     run_dir = tmp_path / "killed"
     flags = [*argv, "--chunk", "1", "--checkpoint-every", "1", "--out", str(run_dir)]
-    code = f"from jaxswarm.cli import train_main; raise SystemExit(train_main({flags!r}))"
+    code = f"from jaxswarm.cli.common import train_main; raise SystemExit(train_main({flags!r}))"
     victim = subprocess.Popen(
         [sys.executable, "-c", code],
         cwd=tmp_path,

@@ -18,16 +18,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxswarm import distributed as dist
+from jaxswarm.runtime import devices as dist
 
 ROOT = Path(__file__).resolve().parent.parent
 
 COMMON = """
 import sys
 import jax, numpy as np
-from jaxswarm import distributed as dist
+from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.train import make_stages, square_task
+from jaxswarm.core.train import make_stages, square_task
 
 CFG = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=4, epochs=1)
 INIT, RUN = make_stages(CFG, square_task(CFG))
@@ -59,7 +59,7 @@ assert len(placed.state.steps_played.sharding.device_set) == 2
 assert placed.state.steps_played.sharding.spec == jax.sharding.PartitionSpec("seeds")
 for name, tree in runs.items():
     np.savez(f"{out}/{name}.npz", *leaves(tree))
-from jaxswarm import cli  # the same through the console entry point, 1 and 2 devices
+from jaxswarm.cli import common as cli  # the same through the console entry point, 1 and 2 devices
 base = ["--map", "3x3", "--uavs", "1", "--seeds", "3", "--episodes", "2", "--max-steps", "20"]
 assert cli.train_main([*base, "--quiet", "--out", f"{out}/cli1"]) == 0
 assert cli.train_main([*base, "--quiet", "--devices", "2", "--out", f"{out}/cli2"]) == 0
@@ -67,7 +67,7 @@ assert cli.train_main([*base, "--quiet", "--devices", "2", "--out", f"{out}/cli2
 
 INIT_PROCESS = """
 import sys
-from jaxswarm import distributed as dist
+from jaxswarm.runtime import devices as dist
 port, pid, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 assert dist.initialize_from_env_or_flags(f"127.0.0.1:{port}", 2, pid)  # before any JAX call
 """

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxswarm.drone import (
+from jaxswarm.geo.drone import (
     DEFAULT_PHOTO_STOP_S,
     DroneError,
     DroneSpec,

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxswarm import env
+from jaxswarm.core import env
 from tests.reference_env import RefEnv
 
 NEW = 358.736076826821
@@ -740,7 +740,7 @@ def test_negative_uav_count_message_names_uavs():
 
 
 def test_bench_rollout_auto_resets_and_reports():
-    from jaxswarm import bench_env
+    from jaxswarm.bench import env as bench_env
 
     # 4x3 with 3 UAVs and a budget of 3 steps: at most 1 + 3 * 3 = 10 of 12 cells can be covered,
     # so every episode ends on the budget. 13 steps hold exactly 4 episodes only if the bench

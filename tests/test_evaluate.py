@@ -7,11 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import env
 from jaxswarm.config import TrainConfig
-from jaxswarm.evaluate import make_greedy_episode
-from jaxswarm.network import init_params
-from jaxswarm.train import make_train, square_task
+from jaxswarm.core import env
+from jaxswarm.core.nets import init_params
+from jaxswarm.core.rollout import make_greedy_episode
+from jaxswarm.core.train import make_train, square_task
 
 
 def always(action: int, cfg: TrainConfig) -> dict:

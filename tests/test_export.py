@@ -14,15 +14,15 @@ import shapely
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxswarm.drone import DroneSpec, default_drones, swarm_cell_size_m
-from jaxswarm.export import (
+from jaxswarm.geo.drone import DroneSpec, default_drones, swarm_cell_size_m
+from jaxswarm.geo.export import (
     ExportError,
     dedupe_path,
     export_plans,
     plan_stats,
     straight_merge_indices,
 )
-from jaxswarm.field import default_field, parse_field, rasterise, square_grid, utm_crs
+from jaxswarm.geo.field import default_field, parse_field, rasterise, square_grid, utm_crs
 
 KML = "{http://www.opengis.net/kml/2.2}"
 

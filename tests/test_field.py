@@ -1,4 +1,4 @@
-"""Tests of jaxswarm.field: reading, projection, rasterising, start cell, inverse mapping."""
+"""Tests of jaxswarm.geo.field: reading, projection, rasterising, start cell, inverse mapping."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from pyproj.aoi import AreaOfInterest
 from pyproj.database import query_utm_crs_info
 
-from jaxswarm import field as fld
-from jaxswarm.field import (
+from jaxswarm.geo import field as fld
+from jaxswarm.geo.field import (
     FieldError,
     FieldSpec,
     FieldWarning,

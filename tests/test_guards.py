@@ -7,10 +7,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm import distributed as dist
-from jaxswarm import guards
 from jaxswarm.config import TrainConfig
-from jaxswarm.train import make_stages, square_task
+from jaxswarm.core.train import make_stages, square_task
+from jaxswarm.runtime import devices as dist
+from jaxswarm.runtime import guards
 
 TINY = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=3, epochs=1)
 

@@ -16,10 +16,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import env
-from jaxswarm import replay as rb
 from jaxswarm.config import TrainConfig
-from jaxswarm.learner import (
+from jaxswarm.core import env
+from jaxswarm.core import replay as rb
+from jaxswarm.core.nets import QNetwork, apply_collapsed, init_params
+from jaxswarm.core.paper import (
     allowed_actions,
     fit,
     make_optimizer,
@@ -28,7 +29,6 @@ from jaxswarm.learner import (
     td_targets,
     training_input,
 )
-from jaxswarm.network import QNetwork, apply_collapsed, init_params
 from tests.xla_options import FAST_COMPILE
 
 L, U, R, D = env.LEFT, env.UP, env.RIGHT, env.DOWN

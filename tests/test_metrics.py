@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from jaxswarm.metrics import (
+from jaxswarm.analysis.metrics import (
     format_summary,
     forward_fill_curves,
     makespan_lower_bound,

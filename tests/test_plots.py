@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from test_sweep import fake_experiment, fake_run
 
-from jaxswarm import plots
+from jaxswarm.analysis import plots
 from jaxswarm.config import TrainConfig
 
 

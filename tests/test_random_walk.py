@@ -8,9 +8,9 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm import env
-from jaxswarm.metrics import makespan_lower_bound
-from jaxswarm.random_walk import make_random_walk
+from jaxswarm.analysis.metrics import makespan_lower_bound
+from jaxswarm.core import env
+from jaxswarm.core.rollout import make_random_walk
 
 
 @pytest.mark.parametrize("num_uavs", [1, 2])

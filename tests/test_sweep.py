@@ -18,14 +18,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxswarm import checkpoint as ckpt
-from jaxswarm import env
-from jaxswarm import sweep as sw
-from jaxswarm.cli import build_task, train_parser, write_run
+from jaxswarm.analysis.metrics import makespan_lower_bound
+from jaxswarm.cli.common import build_task, train_parser, write_run
 from jaxswarm.config import TrainConfig
-from jaxswarm.distributed import cpu_cores
-from jaxswarm.metrics import makespan_lower_bound
-from jaxswarm.random_walk import make_random_walk
+from jaxswarm.core import env
+from jaxswarm.core.rollout import make_random_walk
+from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import sweep as sw
+from jaxswarm.runtime.devices import cpu_cores
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = (
@@ -176,7 +176,7 @@ max_steps = 20
 
 
 def _sweep_cmd(path: Path, out: Path) -> list[str]:
-    code = "import sys; from jaxswarm.sweep import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from jaxswarm.runtime.sweep import main; sys.exit(main(sys.argv[1:]))"
     return [sys.executable, "-c", code, str(path), "--out", str(out), "--quiet"]
 
 
@@ -413,7 +413,7 @@ def fake_state(cfg: TrainConfig, rng: np.random.Generator, solve: float):
 
 def fake_run(folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6) -> Path:
     """Write a run folder with ``cli.write_run`` from fake arrays (no training)."""
-    from jaxswarm.metrics import summarise
+    from jaxswarm.analysis.metrics import summarise
 
     rng = np.random.default_rng(seed)
     task = build_task(cfg, train_parser().parse_args([]))[1]

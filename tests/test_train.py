@@ -17,11 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm import env
 from jaxswarm.config import TrainConfig
-from jaxswarm.learner import observe
-from jaxswarm.network import apply_collapsed
-from jaxswarm.train import agent_steps, make_stages, make_train, square_task
+from jaxswarm.core import env
+from jaxswarm.core.nets import apply_collapsed
+from jaxswarm.core.paper import observe
+from jaxswarm.core.train import agent_steps, make_stages, make_train, square_task
 from tests.xla_options import FAST_COMPILE
 
 KEYS = jax.random.split(jax.random.PRNGKey(0), 3)

@@ -1,10 +1,10 @@
 """Train, then fly each trained network once greedily (no exploration, no learning).
 
 For each preset and line: train 30 episodes x SEEDS seeds as the sweep does, then play one
-exploration-free episode per seed with the final network (``jaxswarm.evaluate``), and one more
+exploration-free episode per seed with the final network (``jaxswarm.core.rollout``), and one more
 for comparison with the network as initialised (untrained, same seeds). The environment and a
 greedy policy are deterministic, so one episode per network is all there is. Beside it, the
-random walk of the same budget (``jaxswarm.random_walk``) and the training count.
+random walk of the same budget (``jaxswarm.core.rollout``) and the training count.
 
 Run from the repository root, one process per preset (each keeps about one core busy):
 python results/greedy_eval/run.py paper & python results/greedy_eval/run.py original-code
@@ -20,9 +20,9 @@ import jax
 import numpy as np
 
 from jaxswarm.config import load_config
-from jaxswarm.evaluate import make_greedy_episode
-from jaxswarm.sweep import random_walk
-from jaxswarm.train import make_stages, make_train, square_task
+from jaxswarm.core.rollout import make_greedy_episode
+from jaxswarm.core.train import make_stages, make_train, square_task
+from jaxswarm.runtime.sweep import random_walk
 
 FOLDER = Path("results/greedy_eval")
 SEEDS = 16

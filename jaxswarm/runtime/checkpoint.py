@@ -224,7 +224,7 @@ def load_loop(path: str | Path, init: Any, keys: jax.Array, *, seed_chunk: int |
     ``init`` and ``keys`` (this process's seeds) give the template; ``seed_chunk`` must be the
     one the checkpoint was written with.
     """
-    from jaxswarm.distributed import LoopState
+    from jaxswarm.runtime.devices import LoopState
 
     meta = read_meta(path)
     info = meta.get("loop")

@@ -1,7 +1,7 @@
 """Classic (non-learning) coverage planners and makespan lower bounds, host-only NumPy/Python.
 
-The task is the environment's (``jaxswarm.env``): a ``(rows, cols)`` bool mask of visitable cells,
-``k`` UAVs starting at one shared ``(row, col)`` cell or at ``(k, 2)`` per-UAV cells, moving
+The task is the environment's (``jaxswarm.core.env``): a ``(rows, cols)`` bool mask of visitable
+cells, ``k`` UAVs starting at one shared ``(row, col)`` cell or at ``(k, 2)`` per-UAV cells, moving
 left/up/right/down all at once, one cell per step, onto visitable cells only. Every visitable cell
 reachable (4-connected) from a start must be visited by some UAV; cells no start can reach are
 ignored. The makespan is the number of simultaneous steps until full coverage, i.e. the longest
@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Action coding and (row, col) displacement of the environment (jaxswarm.env).
+# Action coding and (row, col) displacement of the environment (jaxswarm.core.env).
 LEFT, UP, RIGHT, DOWN = 0, 1, 2, 3
 MOVES = np.array([[0, -1], [-1, 0], [0, 1], [1, 0]], dtype=np.int64)  # (4, 2)
 _OPPOSITE = (RIGHT, DOWN, LEFT, UP)

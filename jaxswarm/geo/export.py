@@ -69,8 +69,8 @@ import shapely
 import shapely.geometry
 from shapely.geometry.polygon import orient
 
-from jaxswarm.drone import DEFAULT_PHOTO_STOP_S, DroneSpec
-from jaxswarm.field import Grid
+from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S, DroneSpec
+from jaxswarm.geo.field import Grid
 
 # MAVLink enum values used below (common.xml).
 MAV_CMD_NAV_WAYPOINT = 16

@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.distributed import seed_chunks  # noqa: F401  (re-exported: part of the guard API)
+from jaxswarm.runtime.devices import seed_chunks  # noqa: F401  (re-exported: part of the guard API)
 
 NUM_ACTIONS = 4
 DEFAULT_FRACTION = 0.7  # of the available memory a run may plan to use

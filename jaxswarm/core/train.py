@@ -24,10 +24,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm import env
-from jaxswarm import replay as rb
 from jaxswarm.config import TrainConfig
-from jaxswarm.learner import (
+from jaxswarm.core import env
+from jaxswarm.core import replay as rb
+from jaxswarm.core.nets import apply_collapsed, init_params
+from jaxswarm.core.paper import (
     allowed_actions,
     fit,
     make_optimizer,
@@ -35,7 +36,6 @@ from jaxswarm.learner import (
     select_action,
     training_input,
 )
-from jaxswarm.network import apply_collapsed, init_params
 
 
 @struct.dataclass

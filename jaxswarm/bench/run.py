@@ -32,10 +32,11 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from jaxswarm import bench_env, train
+from jaxswarm.bench import env as bench_env
 from jaxswarm.config import TrainConfig
-from jaxswarm.env import NUM_ACTIONS
-from jaxswarm.learner import fit
+from jaxswarm.core import train
+from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.core.paper import fit
 
 # Recorded, not re-measured (reference/original-behaviour.md): the published TensorFlow code's
 # steady state on a 2-core x86 CPU, 5x5/1 UAV and 9x9/3 UAVs.

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from jaxswarm import __version__
-from jaxswarm.cli import (
+from jaxswarm.cli.common import (
     DEFAULT_CHUNK_STEPS,
     UserError,
     _guarded,
@@ -44,6 +44,7 @@ from jaxswarm.cli import (
     write_run,
 )
 from jaxswarm.config import (
+    CONFIGS_DIR,
     KEYS,
     ConfigError,
     TrainConfig,
@@ -146,7 +147,7 @@ def resolve_preset(name: str, where: Path) -> Path:
                 return path
         raise SweepError(f"{where}: presets: config file {name!r} does not exist")
     roots = [where.resolve().parent.parent / "configs", Path.cwd() / "configs"]
-    roots.append(Path(__file__).resolve().parent.parent / "configs")  # the source checkout
+    roots.append(CONFIGS_DIR)  # the source checkout
     for root in roots:
         path = root / f"{name}.toml"
         if path.is_file():
@@ -165,7 +166,7 @@ def _axis(where: str, key: str, value: Any) -> list[Any]:
 
 
 def _map_values(where: str, value: Any) -> dict[str, Any]:
-    from jaxswarm.field import parse_map
+    from jaxswarm.geo.field import parse_map
 
     try:
         rows, cols = parse_map(value)
@@ -353,8 +354,8 @@ class CompileCache:
 
     def get(self, cfg: TrainConfig, task: Any) -> tuple[Any, bool]:
         """``(compiled runner, whether it was cached)``."""
-        from jaxswarm.distributed import SeedRunner, seed_mesh
-        from jaxswarm.train import make_stages
+        from jaxswarm.core.train import make_stages
+        from jaxswarm.runtime.devices import SeedRunner, seed_mesh
 
         key = cfg.replace(seed=0)
         if key in self.entries:
@@ -397,8 +398,8 @@ def run_experiment(
     seconds have passed since the last save, and a checkpoint found there with the same
     ``partial_meta["hash"]`` and seed block is resumed (``run_s`` then adds the time before).
     """
-    from jaxswarm import checkpoint as ckpt
-    from jaxswarm import distributed as dist
+    from jaxswarm.runtime import checkpoint as ckpt
+    from jaxswarm.runtime import devices as dist
 
     keys = dist.global_keys(cfg.seed, cfg.seeds)
     t0 = time.perf_counter()
@@ -875,7 +876,7 @@ def paper_table3() -> list[PaperRow]:
 
 def seconds_per_step() -> tuple[float, str]:
     """Flight seconds per simultaneous step for the default drones, and how it was derived."""
-    from jaxswarm import drone
+    from jaxswarm.geo import drone
 
     drones = drone.default_drones()
     cell = drone.swarm_cell_size_m(drones)
@@ -885,7 +886,7 @@ def seconds_per_step() -> tuple[float, str]:
         f"makespan x (cell length {derivation.cell_length_m:.2f} m / "
         f"{slowest.speed_m_s:g} m/s + {derivation.photo_stop_s:g} s photo stop) = makespan x "
         f"{slowest.seconds_per_step:.3f} s (default drones {slowest.name}, cell "
-        f"{cell[0]:.2f} x {cell[1]:.2f} m from jaxswarm.drone.swarm_cell_size_m)"
+        f"{cell[0]:.2f} x {cell[1]:.2f} m from jaxswarm.geo.drone.swarm_cell_size_m)"
     )
     return slowest.seconds_per_step, note
 
@@ -928,8 +929,8 @@ def _table_runs(out: Path) -> tuple[list[str], dict[tuple[str, int, int, int, st
 def _walk_found(rows: int, cols: int, k: int, budget: int, seeds: int, episodes: int, seed: int):
     import jax
 
-    from jaxswarm.env import square_params
-    from jaxswarm.random_walk import make_random_walk
+    from jaxswarm.core.env import square_params
+    from jaxswarm.core.rollout import make_random_walk
 
     walk = jax.jit(jax.vmap(make_random_walk(square_params(rows, cols, k, budget), episodes)))
     m = jax.device_get(walk(jax.random.split(jax.random.key(seed), seeds)))
@@ -938,7 +939,7 @@ def _walk_found(rows: int, cols: int, k: int, budget: int, seeds: int, episodes:
 
 
 def random_walk(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The chance baseline of an experiment (``jaxswarm.random_walk``): uniform random moves on
+    """The chance baseline of an experiment (``jaxswarm.core.rollout``): uniform random moves on
     its square map, UAVs, step budget, seeds and episodes, nothing learning.
 
     Returns ``(solutions per seed (seeds,), makespans of every solved episode)``. Deterministic
@@ -951,7 +952,7 @@ def random_walk(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
 
 def table3_rows(out: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """One dict per (preset, paper row): the paper's numbers beside ours, and the context."""
-    from jaxswarm.metrics import makespan_lower_bound, mean_ci
+    from jaxswarm.analysis.metrics import makespan_lower_bound, mean_ci
 
     out = Path(out)
     if not out.is_dir():
@@ -1112,7 +1113,7 @@ def _growth(presets, runs) -> list[dict[str, Any]]:
 
 
 def makespan_bound(cells: int, k: int) -> int:
-    from jaxswarm.metrics import makespan_lower_bound
+    from jaxswarm.analysis.metrics import makespan_lower_bound
 
     return makespan_lower_bound(cells, k)
 
@@ -1162,7 +1163,7 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
         "steps of a solved episode (best and median over all solved episodes of all seeds); "
         "'seeds >= paper' is the share of seeds whose solution count matches or beats the "
         "paper's count; PA = valid / total actions per seed, median across seeds; bound = "
-        "ceil((cells - 1) / UAVs). Random walk: the chance baseline (jaxswarm.random_walk), "
+        "ceil((cells - 1) / UAVs). Random walk: the chance baseline (jaxswarm.core.rollout), "
         "every UAV moving uniformly at random with nothing learning, on the same map, budget, "
         "seeds and episodes: its solutions per seed, mean [95% t-CI]; 'vs walk' is the "
         "two-sided Mann-Whitney U test of the learner's solutions per seed against the walk's, "
@@ -1369,7 +1370,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         if value is not None and value < 1:
             raise UserError(f"--{flag} must be at least 1, got {value}")
     sweep = load_sweep(args.sweep, seeds=args.seeds, episodes=args.episodes)
-    from jaxswarm.distributed import claim_cpu_cores, cpu_cores
+    from jaxswarm.runtime.devices import claim_cpu_cores, cpu_cores
 
     most_seeds = max(e.cfg.seeds for e in sweep.experiments)
     claim_cpu_cores(args.devices or min(cpu_cores(), MAX_DEFAULT_CPU_DEVICES, most_seeds))

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxswarm.cli import UserError, _guarded, _Parser
-from jaxswarm.sweep import (
+from jaxswarm.cli.common import UserError, _guarded, _Parser
+from jaxswarm.runtime.sweep import (
     RunData,
     finished_experiments,
     load_run,
@@ -136,7 +136,7 @@ def _cell_ticks(ax, rows: int, cols: int) -> None:
 def _coverage_curves(run: RunData, episode_of_seed: np.ndarray) -> tuple[np.ndarray, int]:
     """(S', T + 1) coverage share after each step for one episode per seed (-1: skipped), and
     the last step any of them played."""
-    from jaxswarm.metrics import forward_fill_curves
+    from jaxswarm.analysis.metrics import forward_fill_curves
 
     curve = np.asarray(run.paths["curve"])  # (S, E, T)
     steps = run.metrics["steps"]  # (S, E)
@@ -276,7 +276,7 @@ def plot_steps(run: RunData, path: Path) -> Path:
     unsolved episodes sit at the step budget, marked with a red x."""
     import matplotlib.pyplot as plt
 
-    from jaxswarm.metrics import makespan_lower_bound
+    from jaxswarm.analysis.metrics import makespan_lower_bound
 
     steps = run.metrics["steps"].astype(float)
     solved = run.metrics["solved"]
@@ -442,7 +442,7 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
     """Solutions per seed (mean, 95% CI) per map for each line, with the paper's counts."""
     import matplotlib.pyplot as plt
 
-    from jaxswarm.metrics import mean_ci
+    from jaxswarm.analysis.metrics import mean_ci
 
     by = _sweep_lines(runs)
     presets = _presets_order(by)
@@ -495,8 +495,8 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
 
 
 def _plot_random_walk(ax, runs: list[RunData]) -> None:
-    """The chance baseline (``jaxswarm.sweep.random_walk``) per UAV count, as dashed grey lines."""
-    from jaxswarm.sweep import random_walk
+    """The chance baseline (``runtime.sweep.random_walk``) per UAV count, as dashed grey lines."""
+    from jaxswarm.runtime.sweep import random_walk
 
     shapes = {}
     for r in runs:

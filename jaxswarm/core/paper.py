@@ -10,10 +10,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jaxswarm import replay as rb
 from jaxswarm.config import TrainConfig
-from jaxswarm.env import MOVES, NUM_ACTIONS, EnvParams
-from jaxswarm.network import apply_collapsed
+from jaxswarm.core import replay as rb
+from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
+from jaxswarm.core.nets import apply_collapsed
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:

@@ -15,9 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxswarm.config import TrainConfig, load_config
+from jaxswarm.config import CONFIGS_DIR, TrainConfig, load_config
 
-CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
 PRESETS = ("paper", "original-code", "improved")
 
 
@@ -218,7 +217,7 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
         cfg = load_config(config_path(args.config), base=cfg)
     overrides: dict[str, Any] = {}
     if args.map is not None:
-        from jaxswarm.field import parse_map
+        from jaxswarm.geo.field import parse_map
 
         overrides["rows"], overrides["cols"] = parse_map(args.map)
     names = {"uavs": "num_uavs", "max_steps": "max_steps", "controller": "controller"}
@@ -231,8 +230,8 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
 
 def build_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig, Task]:
     """The square map of the config, or a real field rasterised from the drones' footprint."""
-    from jaxswarm import env
-    from jaxswarm.field import square_grid
+    from jaxswarm.core import env
+    from jaxswarm.geo.field import square_grid
 
     if args.field is None:
         _field_only(args)
@@ -258,7 +257,8 @@ def _field_only(args: argparse.Namespace) -> None:
 
 
 def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig, Task]:
-    from jaxswarm import drone, env
+    from jaxswarm.core import env
+    from jaxswarm.geo import drone
 
     grid, drones = field_grid(
         args.field,
@@ -303,7 +303,7 @@ def _field_task(cfg: TrainConfig, args: argparse.Namespace) -> tuple[TrainConfig
 
 def field_grid(field_path, drones_path, shape, cell_size, rotated, overlap=(0.0, 0.0)):
     """Rasterise a field file for its drones; prints the rasteriser's warnings."""
-    from jaxswarm import drone, field
+    from jaxswarm.geo import drone, field
 
     spec = field.load_field(field_path)
     if drones_path is not None:
@@ -351,10 +351,10 @@ def run_training(
     """
     import jax
 
-    from jaxswarm import checkpoint as ckpt
-    from jaxswarm import distributed as dist
-    from jaxswarm import guards
-    from jaxswarm.train import make_stages
+    from jaxswarm.core.train import make_stages
+    from jaxswarm.runtime import checkpoint as ckpt
+    from jaxswarm.runtime import devices as dist
+    from jaxswarm.runtime import guards
 
     process = (jax.process_index(), jax.process_count())
     part = dist.process_seed_slice(cfg.seeds)
@@ -433,7 +433,7 @@ def run_training(
 def _resume_loop(out: Path, meta: dict, init, keys, seed_chunk, process):
     """The loop state of the newest checkpoint in ``out`` and the run seconds spent before it;
     refuses a checkpoint made with other settings."""
-    from jaxswarm import checkpoint as ckpt
+    from jaxswarm.runtime import checkpoint as ckpt
 
     latest = ckpt.latest_checkpoint(out, process)
     if latest is None:
@@ -457,7 +457,7 @@ def _resume_loop(out: Path, meta: dict, init, keys, seed_chunk, process):
 
 def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
     """``summary.json``'s content: statistics across seeds plus how the run was made."""
-    from jaxswarm.metrics import summarise
+    from jaxswarm.analysis.metrics import summarise
 
     m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
     num_starts = len({tuple(cell) for cell in np.asarray(task.env_params.start).tolist()})
@@ -481,7 +481,7 @@ def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: 
 
 def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
     """The classic planner's makespan and the tightest lower bound, beside the learner's best."""
-    from jaxswarm import baselines
+    from jaxswarm.classic import planner as baselines
 
     plan = baselines.plan_classic(
         np.asarray(task.env_params.visitable), np.asarray(task.env_params.start), num_uavs
@@ -580,7 +580,8 @@ def metrics_csv(m: dict[str, np.ndarray]) -> str:
 def train_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-train"""
     args = train_parser().parse_args(argv)
-    from jaxswarm import distributed, guards
+    from jaxswarm.runtime import devices as distributed
+    from jaxswarm.runtime import guards
 
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
@@ -592,7 +593,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         distributed.claim_cpu_cores(args.devices)
     distributed.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
     cfg, task = build_task(cfg, args)
-    from jaxswarm.metrics import format_summary
+    from jaxswarm.analysis.metrics import format_summary
 
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
     print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
@@ -650,8 +651,8 @@ def best_paths(state) -> tuple[int, np.ndarray]:
 
 def export_run(out: Path, grid, paths: np.ndarray, drones: tuple, photo_stop_s=None) -> dict:
     """Flight plans of ``paths`` into ``out/plans``; prints the per-UAV statistics."""
-    from jaxswarm.drone import DEFAULT_PHOTO_STOP_S
-    from jaxswarm.export import export_plans
+    from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
+    from jaxswarm.geo.export import export_plans
 
     k = paths.shape[0]
     per_uav = list(drones) if len(drones) == k else [drones[0]] * k
@@ -687,7 +688,7 @@ def _main_train() -> None:  # pragma: no cover - console script shim
 
 def _load_run_task(run_dir: Path):
     """The grid and drones of a run folder, rebuilt from its task.json."""
-    from jaxswarm import drone
+    from jaxswarm.geo import drone
 
     recipe_file = run_dir / "task.json"
     if not recipe_file.is_file():
@@ -750,8 +751,8 @@ def export_main(argv: Sequence[str] | None = None) -> int:
 @_guarded
 def plan_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-plan"""
-    from jaxswarm import baselines
-    from jaxswarm.field import parse_map, square_grid
+    from jaxswarm.classic import planner as baselines
+    from jaxswarm.geo.field import parse_map, square_grid
 
     p = _Parser(
         prog="jaxswarm-plan",
