@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,6 @@ from jaxswarm.geo.drone import (
     DroneSpec,
     default_drones,
     drones_from_dicts,
-    drones_to_toml,
     load_drones,
     smallest_footprint_index,
     step_budget,
@@ -24,6 +24,18 @@ from jaxswarm.geo.drone import (
 )
 
 DATA = Path(__file__).parent / "data" / "original_data.json"
+
+
+def drones_to_toml(drones: Sequence[DroneSpec]) -> str:
+    """TOML text (``[[drone]]`` tables) that ``load_drones`` reads back to the same drones."""
+    lines: list[str] = []
+    for drone in drones:
+        lines.append("[[drone]]")
+        for key, value in drone.to_dict().items():
+            lines.append(f"{key} = {json.dumps(value, ensure_ascii=False)}")  # valid TOML too
+        lines.append("")
+    return "\n".join(lines)
+
 
 # By hand: h = 12 m, angle 104 deg: width = 2 * 12 * tan(52 deg) = 24 * 1.279941... = 30.7186 m.
 TAN_52 = 1.2799416321930788

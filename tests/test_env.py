@@ -28,6 +28,13 @@ step_jit = jax.jit(env.step)
 reset_jit = jax.jit(env.reset)
 
 
+def own_position_maps(state: env.EnvState, params: env.EnvParams) -> jax.Array:
+    """``(num_uavs, rows, cols)`` bool: one-hot map of each UAV's own cell ("which UAV am I")."""
+    flat = state.positions[:, 0] * params.cols + state.positions[:, 1]
+    one_hot = jax.nn.one_hot(flat, params.rows * params.cols, dtype=jnp.bool_)
+    return one_hot.reshape(params.num_uavs, params.rows, params.cols)
+
+
 class Runner:
     """Drives the jax env through a hand-written action list and records what it returns."""
 
@@ -349,7 +356,7 @@ def test_observation_channels_after_steps_4x3():
     np.testing.assert_array_equal(obs[..., 0], visited)
     np.testing.assert_array_equal(obs[..., 1], positions)
     np.testing.assert_array_equal(obs[..., 2], mask.astype(np.float32))
-    own = np.asarray(env.own_position_maps(run.state, run.params))
+    own = np.asarray(own_position_maps(run.state, run.params))
     assert own.shape == (2, 4, 3)
     assert own[0, 0, 1] and own[1, 3, 1] and own.sum() == 2
     assert float(env.coverage(run.state, run.params)) == pytest.approx(4 / 10)

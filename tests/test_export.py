@@ -17,7 +17,6 @@ from hypothesis import strategies as st
 from jaxswarm.geo.drone import DroneSpec, default_drones, swarm_cell_size_m
 from jaxswarm.geo.export import (
     ExportError,
-    dedupe_path,
     export_plans,
     plan_stats,
     straight_merge_indices,
@@ -25,6 +24,17 @@ from jaxswarm.geo.export import (
 from jaxswarm.geo.field import default_field, parse_field, rasterise, square_grid, utm_crs
 
 KML = "{http://www.opengis.net/kml/2.2}"
+
+
+def dedupe_path(path: np.ndarray) -> np.ndarray:
+    """(T + 1, 2) cells -> (n, 2) with consecutive repeated cells dropped (n >= 1)."""
+    path = np.asarray(path)
+    if len(path) == 0:
+        return path.reshape(0, 2)
+    keep = np.ones(len(path), bool)
+    keep[1:] = np.any(path[1:] != path[:-1], axis=1)
+    return path[keep]
+
 
 # Required keys of the QGroundControl Plan File Format (QGC dev guide, plan.md): top level,
 # mission object, SimpleItem, geoFence, polygon fence, rallyPoints.

@@ -39,8 +39,14 @@ def fill(buffer: rb.Replay, ids, push=rb.push) -> rb.Replay:
     return buffer
 
 
+def oldest_first(buffer: rb.Replay) -> jax.Array:
+    """``(capacity,)`` slot indices from the oldest transition to the newest (then empty slots)."""
+    start = jnp.where(buffer.size < buffer.capacity, 0, buffer.ptr)
+    return (start + jnp.arange(buffer.capacity)) % buffer.capacity
+
+
 push_jit = jax.jit(rb.push)
-oldest_first_jit = jax.jit(rb.oldest_first)
+oldest_first_jit = jax.jit(oldest_first)
 valid_jit = jax.jit(rb.valid)
 
 
@@ -64,7 +70,7 @@ def test_fifo_order_before_full():
     buffer = fill(rb.init(5, OBS_DIM), range(3), push_jit)
     assert int(buffer.size) == 3 and int(buffer.ptr) == 3
     np.testing.assert_array_equal(rb.valid(buffer), [True, True, True, False, False])
-    np.testing.assert_array_equal(rb.oldest_first(buffer), [0, 1, 2, 3, 4])
+    np.testing.assert_array_equal(oldest_first(buffer), [0, 1, 2, 3, 4])
     assert actions_in_order(buffer) == [0, 1, 2]
     np.testing.assert_allclose(buffer.reward[:3], [0.5, 10.5, 20.5])
 
@@ -75,7 +81,7 @@ def test_exactly_full_then_wrap_drops_the_oldest():
     assert actions_in_order(buffer) == [0, 1, 2, 3, 4]
     buffer = fill(buffer, range(5, 7), push_jit)  # 7 pushes into 5 slots: 0 and 1 are gone
     assert int(buffer.size) == 5 and int(buffer.ptr) == 2
-    np.testing.assert_array_equal(rb.oldest_first(buffer), [2, 3, 4, 0, 1])
+    np.testing.assert_array_equal(oldest_first(buffer), [2, 3, 4, 0, 1])
     assert actions_in_order(buffer) == [2, 3, 4, 5, 6]
     assert np.all(np.asarray(rb.valid(buffer)))
     # the write went to the slot of the oldest entry, in place
@@ -193,11 +199,11 @@ class ReplayVariantsTest(chex.TestCase):
     @chex.variants(with_jit=True, without_jit=True)
     def test_valid_and_oldest_first(self):
         buffer = fill(rb.init(4, OBS_DIM), range(5), push_jit)
-        np.testing.assert_array_equal(self.variant(rb.oldest_first)(buffer), [1, 2, 3, 0])
+        np.testing.assert_array_equal(self.variant(oldest_first)(buffer), [1, 2, 3, 0])
         np.testing.assert_array_equal(self.variant(rb.valid)(buffer), [True] * 4)
         partial = fill(rb.init(4, OBS_DIM), range(2), push_jit)
         np.testing.assert_array_equal(self.variant(rb.valid)(partial), [True, True, False, False])
-        np.testing.assert_array_equal(self.variant(rb.oldest_first)(partial), [0, 1, 2, 3])
+        np.testing.assert_array_equal(self.variant(oldest_first)(partial), [0, 1, 2, 3])
 
 
 def test_push_traced_once_for_many_pushes():

@@ -249,13 +249,6 @@ def positions_map(state: EnvState, params: EnvParams) -> jax.Array:
     return empty.at[state.positions[:, 0], state.positions[:, 1]].set(True)
 
 
-def own_position_maps(state: EnvState, params: EnvParams) -> jax.Array:
-    """``(num_uavs, rows, cols)`` bool: one-hot map of each UAV's own cell ("which UAV am I")."""
-    flat = state.positions[:, 0] * params.cols + state.positions[:, 1]
-    one_hot = jax.nn.one_hot(flat, params.rows * params.cols, dtype=jnp.bool_)
-    return one_hot.reshape(params.num_uavs, params.rows, params.cols)
-
-
 def get_obs(state: EnvState, params: EnvParams) -> jax.Array:
     """The paper's stacked maps, ``(rows, cols, 3)`` float32: visited, UAV positions, visitable."""
     maps = (state.visited, positions_map(state, params), params.visitable)

@@ -63,9 +63,3 @@ def push(
 def valid(buffer: Replay) -> jax.Array:
     """``(capacity,)`` bool: slots holding a transition."""
     return jnp.arange(buffer.capacity) < buffer.size
-
-
-def oldest_first(buffer: Replay) -> jax.Array:
-    """``(capacity,)`` slot indices from the oldest transition to the newest (then empty slots)."""
-    start = jnp.where(buffer.size < buffer.capacity, 0, buffer.ptr)
-    return (start + jnp.arange(buffer.capacity)) % buffer.capacity

@@ -214,17 +214,6 @@ def load_drones(path: str | Path) -> tuple[DroneSpec, ...]:
         raise DroneError(f"{path}: {err}") from None
 
 
-def drones_to_toml(drones: Sequence[DroneSpec]) -> str:
-    """TOML text (``[[drone]]`` tables) that ``load_drones`` reads back to the same drones."""
-    lines: list[str] = []
-    for drone in drones:
-        lines.append("[[drone]]")
-        for key, value in drone.to_dict().items():
-            lines.append(f"{key} = {json.dumps(value, ensure_ascii=False)}")  # valid TOML too
-        lines.append("")
-    return "\n".join(lines)
-
-
 def default_drones() -> tuple[DroneSpec, ...]:
     """The three drones of the packaged A Coruna ``data.json`` (two at 12 m, one at 6 m)."""
     text = resources.files("jaxswarm.data").joinpath(_PACKAGED_FIELD).read_text(encoding="utf-8")

@@ -98,16 +98,6 @@ class ExportError(ValueError):
 # Paths
 
 
-def dedupe_path(path: np.ndarray) -> np.ndarray:
-    """(T + 1, 2) cells -> (n, 2) with consecutive repeated cells dropped (n >= 1)."""
-    path = np.asarray(path)
-    if len(path) == 0:
-        return path.reshape(0, 2)
-    keep = np.ones(len(path), bool)
-    keep[1:] = np.any(path[1:] != path[:-1], axis=1)
-    return path[keep]
-
-
 def straight_merge_indices(cells: np.ndarray) -> np.ndarray:
     """(n, 2) deduplicated cells -> (m,) indices kept: the endpoints and every turn.
 
