@@ -1,4 +1,4 @@
-"""Tests of the classic coverage planners and lower bounds (jaxswarm.classic.planner)."""
+"""Tests of the classic coverage planners and lower bounds (jaxswarm.classic.planner, .bounds)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaxswarm.classic.bounds import lower_bound, lower_bounds, reachable_mask
 from jaxswarm.classic.planner import (
     BaselineInputError,
     ClassicPlan,
     actions_from_path,
-    lower_bound,
-    lower_bounds,
     paths_to_array,
     plan_classic,
-    reachable_mask,
     validate_paths,
 )
 from jaxswarm.core import env

@@ -14,10 +14,10 @@ import pytest
 from jaxswarm.analysis.metrics import (
     format_summary,
     forward_fill_curves,
-    makespan_lower_bound,
     mean_ci,
     summarise,
 )
+from jaxswarm.classic.bounds import makespan_lower_bound
 
 T975_1 = 12.706204736174694
 T975_3 = 3.182446305284263

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm.analysis.metrics import makespan_lower_bound
+from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.core import env
 from jaxswarm.core.rollout import make_random_walk
 

@@ -8,6 +8,9 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+# Also imported from here by sweep and plots (to be switched to jaxswarm.classic.bounds).
+from jaxswarm.classic.bounds import makespan_lower_bound
+
 
 def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
     """Mean and Student-t confidence interval of independent samples (one per seed).
@@ -22,11 +25,6 @@ def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
         return (mean, mean, mean)
     low, high = stats.t.interval(confidence, x.size - 1, loc=mean, scale=stats.sem(x))
     return (mean, float(low), float(high))
-
-
-def makespan_lower_bound(num_cells: int, num_uavs: int, num_starts: int = 1) -> int:
-    """k UAVs add at most k new cells per step: makespan >= ceil((N - starts) / k)."""
-    return math.ceil(max(num_cells - num_starts, 0) / num_uavs)
 
 
 def forward_fill_curves(curve: np.ndarray, steps: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Classic (non-learning) coverage planners and makespan lower bounds, host-only NumPy/Python.
+"""Classic (non-learning) coverage planners, host-only NumPy/Python.
 
 The task is the environment's (``jaxswarm.core.env``): a ``(rows, cols)`` bool mask of visitable
 cells, ``k`` UAVs starting at one shared ``(row, col)`` cell or at ``(k, 2)`` per-UAV cells, moving
@@ -31,7 +31,8 @@ Planner (``plan_classic``), deterministic:
    plan meeting the lower bound.
 3. Paths are trimmed: a path's last cell is dropped while another visit covers it.
 
-Lower bounds (``lower_bounds``): counting, dead ends, BFS distance and grid colouring (parity).
+The lower bounds (counting, dead ends, BFS distance, parity) and the grid graph are in
+``jaxswarm.classic.bounds``.
 """
 
 from __future__ import annotations
@@ -42,9 +43,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Action coding and (row, col) displacement of the environment (jaxswarm.core.env).
-LEFT, UP, RIGHT, DOWN = 0, 1, 2, 3
-MOVES = np.array([[0, -1], [-1, 0], [0, 1], [1, 0]], dtype=np.int64)  # (4, 2)
+from jaxswarm.classic.bounds import (
+    BaselineInputError,
+    Grid,
+    build_grid,
+    check_inputs,
+    flood,
+    lower_bound,
+)
+from jaxswarm.core.env import DOWN, LEFT, MOVES, RIGHT, UP
+
 _OPPOSITE = (RIGHT, DOWN, LEFT, UP)
 _NAMES = "LURD"
 
@@ -59,10 +67,6 @@ SWEEP_ORDERS: tuple[tuple[int, int, int, int], ...] = tuple(
 # Spanning trees tried by Spanning Tree Coverage: (search, neighbour order of actions).
 STC_TREES = (("bfs", (RIGHT, DOWN, LEFT, UP)), ("bfs", (DOWN, RIGHT, UP, LEFT)),
              ("dfs", (RIGHT, DOWN, LEFT, UP)), ("dfs", (DOWN, RIGHT, UP, LEFT)))  # fmt: skip
-
-
-class BaselineInputError(ValueError):
-    """Bad input to a classic planner (one line naming the input and what to fix)."""
 
 
 @dataclass(frozen=True)
@@ -85,172 +89,10 @@ class ClassicPlan:
         return len(self.paths)
 
 
-# --------------------------------------------------------------------------- input and grid
-
-
-@dataclass(frozen=True)
-class _Grid:
-    """Reachable cells as a graph on flat indices ``row * cols + col``."""
-
-    rows: int
-    cols: int
-    reachable: np.ndarray  # (rows, cols) bool
-    nbrs: tuple[tuple[tuple[int, int], ...], ...]  # per flat cell: ((action, flat neighbour), ...)
-
-    def rc(self, flat: int) -> tuple[int, int]:
-        return divmod(flat, self.cols)
-
-
-def _check_inputs(
-    visitable: np.ndarray, start: np.ndarray | tuple[int, int], num_uavs: int | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(mask (rows, cols) bool, starts (k, 2) int64)`` or ``BaselineInputError``."""
-    mask = np.asarray(visitable)
-    if mask.ndim != 2 or mask.shape[0] < 1 or mask.shape[1] < 1:
-        raise BaselineInputError(
-            f"visitable must be a non-empty 2-D (rows, cols) mask, got shape {mask.shape}"
-        )
-    mask = mask.astype(bool)
-    if not mask.any():
-        raise BaselineInputError("visitable mask has no visitable cell; mark at least one True")
-    starts = np.asarray(start)
-    if not np.issubdtype(starts.dtype, np.integer) and not np.all(np.mod(starts, 1) == 0):
-        raise BaselineInputError(f"start cells must be integer (row, col), got {start!r}")
-    starts = starts.astype(np.int64)
-    if num_uavs is not None and (int(num_uavs) != num_uavs or num_uavs < 1):
-        raise BaselineInputError(f"num_uavs must be an integer >= 1, got {num_uavs!r}")
-    if starts.shape == (2,):
-        if num_uavs is None:
-            raise BaselineInputError("num_uavs is required when one start cell is shared")
-        starts = np.tile(starts, (int(num_uavs), 1))
-    if starts.ndim != 2 or starts.shape[1] != 2 or starts.shape[0] < 1:
-        raise BaselineInputError(
-            f"start must be (row, col) or (num_uavs, 2), num_uavs >= 1; got shape {starts.shape}"
-        )
-    if num_uavs is not None and starts.shape[0] != num_uavs:
-        raise BaselineInputError(f"{starts.shape[0]} start cells given for num_uavs={num_uavs}")
-    rows, cols = mask.shape
-    for row, col in starts:
-        if not (0 <= row < rows and 0 <= col < cols):
-            raise BaselineInputError(f"start cell ({row}, {col}) is outside the {rows}x{cols} grid")
-        if not mask[row, col]:
-            raise BaselineInputError(
-                f"start cell ({row}, {col}) is not visitable; pick a True cell"
-            )
-    return mask, starts
-
-
-def _flood(mask: np.ndarray, sources: list[int]) -> np.ndarray:
-    """``(rows * cols,)`` int64 BFS distance over visitable cells from ``sources``; -1 if none."""
-    rows, cols = mask.shape
-    flat_mask = mask.ravel()
-    dist = np.full(rows * cols, -1, dtype=np.int64)
-    queue = deque()
-    for s in sources:
-        if dist[s] < 0:
-            dist[s] = 0
-            queue.append(s)
-    while queue:
-        cur = queue.popleft()
-        row, col = divmod(cur, cols)
-        nd = dist[cur] + 1
-        for nxt, ok in (
-            (cur - 1, col > 0),
-            (cur - cols, row > 0),
-            (cur + 1, col < cols - 1),
-            (cur + cols, row < rows - 1),
-        ):
-            if ok and flat_mask[nxt] and dist[nxt] < 0:
-                dist[nxt] = nd
-                queue.append(nxt)
-    return dist
-
-
-def _build_grid(mask: np.ndarray, starts: np.ndarray) -> _Grid:
-    rows, cols = mask.shape
-    flat_starts = [int(r * cols + c) for r, c in starts]
-    reach = (_flood(mask, flat_starts) >= 0).reshape(rows, cols)
-    flat = reach.ravel()
-    nbrs = []
-    for cell in range(rows * cols):
-        row, col = divmod(cell, cols)
-        out = []
-        if flat[cell]:
-            for action, (dr, dc) in enumerate(MOVES):
-                r2, c2 = row + dr, col + dc
-                if 0 <= r2 < rows and 0 <= c2 < cols and flat[r2 * cols + c2]:
-                    out.append((action, r2 * cols + c2))
-        nbrs.append(tuple(out))
-    return _Grid(rows, cols, reach, tuple(nbrs))
-
-
-def reachable_mask(visitable: np.ndarray, start: np.ndarray | tuple[int, int]) -> np.ndarray:
-    """``(rows, cols)`` bool: visitable cells 4-connected to some start cell."""
-    mask, starts = _check_inputs(visitable, start, None if np.ndim(start) == 2 else 1)
-    return _build_grid(mask, starts).reachable.copy()
-
-
-# --------------------------------------------------------------------------- lower bounds
-
-
-def lower_bounds(
-    visitable: np.ndarray, start: np.ndarray | tuple[int, int], num_uavs: int | None = None
-) -> dict[str, int]:
-    """Named makespan lower bounds (steps); each is valid on its own.
-
-    With ``N`` reachable cells, ``s`` distinct start cells and ``k`` UAVs:
-    - ``counting``: each step adds at most ``k`` cells: ``ceil((N - s) / k)``;
-    - ``dead_end``: a non-start cell with one reachable neighbour that is not a UAV's last cell
-      is left by a move onto a visited cell; with ``L`` of them, ``ceil((N - s + max(0, L - k)) /
-      k)``;
-    - ``distance``: the largest BFS distance from the nearest start;
-    - ``parity``: the grid is two-coloured and a UAV alternates colours, so in ``T`` moves it
-      lands ``ceil(T / 2)`` times on the other colour and ``floor(T / 2)`` times on its own; the
-      least ``T`` giving enough landings on both colours.
-    """
-    mask, starts = _check_inputs(visitable, start, num_uavs)
-    grid = _build_grid(mask, starts)
-    k = starts.shape[0]
-    cols = grid.cols
-    start_cells = {int(r * cols + c) for r, c in starts}
-    reach_flat = np.flatnonzero(grid.reachable.ravel())
-    n_cells = reach_flat.size
-    s = len(start_cells)
-    todo = n_cells - s
-
-    leaves = sum(1 for c in reach_flat if len(grid.nbrs[c]) == 1 and int(c) not in start_cells)
-    dist = _flood(grid.reachable, sorted(start_cells))
-
-    colour = (reach_flat // cols + reach_flat % cols) % 2
-    is_start = np.isin(reach_flat, list(start_cells))
-    need = [int(np.sum((colour == c) & ~is_start)) for c in (0, 1)]
-    on_colour = [int(np.sum((starts.sum(axis=1) % 2) == c)) for c in (0, 1)]
-    parity = 0
-    while True:
-        own, other = parity // 2, (parity + 1) // 2
-        if all(need[c] <= on_colour[c] * own + on_colour[1 - c] * other for c in (0, 1)):
-            break
-        parity += 1
-
-    return {
-        "counting": -(-todo // k),
-        "dead_end": -(-(todo + max(0, leaves - k)) // k),
-        "distance": int(dist.max()),
-        "parity": parity,
-    }
-
-
-def lower_bound(
-    visitable: np.ndarray, start: np.ndarray | tuple[int, int], num_uavs: int | None = None
-) -> int:
-    """The largest of ``lower_bounds`` (steps)."""
-    return max(lower_bounds(visitable, start, num_uavs).values())
-
-
 # --------------------------------------------------------------------------- single-walker greedy
 
 
-def _sweep_key(grid: _Grid, order: tuple[int, ...]):
+def _sweep_key(grid: Grid, order: tuple[int, ...]):
     """Cell order of the boustrophedon ``order``: least advanced first, then sweep start."""
     first, advance = MOVES[order[0]], MOVES[order[2]]
     cols = grid.cols
@@ -262,7 +104,7 @@ def _sweep_key(grid: _Grid, order: tuple[int, ...]):
     return key
 
 
-def _nearest_unvisited(grid: _Grid, origin: int, free, key) -> list[int] | None:
+def _nearest_unvisited(grid: Grid, origin: int, free, key) -> list[int] | None:
     """BFS shortest path ``[first step, ..., target]`` to the nearest cell with ``free(cell)``.
 
     Among the nearest, the least ``key(cell)`` wins. ``None`` if no such cell is reachable.
@@ -291,7 +133,7 @@ def _nearest_unvisited(grid: _Grid, origin: int, free, key) -> list[int] | None:
 class _Coverage:
     """Visited flags and, per cell, its number of unvisited reachable neighbours."""
 
-    def __init__(self, grid: _Grid, starts: list[int]) -> None:
+    def __init__(self, grid: Grid, starts: list[int]) -> None:
         self.grid = grid
         self.visited = bytearray(grid.rows * grid.cols)
         self.free_nbrs = [len(n) for n in grid.nbrs]
@@ -308,7 +150,7 @@ class _Coverage:
 
 
 def _greedy_team(
-    grid: _Grid, starts: list[int], rule: str, orders: list[tuple[int, ...]]
+    grid: Grid, starts: list[int], rule: str, orders: list[tuple[int, ...]]
 ) -> list[list[int]]:
     """``len(starts)`` walkers moving at once; flat paths, first the starts.
 
@@ -377,7 +219,7 @@ def _greedy_team(
     return paths
 
 
-def _greedy_walk(grid: _Grid, start: int, rule: str, order: tuple[int, ...]) -> list[int]:
+def _greedy_walk(grid: Grid, start: int, rule: str, order: tuple[int, ...]) -> list[int]:
     """One walker covering every reachable cell: flat cells, first the start."""
     return _greedy_team(grid, [start], rule, [order])[0]
 
@@ -386,7 +228,7 @@ def _greedy_walk(grid: _Grid, start: int, rule: str, order: tuple[int, ...]) -> 
 
 
 def _stc_walk(
-    grid: _Grid, start: int, offset: tuple[int, int], search: str, order, lifo: bool
+    grid: Grid, start: int, offset: tuple[int, int], search: str, order, lifo: bool
 ) -> list[int]:
     """Spanning Tree Coverage (Gabriely and Rimon 2001) walk, starting at ``start``.
 
@@ -457,7 +299,7 @@ def _stc_walk(
     return _splice(grid, cycle, start, lifo)
 
 
-def _splice(grid: _Grid, cycle: list[int], start: int, lifo: bool) -> list[int]:
+def _splice(grid: Grid, cycle: list[int], start: int, lifo: bool) -> list[int]:
     """Extend the closed walk ``cycle`` to every reachable cell; the result begins at ``start``.
 
     A cycle edge ``x -> y`` with uncovered neighbours ``x + v``, ``y + v`` (a side step ``v``)
@@ -536,7 +378,7 @@ class _Split:
     paths: list[list[int]]
 
 
-def _bfs_path(grid: _Grid, dist_from: np.ndarray, source: int, target: int) -> list[int]:
+def _bfs_path(grid: Grid, dist_from: np.ndarray, source: int, target: int) -> list[int]:
     """Shortest path ``[source, ..., target]`` using the BFS field ``dist_from`` of ``source``."""
     path = [target]
     cur = target
@@ -547,7 +389,7 @@ def _bfs_path(grid: _Grid, dist_from: np.ndarray, source: int, target: int) -> l
 
 
 def _split_walk(
-    grid: _Grid,
+    grid: Grid,
     walk: list[int],
     starts: list[int],
     dists: dict[int, np.ndarray],
@@ -650,7 +492,7 @@ def _order_name(order: tuple[int, ...]) -> str:
     return "".join(_NAMES[a] for a in order)
 
 
-def _candidates(grid: _Grid, starts: list[int]):
+def _candidates(grid: Grid, starts: list[int]):
     """Yield ``(kind, walk or paths, name)``: kind "walk" is split, "paths" is used as is."""
     k = len(starts)
     suffix = " tour-split" if k > 1 else ""
@@ -682,11 +524,11 @@ def _candidates(grid: _Grid, starts: list[int]):
             yield "paths", team, f"{rule} greedy team from {_order_name(order)}"
 
 
-def _plan_component(grid: _Grid, starts: list[int], bound: int) -> tuple[list[list[int]], str]:
+def _plan_component(grid: Grid, starts: list[int], bound: int) -> tuple[list[list[int]], str]:
     """Best candidate plan for UAVs whose starts share one component of ``grid``; stops early
     once a plan meets the lower ``bound``."""
     k = len(starts)
-    dists = {s: _flood(grid.reachable, [s]) for s in set(starts)}
+    dists = {s: flood(grid.reachable, [s]) for s in set(starts)}
     uav_orders = [list(range(k))]
     if len(set(starts)) > 1:
         uav_orders.append(sorted(range(k), key=lambda u: (starts[u], u)))
@@ -722,8 +564,8 @@ def plan_classic(
     ``start`` is one ``(row, col)`` shared by ``num_uavs`` UAVs or a ``(num_uavs, 2)`` array.
     Raises ``BaselineInputError`` (a ``ValueError``) on bad input.
     """
-    mask, starts = _check_inputs(visitable, start, num_uavs)
-    grid = _build_grid(mask, starts)
+    mask, starts = check_inputs(visitable, start, num_uavs)
+    grid = build_grid(mask, starts)
     cols = grid.cols
     flat_starts = [int(r * cols + c) for r, c in starts]
     labels = _component_labels(grid, flat_starts)
@@ -732,8 +574,8 @@ def plan_classic(
     methods = []
     for label in sorted(set(labels)):
         members = [u for u in range(len(flat_starts)) if labels[u] == label]
-        sub_reach = _flood(grid.reachable, [flat_starts[members[0]]]) >= 0
-        sub = _Grid(grid.rows, cols, sub_reach.reshape(grid.rows, cols), grid.nbrs)
+        sub_reach = flood(grid.reachable, [flat_starts[members[0]]]) >= 0
+        sub = Grid(grid.rows, cols, sub_reach.reshape(grid.rows, cols), grid.nbrs)
         sub_paths, name = _plan_component(sub, [flat_starts[u] for u in members], bound)
         for u, p in zip(members, sub_paths, strict=True):
             paths[u] = p
@@ -744,7 +586,7 @@ def plan_classic(
     return ClassicPlan(out, makespan, bound, gap, "; ".join(methods))
 
 
-def _component_labels(grid: _Grid, flat_starts: list[int]) -> list[int]:
+def _component_labels(grid: Grid, flat_starts: list[int]) -> list[int]:
     """Per UAV, the index of the first UAV whose start lies in the same component."""
     labels = []
     fields: list[tuple[int, np.ndarray]] = []
@@ -754,7 +596,7 @@ def _component_labels(grid: _Grid, flat_starts: list[int]) -> list[int]:
                 labels.append(owner)
                 break
         else:
-            fields.append((u, _flood(grid.reachable, [s])))
+            fields.append((u, flood(grid.reachable, [s])))
             labels.append(u)
     return labels
 
@@ -797,7 +639,7 @@ def validate_paths(
     visits. ``start`` is shared by all paths or ``(len(paths), 2)``."""
     if len(paths) < 1:
         raise BaselineInputError("paths is empty; give one path per UAV")
-    mask, starts = _check_inputs(visitable, start, len(paths))
+    mask, starts = check_inputs(visitable, start, len(paths))
     rows, cols = mask.shape
     seen = np.zeros_like(mask)
     for u, path in enumerate(paths):
@@ -819,7 +661,7 @@ def validate_paths(
                     " is not 4-adjacent"
                 )
         seen[cells[:, 0], cells[:, 1]] = True
-    missing = np.argwhere(_build_grid(mask, starts).reachable & ~seen)
+    missing = np.argwhere(build_grid(mask, starts).reachable & ~seen)
     if missing.size:
         row, col = missing[0]
         raise BaselineInputError(
