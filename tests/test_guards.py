@@ -20,19 +20,34 @@ def _leaves(tree):
     return [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x) for x in leaves]
 
 
+def _bytes(tree) -> int:
+    return sum(leaf.nbytes for leaf in _leaves(tree))
+
+
 @pytest.mark.parametrize("controller", ["global", "per-uav"])
-def test_state_estimate_matches_the_state_pytree(controller):
+def test_state_estimate_is_the_bytes_of_a_real_state(controller):
     cfg = TrainConfig(rows=4, cols=3, num_uavs=2, episodes=3, max_steps=15, seeds=5)
     cfg = cfg.replace(controller=controller, ego_channel=controller == "per-uav")
     params = square_task(cfg)
     init, _ = make_stages(cfg, params)
-    shapes = jax.eval_shape(jax.vmap(init), dist.global_keys(0, cfg.seeds))
-    measured = guards.state_bytes(shapes)
+    state = jax.jit(jax.vmap(init))(dist.global_keys(0, cfg.seeds))
     estimate = guards.estimate_run_bytes(cfg, params)
-    assert abs(estimate["state"] - measured) <= 0.01 * measured
-    parts = ("replay", "params", "optimizer", "metrics", "paths", "env")
-    assert sum(estimate[p] for p in parts) <= estimate["state"]
+    assert estimate["state"] == _bytes(state)
+    fields = {"replay": state.memory, "params": state.net, "optimizer": state.opt_state}
+    fields |= {"metrics": state.metrics, "paths": state.paths, "env": state.env_state}
+    for part, tree in fields.items():
+        assert estimate[part] == _bytes(tree), part
+    assert sum(estimate[p] for p in fields) < estimate["state"]  # + hparams, key, counters
+    assert estimate["working"] > estimate["state"]  # the output state and the fits
     assert estimate["total"] == estimate["state"] + estimate["working"]
+    assert guards.estimate_run_bytes(cfg, params, seeds=1)["state"] * cfg.seeds == _bytes(state)
+
+
+def test_state_bytes_counts_typed_keys_by_their_data():
+    keys = jax.random.split(jax.random.key(0), 3)
+    assert guards.state_bytes(keys) == 3 * 2 * 4  # threefry: two uint32 words per key
+    assert guards.state_bytes(jax.eval_shape(lambda: keys)) == guards.state_bytes(keys)
+    assert guards.state_bytes({"a": np.zeros((2, 3), np.float32), "b": np.zeros(5, bool)}) == 29
 
 
 @pytest.fixture(scope="module")

@@ -29,6 +29,8 @@ import jax
 import numpy as np
 from flax import serialization
 
+from jaxswarm.runtime.devices import is_key
+
 FORMAT = 1
 _KEY = "__prng_key__"
 CHECKPOINT_DIR = "checkpoints"
@@ -39,15 +41,11 @@ class CheckpointError(ValueError):
     """An unreadable or mismatching checkpoint; one line naming the file."""
 
 
-def _is_key(x: Any) -> bool:
-    return hasattr(x, "dtype") and jax.numpy.issubdtype(x.dtype, jax.dtypes.prng_key)
-
-
 def _encode(tree: Any) -> Any:
     """A state dict with NumPy leaves; typed keys become ``{_KEY: impl, "data": uint32}``."""
     if isinstance(tree, dict):
         return {k: _encode(v) for k, v in tree.items()}
-    if _is_key(tree):
+    if is_key(tree):
         return {_KEY: str(jax.random.key_impl(tree)), "data": np.asarray(jax.random.key_data(tree))}
     if tree is None:
         return None

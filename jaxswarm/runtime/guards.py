@@ -1,11 +1,10 @@
 """Guards before and after a run: memory estimate and check, non-finite report (host only).
 
-``estimate_run_bytes`` counts the training state leaf by leaf from the config (what
-``make_stages``' ``init`` allocates) and adds the working set of one compiled chunk: the run's
-input and output states both live (no donation), plus the float32 copies of the replay memory
-and the gradients that each fit makes. The state part matches ``jax.eval_shape(init)`` to the
-byte up to the scalars; the total is checked against XLA's ``memory_analysis`` of the compiled
-chunk within a factor of 2 in ``tests/test_guards.py``.
+``estimate_run_bytes`` takes the training state's bytes from ``jax.eval_shape`` of
+``make_stages``' ``init`` (exact, nothing allocated) and adds the working set of one compiled
+chunk: the run's input and output states both live (no donation), plus the float32 copies of the
+replay memory and the gradients that each fit makes. The total is checked against XLA's
+``memory_analysis`` of the compiled chunk within a factor of 2 in ``tests/test_guards.py``.
 """
 
 from __future__ import annotations
@@ -18,68 +17,63 @@ import jax
 import numpy as np
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.runtime.devices import seed_chunks  # noqa: F401  (re-exported: part of the guard API)
+from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.core.train import make_stages
+from jaxswarm.runtime.devices import is_key
 
-NUM_ACTIONS = 4
 DEFAULT_FRACTION = 0.7  # of the available memory a run may plan to use
+# Parts of the estimate and the ``TrainState`` field each one counts.
+_PARTS = {
+    "replay": "memory",
+    "params": "net",
+    "optimizer": "opt_state",
+    "metrics": "metrics",
+    "paths": "paths",
+    "env": "env_state",
+}
 
 
 class GuardError(ValueError):
     """A run that cannot fit or went wrong; one line with what to change."""
 
 
+def state_bytes(tree: Any) -> int:
+    """Bytes of a pytree of arrays or ``jax.eval_shape`` structs (a typed key: its key data)."""
+    total = 0
+    for leaf in jax.tree.leaves(tree):
+        if is_key(leaf):
+            leaf = jax.eval_shape(jax.random.key_data, leaf)
+        total += math.prod(leaf.shape) * np.dtype(leaf.dtype).itemsize
+    return total
+
+
 def estimate_run_bytes(cfg: TrainConfig, env_params: Any, seeds: int | None = None) -> dict:
     """Bytes of a run of ``seeds`` (default ``cfg.seeds``) vmapped seeds, by part.
 
-    Keys: ``replay``, ``params``, ``optimizer``, ``metrics``, ``paths``, ``env``, ``state``
-    (their sum, per run), ``working`` (temporaries of one chunk), ``total``, ``per_seed``.
+    Keys: ``replay``, ``params``, ``optimizer``, ``metrics``, ``paths``, ``env`` (fields of the
+    state), ``state`` (the whole state, per run), ``working`` (temporaries of one chunk),
+    ``total``, ``per_seed``.
     """
     s = cfg.seeds if seeds is None else seeds
-    k = cfg.num_uavs
-    rows, cols = env_params.rows, env_params.cols
-    obs_dim = rows * cols * cfg.num_channels
-    m, h, e, t = cfg.memory_size, cfg.hidden, cfg.episodes, cfg.step_budget
-    nets = k if cfg.controller == "per-uav" else 1
-    # replay: obs + next_obs bools, action int32, reward f32, terminal bool; ptr, size
-    replay = k * (2 * m * obs_dim + m * (4 + 4 + 1) + 8)
-    weights = obs_dim * h + h * NUM_ACTIONS + h + NUM_ACTIONS
-    params = nets * 4 * weights
-    optimizer = params  # RMSprop keeps one slot (nu) per weight; the lr scale has none
-    # per episode: solved, steps, visited, epsilon, loss, nonfinite; (E, k) x 4; curve (E, T)
-    metrics = e * (1 + 4 + 4 + 4 + 4 + 1) + e * k * 4 * 4 + e * t * 4
-    paths = 2 * (t + 1) * k * 2 * 4
-    env = rows * cols + k * 2 * 4 + 4 + 3 * k * 4
-    scalars = 4 * 8 + 8 + k * 4  # episode, epsilon, losses, slots, scores, counters, key
-    per_seed = replay + params + optimizer + metrics + paths + env + scalars
+    init, _ = make_stages(cfg, env_params)
+    shapes = jax.eval_shape(init, jax.random.key(0))  # one seed's TrainState
+    per_seed = state_bytes(shapes)
+    parts = {part: s * state_bytes(getattr(shapes, field)) for part, field in _PARTS.items()}
     # one fit: f32 copies of obs/next_obs, Q-values of both, targets; grads and updates
-    fit = 4 * (2 * m * obs_dim + 4 * m * NUM_ACTIONS) + 3 * 4 * weights
-    parallel = k if cfg.controller == "per-uav" else 1
-    working_per_seed = per_seed + parallel * fit  # output state + the fits of one step
+    nets = cfg.num_uavs if cfg.controller == "per-uav" else 1
+    weights = sum(math.prod(leaf.shape) for leaf in jax.tree.leaves(shapes.net)) // nets
+    memory_size, obs_dim = shapes.memory.obs.shape[-2:]
+    fit = 4 * (2 * memory_size * obs_dim + 4 * memory_size * NUM_ACTIONS) + 3 * 4 * weights
+    working_per_seed = per_seed + nets * fit  # output state + the fits of one step
     state = s * per_seed
     working = s * working_per_seed
     return {
-        "replay": s * replay,
-        "params": s * params,
-        "optimizer": s * optimizer,
-        "metrics": s * metrics,
-        "paths": s * paths,
-        "env": s * env,
+        **parts,
         "state": state,
         "working": working,
         "total": state + working,
         "per_seed": per_seed + working_per_seed,
     }
-
-
-def state_bytes(tree: Any) -> int:
-    """Bytes of a state pytree (arrays or ``jax.eval_shape`` structs; a key counts 8 bytes)."""
-    total = 0
-    for leaf in jax.tree.leaves(tree):
-        if jax.numpy.issubdtype(leaf.dtype, jax.dtypes.prng_key):
-            total += math.prod(leaf.shape) * 8
-        else:
-            total += math.prod(leaf.shape) * np.dtype(leaf.dtype).itemsize
-    return total
 
 
 def available_bytes(device: Any = None) -> tuple[int | None, str]:
