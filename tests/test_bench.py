@@ -3,21 +3,28 @@
 import contextlib
 import io
 import json
+import shutil
+import subprocess
+from pathlib import Path
 
 import pytest
 
 from jaxswarm.bench import run as bench
 from jaxswarm.config import TrainConfig
 
+REPO = Path(__file__).resolve().parents[1]
+
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench")
+    """A smoke run without ``--out`` from a scratch folder: it writes to the default folder."""
+    cwd = tmp_path_factory.mktemp("bench")
     stdout = io.StringIO()
-    with contextlib.redirect_stdout(stdout):
-        code = bench.main(["--smoke", "--out", str(out)])
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(stdout):
+        mp.chdir(cwd)
+        code = bench.main(["--smoke"])
     lines = [json.loads(line) for line in stdout.getvalue().splitlines() if line.strip()]
-    return code, lines, out
+    return code, lines, cwd / bench.DEFAULT_OUT
 
 
 def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
@@ -57,6 +64,18 @@ def test_smoke_writes_the_machine_json(smoke):
     assert report["load_before"] and report["load_after"]
     assert [r["case"] for r in report["records"]] == [r["case"] for r in lines[:-1]]
     assert not (out / "README.md").exists()  # only the full run rewrites the README
+
+
+def test_default_out_is_a_git_ignored_folder_with_no_tracked_file():
+    assert bench._parser().parse_args(["--quick"]).out == bench.DEFAULT_OUT
+    assert bench._parser().parse_args(["--quick", "--out", "here"]).out == Path("here")
+    if shutil.which("git") is None or not (REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    target = bench.DEFAULT_OUT / "cpu-2core-x-quick.json"
+    git = ["git", "-C", str(REPO)]
+    assert subprocess.run([*git, "check-ignore", "-q", str(target)]).returncode == 0
+    tracked = subprocess.run([*git, "ls-files", str(bench.DEFAULT_OUT)], capture_output=True)
+    assert tracked.returncode == 0 and tracked.stdout == b""
 
 
 def test_flop_and_byte_counts_match_hand_arithmetic_for_9x9():

@@ -77,7 +77,7 @@ def env_throughput(
         )
     params = env.square_params(rows, cols, num_uavs, max_steps=max_steps)
     run = jax.jit(jax.vmap(make_random_rollout(params, num_steps)))
-    base = jax.random.PRNGKey(seed)
+    base = jax.random.key(seed)
 
     def keys(i: int) -> jax.Array:
         return jax.random.split(jax.random.fold_in(base, i), batch)
