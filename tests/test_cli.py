@@ -26,10 +26,15 @@ import numpy as np
 import pytest
 
 from jaxswarm.classic import planner as baselines
-from jaxswarm.cli import common as cli
+from jaxswarm.cli import common
+from jaxswarm.cli import export as export_cli
+from jaxswarm.cli import plan as plan_cli
+from jaxswarm.cli import train as cli
 from jaxswarm.config import PAPER_AGENT_STEP_BUDGET, TrainConfig
 from jaxswarm.geo import drone
 from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime.runs import config_to_toml
+from jaxswarm.runtime.tasks import FieldOptions, build_task, field_grid
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "tests" / "data"
@@ -118,7 +123,8 @@ def _subprocess_env(**extra: str) -> dict[str, str]:
 
 def _console(main: str, argv: list[str], cwd: Path, **env: str) -> subprocess.CompletedProcess:
     """Run ``jaxswarm.cli.<main>`` as the console script does: exit code from SystemExit."""
-    code = f"from jaxswarm.cli.common import {main}; raise SystemExit({main}({argv!r}))"
+    module = main.removesuffix("_main")
+    code = f"from jaxswarm.cli.{module} import {main}; raise SystemExit({main}({argv!r}))"
     return subprocess.run(
         [sys.executable, "-c", code],
         cwd=cwd,
@@ -131,6 +137,12 @@ def _console(main: str, argv: list[str], cwd: Path, **env: str) -> subprocess.Co
 
 def _parse(argv: list[str]):
     return cli.train_parser().parse_args(argv)
+
+
+def _task(args):
+    """The config and task ``jaxswarm-train`` would train for parsed flags."""
+    cfg = cli.resolve_config(args)
+    return build_task(cfg, common.field_options(args, (cfg.rows, cfg.cols) if args.map else None))
 
 
 def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -209,20 +221,20 @@ def test_config_error_names_the_file_and_key(tmp_path, capsys, no_training):
 
 
 def test_export_not_a_run_folder(tmp_path, capsys):
-    assert cli.export_main([str(tmp_path)]) == 2
+    assert export_cli.export_main([str(tmp_path)]) == 2
     assert "not a jaxswarm run folder" in _error_line(capsys, "export")
 
 
 def test_export_square_run_needs_field(square_run, capsys):
     out, _, _ = square_run
-    assert cli.export_main([str(out)]) == 2
+    assert export_cli.export_main([str(out)]) == 2
     assert "--field" in _error_line(capsys, "export")
     assert not (out / "plans").exists()
 
 
 def test_export_seed_out_of_range(field_run, tmp_path, capsys):
     out, _, _ = field_run
-    assert cli.export_main([str(out), "--seed", "2", "--out", str(tmp_path)]) == 2
+    assert export_cli.export_main([str(out), "--seed", "2", "--out", str(tmp_path)]) == 2
     assert "--seed 2" in _error_line(capsys, "export")
 
 
@@ -236,7 +248,7 @@ PLAN_ERRORS = [
 
 @pytest.mark.parametrize(("argv", "named"), PLAN_ERRORS, ids=[" ".join(a) for a, _ in PLAN_ERRORS])
 def test_plan_bad_arguments_exit_2_with_one_line(argv, named, capsys):
-    assert cli.plan_main(argv) == 2
+    assert plan_cli.plan_main(argv) == 2
     assert named in _error_line(capsys, "plan")
 
 
@@ -259,7 +271,7 @@ def test_train_rotated_needs_field(capsys, no_training):
 
 @pytest.mark.parametrize("flag", [["--cell-size", "5"], ["--drones", "x.toml"], ["--rotated"]])
 def test_plan_field_flags_need_field(flag, capsys):
-    assert cli.plan_main(["--map", "3x3", *flag]) == 2
+    assert plan_cli.plan_main(["--map", "3x3", *flag]) == 2
     assert "needs --field" in _error_line(capsys, "plan")
 
 
@@ -281,7 +293,7 @@ def test_default_job_resolves_to_default_run():
         assert getattr(cfg, key) == value, key
     assert cfg.controller == "global" and cfg.max_steps is None
     assert cfg.step_budget == math.ceil(PAPER_AGENT_STEP_BUDGET / cfg.num_uavs)
-    cfg, task = cli.build_task(cfg, args)
+    cfg, task = build_task(cfg, common.field_options(args, None))
     assert task.grid.shape == (cfg.rows, cfg.cols) and task.drones == ()
     assert "agent-steps" in task.budget_note and task.recipe["kind"] == "square"
 
@@ -343,22 +355,22 @@ PRESET_SWITCHES = {
 }
 
 
-@pytest.mark.parametrize("preset", cli.PRESETS)
+@pytest.mark.parametrize("preset", common.PRESETS)
 def test_preset_resolves_to_its_switches(preset, tmp_path):
     cfg = cli.resolve_config(_parse(["--config", preset, "--episodes", "3"]))
-    written = tomllib.loads(cli.config_to_toml(cfg))  # what the run folder's config.toml holds
+    written = tomllib.loads(config_to_toml(cfg))  # what the run folder's config.toml holds
     for key, value in PRESET_SWITCHES[preset].items():
         assert written[key] == value, key
     for key in ("rows", "cols", "num_uavs", "seeds"):
         assert written[key] == cli.DEFAULT_RUN[key], key  # the main job's defaults are kept
     assert written["episodes"] == 3  # the flag wins over the preset
-    (tmp_path / "again.toml").write_text(cli.config_to_toml(cfg))
+    (tmp_path / "again.toml").write_text(config_to_toml(cfg))
     assert cli.resolve_config(_parse(["--config", str(tmp_path / "again.toml")])) == cfg
 
 
 def test_presets_differ():
-    configs = [cli.resolve_config(_parse(["--config", p])) for p in cli.PRESETS]
-    assert len(set(configs)) == len(cli.PRESETS)
+    configs = [cli.resolve_config(_parse(["--config", p])) for p in common.PRESETS]
+    assert len(set(configs)) == len(common.PRESETS)
 
 
 # ------------------------------------------------------------------------- a square run ---
@@ -567,7 +579,7 @@ def test_field_run_writes_flight_plans(field_run):
 def test_export_reproduces_the_training_waypoints(field_run, tmp_path, capsys):
     out, _, _ = field_run
     other = tmp_path / "exported"
-    assert cli.export_main([str(out), "--out", str(other)]) == 0
+    assert export_cli.export_main([str(out), "--out", str(other)]) == 0
     assert "flight plans:" in capsys.readouterr().out
     for uav in (0, 1):
         trained = _plan_coordinates(out / "plans" / f"uav{uav}.plan")
@@ -580,7 +592,7 @@ def test_export_reproduces_the_training_waypoints(field_run, tmp_path, capsys):
 
 def test_data_json_field_defaults_to_its_drones(capsys, no_training):
     args = _parse(["--field", str(CORUNA), "--seeds", "2", "--episodes", "1", "--quiet"])
-    cfg, task = cli.build_task(cli.resolve_config(args), args)
+    cfg, task = _task(args)
     assert cfg.num_uavs == 3 and len(task.drones) == 3
     assert task.budget_note.startswith("battery: ")
     budget = drone.step_budget(task.drones, task.grid.cell_size_m).max_steps
@@ -596,13 +608,13 @@ def test_data_json_field_defaults_to_its_drones(capsys, no_training):
 
 def test_data_json_field_with_max_steps_notes_the_battery():
     args = _parse(["--field", str(CORUNA), "--max-steps", "30"])
-    cfg, task = cli.build_task(cli.resolve_config(args), args)
+    cfg, task = _task(args)
     assert cfg.step_budget == 30 and "battery would allow" in task.budget_note
 
 
 def test_default_drones_with_fewer_uavs():
     args = _parse(["--field", str(NL_FIELD), "--cell-size", "20", "--uavs", "2"])
-    cfg, task = cli.build_task(cli.resolve_config(args), args)
+    cfg, task = _task(args)
     assert cfg.num_uavs == 2 and task.env_params.num_uavs == 2
 
 
@@ -610,10 +622,10 @@ def test_default_drones_with_fewer_uavs():
 
 
 def test_plan_square_map(tmp_path, capsys):
-    assert cli.plan_main(["--map", "5x5", "--uavs", "2"]) == 0
+    assert plan_cli.plan_main(["--map", "5x5", "--uavs", "2"]) == 0
     out = capsys.readouterr().out
     assert "makespan 12 steps, lower bound 12" in out and "2 UAV(s)" in out
-    assert cli.plan_main(["--map", "5x5", "--uavs", "2", "--out", str(tmp_path)]) == 0
+    assert plan_cli.plan_main(["--map", "5x5", "--uavs", "2", "--out", str(tmp_path)]) == 0
     record = json.loads((tmp_path / "paths.json").read_text())
     assert (record["makespan"], record["lower_bound"], record["gap_percent"]) == (12, 12, 0.0)
     paths = [np.asarray(p) for p in record["paths"]]
@@ -624,7 +636,7 @@ def test_plan_square_map(tmp_path, capsys):
 
 def test_plan_non_square_map_paths_valid(tmp_path):
     code, stdout, _ = _run_main(
-        cli.plan_main, ["--map", "2x5", "--uavs", "3", "--out", str(tmp_path)]
+        plan_cli.plan_main, ["--map", "2x5", "--uavs", "3", "--out", str(tmp_path)]
     )
     assert code == 0 and "2x5 grid, 10 visitable cells, 3 UAV(s)" in stdout
     record = json.loads((tmp_path / "paths.json").read_text())
@@ -636,13 +648,13 @@ def test_plan_non_square_map_paths_valid(tmp_path):
 
 def test_plan_field_writes_flight_plans(tmp_path, capsys):
     argv = ["--field", str(NL_FIELD), "--cell-size", "20", "--uavs", "2", "--out", str(tmp_path)]
-    assert cli.plan_main(argv) == 0
+    assert plan_cli.plan_main(argv) == 0
     out = capsys.readouterr().out
     assert "6x7 grid, 35 visitable cells, 2 UAV(s)" in out and "flight plans:" in out
     for name in (*PLAN_FILES, "uav1.plan"):
         assert (tmp_path / "plans" / name).is_file(), name
     record = json.loads((tmp_path / "paths.json").read_text())
-    grid, _ = cli.field_grid(NL_FIELD, None, None, 20.0, False)
+    grid, _ = field_grid(FieldOptions(NL_FIELD, cell_size=20.0))
     paths = [np.asarray(p) for p in record["paths"]]
     assert len(paths) == 2
     baselines.validate_paths(grid.visitable, grid.start, paths)
@@ -662,7 +674,7 @@ def test_sigkilled_console_run_resumes_to_the_uninterrupted_run(jax_cache, tmp_p
     assert straight.returncode == 0, straight.stderr
     run_dir = tmp_path / "killed"
     flags = [*argv, "--chunk", "1", "--checkpoint-every", "1", "--out", str(run_dir)]
-    code = f"from jaxswarm.cli.common import train_main; raise SystemExit(train_main({flags!r}))"
+    code = f"from jaxswarm.cli.train import train_main; raise SystemExit(train_main({flags!r}))"
     victim = subprocess.Popen(
         [sys.executable, "-c", code],
         cwd=tmp_path,
@@ -719,9 +731,9 @@ def test_internal_error_names_the_run_folder_and_the_log(monkeypatch, tmp_path, 
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in lines[0]
     assert "internal error: RuntimeError: boom in the trainer" in lines[0]
-    assert f"traceback in {out / cli.CRASH_LOG}" in lines[0] and f"run folder {out}" in lines[0]
-    assert "boom in the trainer" in (out / cli.CRASH_LOG).read_text()
-    assert "Traceback" in (out / cli.CRASH_LOG).read_text()
+    assert f"traceback in {out / common.CRASH_LOG}" in lines[0] and f"run folder {out}" in lines[0]
+    assert "boom in the trainer" in (out / common.CRASH_LOG).read_text()
+    assert "Traceback" in (out / common.CRASH_LOG).read_text()
 
 
 def test_non_finite_seeds_are_named_during_the_run_and_in_the_summary(tmp_path, capsys):

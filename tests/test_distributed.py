@@ -8,19 +8,16 @@ be set before JAX starts); the task is tiny so compile + run stays short on 2 co
 
 from __future__ import annotations
 
-import os
 import socket
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from jaxswarm.runtime import devices as dist
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import subprocess_env
 
 COMMON = """
 import sys
@@ -59,7 +56,7 @@ assert len(placed.state.steps_played.sharding.device_set) == 2
 assert placed.state.steps_played.sharding.spec == jax.sharding.PartitionSpec("seeds")
 for name, tree in runs.items():
     np.savez(f"{out}/{name}.npz", *leaves(tree))
-from jaxswarm.cli import common as cli  # the same through the console entry point, 1 and 2 devices
+from jaxswarm.cli import train as cli  # the same through the console entry point, 1 and 2 devices
 base = ["--map", "3x3", "--uavs", "1", "--seeds", "3", "--episodes", "2", "--max-steps", "20"]
 assert cli.train_main([*base, "--quiet", "--out", f"{out}/cli1"]) == 0
 assert cli.train_main([*base, "--quiet", "--devices", "2", "--out", f"{out}/cli2"]) == 0
@@ -85,11 +82,6 @@ jax.distributed.shutdown()
 """
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_", "SLURM_"))}
-    return {**env, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu", **extra}
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -105,7 +97,7 @@ def runs(tmp_path_factory):
     flags = "--xla_force_host_platform_device_count=2"
     devices = subprocess.Popen(
         [sys.executable, str(out / "devices.py"), str(out)],
-        env=_env(XLA_FLAGS=flags),
+        env=subprocess_env(clean=True, XLA_FLAGS=flags),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -114,7 +106,7 @@ def runs(tmp_path_factory):
     procs = [
         subprocess.Popen(
             [sys.executable, str(out / "process.py"), port, str(i), str(out)],
-            env=_env(),
+            env=subprocess_env(clean=True),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -9,6 +9,7 @@ import numpy as np
 from test_sweep import fake_experiment, fake_run
 
 from jaxswarm.analysis import plots
+from jaxswarm.cli import plot as plot_cli
 from jaxswarm.config import TrainConfig
 
 
@@ -27,7 +28,7 @@ def expected(kind: str) -> tuple[int, int]:
 def test_run_figures(tmp_path):
     cfg = TrainConfig(rows=3, cols=4, num_uavs=2, seeds=3, episodes=4, max_steps=20)
     run_dir = fake_run(tmp_path / "run", cfg, solve=0.5)
-    assert plots.main([str(run_dir)]) == 0
+    assert plot_cli.main([str(run_dir)]) == 0
     for kind in plots.RUN_FIGURES:
         path = run_dir / "figures" / f"{kind}.png"
         assert path.stat().st_size > 5_000, kind
@@ -41,7 +42,7 @@ def test_sweep_figures_and_partial_sweep(tmp_path):
         fake_experiment(out, "paper", base.replace(rows=rows, cols=rows, num_uavs=k,
                                                    controller=ctrl), seed=i)  # fmt: skip
     figures = tmp_path / "figs"
-    assert plots.main([str(out), "--out", str(figures), "--sweep-only"]) == 0
+    assert plot_cli.main([str(out), "--out", str(figures), "--sweep-only"]) == 0
     for kind, name in (("time_vs_cells", "time_vs_cells"), ("solutions", "solutions")):
         path = figures / f"{name}.png"
         assert path.stat().st_size > 5_000 and png_size(path) == expected(kind)
@@ -59,7 +60,7 @@ def test_visit_counts_count_arrivals_not_blocked_moves():
 
 
 def test_plot_cli_rejects_a_folder_that_is_not_a_run(tmp_path, capsys):
-    assert plots.main([str(tmp_path)]) == 2
+    assert plot_cli.main([str(tmp_path)]) == 2
     assert "neither a run folder" in capsys.readouterr().err
-    assert plots.main([str(tmp_path / "missing")]) == 2
+    assert plot_cli.main([str(tmp_path / "missing")]) == 2
     assert "is not a folder" in capsys.readouterr().err

@@ -18,14 +18,19 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from jaxswarm.analysis import stats as sweep_stats
+from jaxswarm.analysis import table3
 from jaxswarm.analysis.metrics import makespan_lower_bound
-from jaxswarm.cli.common import build_task, train_parser, write_run
+from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
 from jaxswarm.core.rollout import make_random_walk
 from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import runs
 from jaxswarm.runtime import sweep as sw
 from jaxswarm.runtime.devices import cpu_cores
+from jaxswarm.runtime.runs import write_run
+from jaxswarm.runtime.tasks import square_task
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = (
@@ -134,7 +139,7 @@ def test_duplicate_across_groups_and_cli_exit_code(tmp_path, presets, capsys):
     path = sweep_file(tmp_path, body)
     with pytest.raises(sw.SweepError, match="duplicate experiment paper-2x2-1uav-global"):
         sw.load_sweep(path)
-    assert sw.main([str(path), "--dry-run"]) == 2
+    assert sweep_cli.main([str(path), "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("jaxswarm-sweep: error:") and "duplicate" in err
     assert len(err.strip().splitlines()) == 1
@@ -142,7 +147,7 @@ def test_duplicate_across_groups_and_cli_exit_code(tmp_path, presets, capsys):
 
 def test_dry_run_lists_status_without_running(tmp_path, presets, capsys):
     path = sweep_file(tmp_path, GOOD)
-    assert sw.main([str(path), "--dry-run", "--out", str(tmp_path / "out")]) == 0
+    assert sweep_cli.main([str(path), "--dry-run", "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "todo  paper-2x2-1uav-global" in out and "8 experiment(s), 8 to run" in out
     assert not (tmp_path / "out").exists()
@@ -154,7 +159,7 @@ def test_paper_table2_sweep_file_has_75_experiments():
     assert {e.cfg.seeds for e in s.experiments} == {64}
     assert {e.cfg.episodes for e in s.experiments} == {30}
     rows = {(e.map, e.cfg.controller, e.cfg.num_uavs) for e in s.experiments}
-    paper = {(p.map, p.our_controller, p.uavs) for p in sw.paper_table3()}
+    paper = {(p.map, p.our_controller, p.uavs) for p in table3.paper_table3()}
     assert rows == paper and len(paper) == 25
 
 
@@ -176,7 +181,7 @@ max_steps = 20
 
 
 def _sweep_cmd(path: Path, out: Path) -> list[str]:
-    code = "import sys; from jaxswarm.runtime.sweep import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from jaxswarm.cli.sweep import main; sys.exit(main(sys.argv[1:]))"
     return [sys.executable, "-c", code, str(path), "--out", str(out), "--quiet"]
 
 
@@ -311,23 +316,23 @@ def test_foreign_folder_and_stale_temp(tmp_path, presets):
 def test_mann_whitney_matches_scipy_on_a_hand_example():
     a = np.array([3, 5, 8, 9, 12])
     b = np.array([1, 2, 4, 6])
-    r = sw.mann_whitney(a, b)
+    r = sweep_stats.mann_whitney(a, b)
     # U_a counts pairs with a > b: 3>1,2; 5>1,2,4; 8>all 4; 9>all; 12>all -> 2+3+4+4+4 = 17
     assert r.u == 17.0
     ref = stats.mannwhitneyu(a, b, alternative="two-sided")
     assert r.p == pytest.approx(ref.pvalue)
     assert r.effect == pytest.approx(17 / 20)
     # an unsolved seed (inf) ranks last, like any value above every other
-    inf = sw.mann_whitney([1, 2, np.inf], [3, 4, 5])
+    inf = sweep_stats.mann_whitney([1, 2, np.inf], [3, 4, 5])
     ref = stats.mannwhitneyu([1, 2, 100], [3, 4, 5], alternative="two-sided")
     assert inf.u == ref.statistic and inf.p == pytest.approx(ref.pvalue)
-    same = sw.mann_whitney([2, 2, 2], [2, 2])
+    same = sweep_stats.mann_whitney([2, 2, 2], [2, 2])
     assert same.p == 1.0 and same.effect == 0.5
-    assert math.isnan(sw.mann_whitney([], [1.0]).p)
+    assert math.isnan(sweep_stats.mann_whitney([], [1.0]).p)
 
 
 def test_holm_adjustment():
-    assert sw.holm([0.01, 0.04, 0.03, math.nan]) == pytest.approx(
+    assert sweep_stats.holm([0.01, 0.04, 0.03, math.nan]) == pytest.approx(
         [0.03, 0.06, 0.06, math.nan], nan_ok=True
     )
 
@@ -335,23 +340,27 @@ def test_holm_adjustment():
 def test_bootstrap_slope_recovers_the_exponent_of_exact_power_law_data():
     cells = np.array([25, 36, 49, 64, 81])
     per_seed = [[np.full(3, 2.0 * c**1.7) for _ in range(8)] for c in cells]
-    slope, low, high = sw.bootstrap_slope(cells, per_seed, n_boot=100)
+    slope, low, high = sweep_stats.bootstrap_slope(cells, per_seed, n_boot=100)
     assert slope == pytest.approx(1.7) and low == pytest.approx(1.7)
     assert high == pytest.approx(1.7)
-    assert sw.loglog_slope(cells, 5 * cells) == pytest.approx(1.0)
+    assert sweep_stats.loglog_slope(cells, 5 * cells) == pytest.approx(1.0)
     # noisy data: the CI brackets the point estimate; one solved map is not enough for a fit
     rng = np.random.default_rng(1)
     noisy = [[c**1.5 * rng.lognormal(0, 0.3, 4) for _ in range(16)] for c in cells]
-    slope, low, high = sw.bootstrap_slope(cells, noisy, n_boot=200)
+    slope, low, high = sweep_stats.bootstrap_slope(cells, noisy, n_boot=200)
     assert low < slope < high and 1.0 < slope < 2.0
     empty = [[np.zeros(0)] * 4 for _ in cells[1:]]
-    assert math.isnan(sw.bootstrap_slope(cells, [per_seed[0], *empty])[0])
+    assert math.isnan(sweep_stats.bootstrap_slope(cells, [per_seed[0], *empty])[0])
 
 
 def test_spearman_exact_counts_every_pairing():
     # a perfect order of n maps has an exact two-sided p of 2 / n!, never the t-approximation's 0
-    assert sw.spearman_exact([25, 36, 49, 64], [1.0, 2.0, 3.0, 9.0]) == pytest.approx((1.0, 1 / 12))
-    assert sw.spearman_exact([25, 36, 49, 64, 81], [5, 4, 3, 2, 1]) == pytest.approx((-1.0, 1 / 60))
+    assert sweep_stats.spearman_exact([25, 36, 49, 64], [1.0, 2.0, 3.0, 9.0]) == pytest.approx(
+        (1.0, 1 / 12)
+    )
+    assert sweep_stats.spearman_exact([25, 36, 49, 64, 81], [5, 4, 3, 2, 1]) == pytest.approx(
+        (-1.0, 1 / 60)
+    )
     # a partial order, against brute force over all 120 pairings
     x, y = np.arange(5.0), np.array([2.0, 1.0, 4.0, 3.0, 5.0])
     rho = stats.spearmanr(x, y).statistic
@@ -359,8 +368,8 @@ def test_spearman_exact_counts_every_pairing():
         abs(stats.spearmanr(x, np.array(p)).statistic) >= abs(rho) - 1e-12
         for p in itertools.permutations(y)
     ]
-    assert sw.spearman_exact(x, y) == pytest.approx((0.8, np.mean(hits)))
-    assert all(math.isnan(v) for v in sw.spearman_exact([25, 36], [1, 2]))
+    assert sweep_stats.spearman_exact(x, y) == pytest.approx((0.8, np.mean(hits)))
+    assert all(math.isnan(v) for v in sweep_stats.spearman_exact([25, 36], [1, 2]))
 
 
 # ------------------------------------------------------------------- fake run folders ---
@@ -416,7 +425,7 @@ def fake_run(folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6) 
     from jaxswarm.analysis.metrics import summarise
 
     rng = np.random.default_rng(seed)
-    task = build_task(cfg, train_parser().parse_args([]))[1]
+    task = square_task(cfg)
     state = fake_state(cfg, rng, solve)
     m = dict(vars(state.metrics))
     summary = summarise(m, num_cells=cfg.rows * cfg.cols, num_uavs=cfg.num_uavs)
@@ -434,13 +443,13 @@ def fake_experiment(out: Path, preset: str, cfg: TrainConfig, seed: int = 0, **k
         cfg,
     )
     folder = fake_run(out / e.id, cfg, seed, **kw)
-    (folder / sw.EXPERIMENT_FILE).write_text(json.dumps(e.meta()))
+    (folder / runs.EXPERIMENT_FILE).write_text(json.dumps(e.meta()))
     return folder
 
 
 def test_read_back_run_folder(tmp_path):
     cfg = TrainConfig(rows=3, cols=4, num_uavs=2, seeds=3, episodes=4, max_steps=15)
-    run = sw.load_run(fake_run(tmp_path / "run", cfg))
+    run = runs.load_run(fake_run(tmp_path / "run", cfg))
     assert run.metrics["solved"].shape == (3, 4)
     assert run.metrics["va_uav"].shape == (3, 4, 2)
     np.testing.assert_array_equal(run.metrics["va_uav"].sum(-1), run.metrics["va"])
@@ -448,8 +457,8 @@ def test_read_back_run_folder(tmp_path):
     assert (run.cfg.rows, run.cfg.cols, run.cfg.max_steps) == (3, 4, 15)
     found = run.metrics["solved"].sum(axis=1)
     np.testing.assert_array_equal(run.found, found)
-    with pytest.raises(sw.SweepError, match="not a run folder"):
-        sw.load_run(tmp_path)
+    with pytest.raises(runs.RunFolderError, match="not a run folder"):
+        runs.load_run(tmp_path)
 
 
 def test_table3_with_partial_results(tmp_path):
@@ -461,7 +470,7 @@ def test_table3_with_partial_results(tmp_path):
         cfg = base.replace(rows=rows, cols=rows, num_uavs=k, controller=ctrl)
         fake_experiment(out, "paper", cfg, seed=i, solve=0.9 if ctrl == "global" else 0.2)
     fake_experiment(out, "improved", base.replace(rows=5, cols=5, num_uavs=1), seed=9)
-    md_path, csv_path = sw.write_table3(out)
+    md_path, csv_path = table3.write_table3(out)
     md = md_path.read_text()
     import csv as csv_module
 
@@ -470,7 +479,7 @@ def test_table3_with_partial_results(tmp_path):
     assert [r["preset"] for r in rows[:1]] + [rows[25]["preset"]] == ["paper", "improved"]
     done = [r for r in rows if r["status"] == "done"]
     assert len(done) == 6 and sum(r["status"] == "not run" for r in rows) == 44
-    first = sw.load_run(out / "paper-5x5-1uav-global")
+    first = runs.load_run(out / "paper-5x5-1uav-global")
     key = ("paper", "5x5", "baseline")
     row = next(r for r in rows if (r["preset"], r["map"], r["controller"]) == key)
     assert float(row["solutions_mean"]) == pytest.approx(first.found.mean())
@@ -478,7 +487,7 @@ def test_table3_with_partial_results(tmp_path):
     assert float(row["share_seeds_ge_paper"]) == pytest.approx(share)
     solved = np.concatenate(first.solved_makespans)
     assert float(row["best_makespan"]) == solved.min()
-    per_step, _ = sw.seconds_per_step()
+    per_step, _ = table3.seconds_per_step()
     assert float(row["best_flight_s"]) == pytest.approx(solved.min() * per_step)
     assert row["lower_bound"] == "24" and row["paper_min_time"] == "00:00:40"
     # the random-walk baseline of the same map, budget, seeds and episodes, and the test against it
@@ -493,7 +502,10 @@ def test_table3_with_partial_results(tmp_path):
     assert "| paper | 5x5 | 2 |" in md  # the one global/per-uav pair that exists is tested
     tests = list(csv_module.DictReader((out / "table3_tests.csv").open()))
     pair = next(t for t in tests if t.get("map") == "5x5" and t["preset"] == "paper")
-    g, u = sw.load_run(out / "paper-5x5-2uav-global"), sw.load_run(out / "paper-5x5-2uav-per-uav")
+    g, u = (
+        runs.load_run(out / "paper-5x5-2uav-global"),
+        runs.load_run(out / "paper-5x5-2uav-per-uav"),
+    )
     ref = stats.mannwhitneyu(g.found, u.found, alternative="two-sided")
     assert float(pair["solutions_p"]) == pytest.approx(ref.pvalue)
     growth = next(t for t in tests if t.get("line") == "baseline 1 UAV(s)")
@@ -501,22 +513,22 @@ def test_table3_with_partial_results(tmp_path):
     # the best-per-seed slope fits the median over seeds of each seed's best makespan
     folders = [f"paper-{m}-1uav-global" for m in ("5x5", "6x6", "7x7")]
     best = [
-        np.median([s.min() for s in sw.load_run(out / f).solved_makespans if s.size])
+        np.median([s.min() for s in runs.load_run(out / f).solved_makespans if s.size])
         for f in folders
     ]
-    expected = sw.loglog_slope(np.array([25, 36, 49]), np.array(best))
+    expected = sweep_stats.loglog_slope(np.array([25, 36, 49]), np.array(best))
     assert float(growth["best_slope"]) == pytest.approx(expected)
     assert float(growth["best_slope_low"]) <= expected <= float(growth["best_slope_high"])
     # an empty folder still gives a table, saying so
     (tmp_path / "empty").mkdir()
-    assert "No finished experiments" in sw.write_table3(tmp_path / "empty")[0].read_text()
-    assert sw.main(["--table", str(tmp_path / "missing")]) == 2
+    assert "No finished experiments" in table3.write_table3(tmp_path / "empty")[0].read_text()
+    assert sweep_cli.main(["--table", str(tmp_path / "missing")]) == 2
     # --table-out writes the same three files elsewhere, leaving the sweep folder as it was
     dest = tmp_path / "published"
-    assert sw.main(["--table", str(out), "--table-out", str(dest)]) == 0
+    assert sweep_cli.main(["--table", str(out), "--table-out", str(dest)]) == 0
     for name in ("table3.md", "table3.csv", "table3_tests.csv"):
         assert (dest / name).read_text() == (out / name).read_text()
-    assert sw.main(["--table-out", str(dest), "sweeps/paper_table2.toml"]) == 2
+    assert sweep_cli.main(["--table-out", str(dest), "sweeps/paper_table2.toml"]) == 2
 
 
 def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():

@@ -9,19 +9,18 @@ vs. number of cells (Fig. 9) and solutions per seed vs. the paper's counts.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 
-from jaxswarm.cli.common import UserError, _guarded, _Parser
-from jaxswarm.runtime.sweep import (
-    RunData,
-    finished_experiments,
-    load_run,
-    paper_table3,
-    seconds_per_step,
-)
+from jaxswarm.analysis.metrics import forward_fill_curves, makespan_lower_bound, mean_ci
+from jaxswarm.analysis.table3 import paper_table3, random_walk, seconds_per_step
+from jaxswarm.runtime.runs import RunData, finished_experiments, load_run
 
 DPI = 110
 SIZES = {  # inches (width, height); the PNG is SIZE x DPI pixels
@@ -44,22 +43,15 @@ STYLE = {
 RUN_FIGURES = ("grid", "coverage", "heatmap", "steps", "pa")
 
 
-def _figure(kind: str, **kwargs):
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt.figure(figsize=SIZES[kind], dpi=DPI, layout="constrained", **kwargs)
+def _figure(kind: str, **kwargs) -> Figure:
+    """A figure outside pyplot: no GUI backend, nothing global to close."""
+    return Figure(figsize=SIZES[kind], dpi=DPI, layout="constrained", **kwargs)
 
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.png")
     fig.savefig(tmp, dpi=DPI)
-    plt.close(fig)
     tmp.replace(path)
     return path
 
@@ -81,17 +73,13 @@ def _band(ax, x, values, color, label, axis=0):
 
 def plot_grid(run: RunData, path: Path) -> Path:
     """Fig. 1c: visitable cells white, non-visitable grey, start black."""
-    from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Patch
 
     visitable = np.asarray(run.paths["visitable"], bool)
     start = np.asarray(run.paths["start"]).reshape(-1, 2)
     rows, cols = visitable.shape
     codes = np.where(visitable, 0, 1)
     codes[start[:, 0], start[:, 1]] = 2
-    import matplotlib.pyplot as plt
-
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = _figure("grid")
         ax = fig.add_subplot()
         cmap = ListedColormap(["white", "0.6", "black"])
@@ -136,8 +124,6 @@ def _cell_ticks(ax, rows: int, cols: int) -> None:
 def _coverage_curves(run: RunData, episode_of_seed: np.ndarray) -> tuple[np.ndarray, int]:
     """(S', T + 1) coverage share after each step for one episode per seed (-1: skipped), and
     the last step any of them played."""
-    from jaxswarm.analysis.metrics import forward_fill_curves
-
     curve = np.asarray(run.paths["curve"])  # (S, E, T)
     steps = run.metrics["steps"]  # (S, E)
     visitable = np.asarray(run.paths["visitable"], bool)
@@ -153,13 +139,11 @@ def _coverage_curves(run: RunData, episode_of_seed: np.ndarray) -> tuple[np.ndar
 
 def plot_coverage(run: RunData, path: Path) -> Path:
     """Fig. 5: coverage share vs. agent actions in the episode, median and IQR across seeds."""
-    import matplotlib.pyplot as plt
-
     k = run.cfg.num_uavs
     seeds, episodes = run.metrics["solved"].shape
     best = np.asarray(run.paths["best_episode"]).astype(int)
     last = np.full(seeds, episodes - 1)
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = _figure("coverage")
         ax = fig.add_subplot()
         horizon = 1
@@ -216,8 +200,6 @@ def visit_counts(path: np.ndarray, rows: int, cols: int) -> np.ndarray:
 
 def plot_heatmap(run: RunData, path: Path) -> Path:
     """Fig. 7: visits per cell in the best episode (all UAVs, and per UAV)."""
-    import matplotlib.pyplot as plt
-
     seed = best_seed(run)
     episode = int(run.paths["best_episode"][seed])
     steps = int(run.paths["best_steps"][seed])
@@ -231,7 +213,7 @@ def plot_heatmap(run: RunData, path: Path) -> Path:
         panels += [(f"UAV {u}", counts[u]) for u in range(k)]
     solved = bool(run.metrics["solved"][seed, max(episode, 0)])
     outcome = f"solved in {steps} steps" if solved else f"unsolved after {steps} steps"
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = _figure("heatmap")
         axes = fig.subplots(1, len(panels), squeeze=False)[0]
         top = max(1, int(counts.sum(axis=0).max()))
@@ -259,8 +241,6 @@ def plot_heatmap(run: RunData, path: Path) -> Path:
             ax.set_title(name)
             ax.set_xlabel("col")
         axes[0].set_ylabel("row")
-        from matplotlib.ticker import MaxNLocator
-
         bar = fig.colorbar(image, ax=list(axes), label="visits (arrivals) per cell", shrink=0.9)
         bar.locator = MaxNLocator(integer=True)
         bar.update_ticks()
@@ -274,10 +254,6 @@ def plot_heatmap(run: RunData, path: Path) -> Path:
 def plot_steps(run: RunData, path: Path) -> Path:
     """Fig. 8: steps per episode (the makespan when solved), median and IQR across seeds;
     unsolved episodes sit at the step budget, marked with a red x."""
-    import matplotlib.pyplot as plt
-
-    from jaxswarm.analysis.metrics import makespan_lower_bound
-
     steps = run.metrics["steps"].astype(float)
     solved = run.metrics["solved"]
     seeds, episodes = steps.shape
@@ -286,7 +262,7 @@ def plot_steps(run: RunData, path: Path) -> Path:
     cells = int(np.asarray(run.paths["visitable"]).sum())
     bound = makespan_lower_bound(cells, run.cfg.num_uavs)
     per_step, _ = seconds_per_step()
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = _figure("steps")
         top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
         jitter = (np.random.default_rng(0).random(steps.shape) - 0.5) * 0.3
@@ -319,14 +295,12 @@ def plot_steps(run: RunData, path: Path) -> Path:
 
 def plot_pa(run: RunData, path: Path) -> Path:
     """Fig. 10: PA = valid / total actions per UAV over episodes, median and IQR across seeds."""
-    import matplotlib.pyplot as plt
-
     va = run.metrics["va_uav"]  # (S, E, k)
     ta = run.metrics["ta_uav"]
     seeds, episodes, k = va.shape
     x = np.arange(1, episodes + 1)
-    colors = plt.get_cmap("tab10").colors
-    with plt.rc_context(STYLE):
+    colors = matplotlib.colormaps["tab10"].colors
+    with matplotlib.rc_context(STYLE):
         fig = _figure("pa")
         ax = fig.add_subplot()
         for uav in range(k):
@@ -395,11 +369,9 @@ def _presets_order(by: dict) -> list[str]:
 def plot_time_vs_cells(runs: list[RunData], path: Path) -> Path:
     """Fig. 9: median best makespan per map for each controller/UAV count; below, the growth
     relative to the smallest map beside the number of cells normalised the same way."""
-    import matplotlib.pyplot as plt
-
     by = _sweep_lines(runs)
     presets = _presets_order(by)
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = _figure("time_vs_cells")
         axes = fig.subplots(2, max(1, len(presets)), squeeze=False)
         for j, preset in enumerate(presets):
@@ -440,14 +412,10 @@ def plot_time_vs_cells(runs: list[RunData], path: Path) -> Path:
 
 def plot_solutions(runs: list[RunData], path: Path) -> Path:
     """Solutions per seed (mean, 95% CI) per map for each line, with the paper's counts."""
-    import matplotlib.pyplot as plt
-
-    from jaxswarm.analysis.metrics import mean_ci
-
     by = _sweep_lines(runs)
     presets = _presets_order(by)
     paper = paper_table3()
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = _figure("solutions")
         axes = fig.subplots(1, max(1, len(presets)), squeeze=False)[0]
         for ax, preset in zip(axes, presets, strict=False):
@@ -496,8 +464,6 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
 
 def _plot_random_walk(ax, runs: list[RunData]) -> None:
     """The chance baseline (``runtime.sweep.random_walk``) per UAV count, as dashed grey lines."""
-    from jaxswarm.runtime.sweep import random_walk
-
     shapes = {}
     for r in runs:
         shapes.setdefault(r.cfg.num_uavs, {}).setdefault(r.cfg.rows * r.cfg.cols, r.cfg)
@@ -517,7 +483,7 @@ def plot_sweep(
     out = Path(out) if out is not None else sweep_dir / "figures"
     folders = finished_experiments(sweep_dir)
     if not folders:
-        raise UserError(f"{sweep_dir}: no finished experiments to plot")
+        raise ValueError(f"{sweep_dir}: no finished experiments to plot")
     runs = [load_run(f) for f in folders]
     written = [
         plot_time_vs_cells(runs, out / "time_vs_cells.png"),
@@ -530,47 +496,3 @@ def plot_sweep(
     return written
 
 
-# ---------------------------------------------------------------------------------- CLI ---
-
-
-def plot_parser():
-    p = _Parser(
-        prog="jaxswarm-plot",
-        description="Write PNG figures for a run folder (jaxswarm-train) or a sweep folder.",
-    )
-    p.add_argument("folder", help="run folder or sweep folder")
-    p.add_argument("--out", help="figure folder (default <folder>/figures)")
-    p.add_argument(
-        "--sweep-only", action="store_true", help="sweep folder: only the sweep-level figures"
-    )
-    return p
-
-
-@_guarded
-def plot_main(argv: Sequence[str] | None = None) -> int:
-    """jaxswarm-plot"""
-    args = plot_parser().parse_args(argv)
-    folder = Path(args.folder)
-    if not folder.is_dir():
-        raise UserError(f"{folder} is not a folder")
-    if (folder / "metrics.csv").is_file():
-        written = plot_run(folder, args.out)
-    elif finished_experiments(folder) or (folder / "plan.json").is_file():
-        written = plot_sweep(folder, args.out, experiments=not args.sweep_only)
-    else:
-        raise UserError(f"{folder} is neither a run folder (metrics.csv) nor a sweep folder")
-    print(
-        f"wrote {len(written)} figure(s) under {Path(args.out) if args.out else folder / 'figures'}"
-    )
-    return 0
-
-
-main = plot_main
-
-
-def _main() -> None:  # pragma: no cover - console script shim
-    raise SystemExit(plot_main())
-
-
-if __name__ == "__main__":
-    _main()

@@ -19,10 +19,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxswarm.analysis.table3 import random_walk
 from jaxswarm.config import load_config
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import make_stages, make_train, square_task
-from jaxswarm.runtime.sweep import random_walk
 
 FOLDER = Path("results/greedy_eval")
 SEEDS = 16

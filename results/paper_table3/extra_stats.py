@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxswarm.runtime.sweep import loglog_slope
+from jaxswarm.analysis.stats import loglog_slope
 
 SWEEP = Path("results/paper_table3/sweep")
 MAPS = {"5x5": 25, "6x6": 36, "7x7": 49, "8x8": 64, "9x9": 81}

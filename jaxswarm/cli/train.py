@@ -1,0 +1,229 @@
+"""``jaxswarm-train``: train on many seeds at once and write a run folder."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from jaxswarm.analysis.metrics import format_summary
+from jaxswarm.cli.common import (
+    RUN_FOLDER,
+    Parser,
+    UserError,
+    add_field_flags,
+    config_path,
+    exit_with,
+    export_run,
+    field_options,
+    guarded,
+    non_negative_int,
+    positive_int,
+)
+from jaxswarm.config import TrainConfig, load_config
+from jaxswarm.geo.field import parse_map
+from jaxswarm.runtime import devices as dist
+from jaxswarm.runtime import guards
+from jaxswarm.runtime.runs import (
+    best_paths,
+    default_run_folder,
+    summarise_run,
+    write_run,
+    write_summary,
+)
+from jaxswarm.runtime.tasks import build_task, field_grid
+from jaxswarm.runtime.training import (
+    Checkpointing,
+    ResumeError,
+    cpu_layout_note,
+    default_cpu_devices,
+    run_training,
+)
+
+DEFAULT_RUN = {"rows": 5, "cols": 5, "num_uavs": 2, "seeds": 8, "episodes": 30}
+
+
+def train_parser() -> argparse.ArgumentParser:
+    p = Parser(
+        prog="jaxswarm-train",
+        description="Train the Deep Q-learner on many seeds at once and write a run folder. "
+        "With no arguments: the paper's 5x5 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
+    )
+    p.add_argument(
+        "--config", help="TOML config file, or a preset: paper | original-code | improved"
+    )
+    p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
+    add_field_flags(p)
+    p.add_argument("--uavs", type=positive_int, help="number of UAVs")
+    p.add_argument("--controller", choices=["global", "per-uav"])
+    p.add_argument("--seeds", type=positive_int, help="seeds run at once (vmapped)")
+    p.add_argument("--seed", type=non_negative_int, help="base seed")
+    p.add_argument("--episodes", type=positive_int)
+    p.add_argument("--max-steps", type=positive_int, help="step budget per episode")
+    p.add_argument(
+        "--chunk", type=positive_int, help="steps per compiled call between progress updates"
+    )
+    p.add_argument(
+        "--seed-block",
+        type=positive_int,
+        help="seeds vmapped together (default: 1 on CPU, all on an accelerator)",
+    )
+    p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    scale = p.add_argument_group("scale-out and checkpoints (docs/cluster.md)")
+    scale.add_argument(
+        "--devices",
+        type=positive_int,
+        help="split the seeds over the first N devices (on a CPU: N CPU devices; default: one "
+        "per core when the run is long enough to pay for N compilations, else 1)",
+    )
+    scale.add_argument("--seed-chunk", type=positive_int, help="run seeds in groups of N")
+    scale.add_argument("--coordinator", help="jax.distributed coordinator HOST:PORT")
+    scale.add_argument("--num-processes", type=positive_int, help="processes in the job")
+    scale.add_argument("--process-id", type=non_negative_int, help="this process, 0..N-1")
+    scale.add_argument(
+        "--checkpoint-every", type=positive_int, help="checkpoint every N step chunks"
+    )
+    scale.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    return p
+
+
+
+def resolve_config(args: argparse.Namespace) -> TrainConfig:
+    """Defaults of the main job, then the config file, then the command-line flags."""
+    cfg = TrainConfig(**DEFAULT_RUN)
+    if args.config is not None:
+        cfg = load_config(config_path(args.config), base=cfg)
+    overrides: dict[str, Any] = {}
+    if args.map is not None:
+        overrides["rows"], overrides["cols"] = parse_map(args.map)
+    names = {"uavs": "num_uavs", "max_steps": "max_steps", "controller": "controller"}
+    for arg, key in {**names, "seeds": "seeds", "seed": "seed", "episodes": "episodes"}.items():
+        value = getattr(args, arg)
+        if value is not None:
+            overrides[key] = value
+    return cfg.replace(**overrides)
+
+
+
+@guarded
+def train_main(argv: Sequence[str] | None = None) -> int:
+    """jaxswarm-train"""
+    args = train_parser().parse_args(argv)
+    if args.resume is not None:
+        if args.out is not None and Path(args.out) != Path(args.resume):
+            raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")
+        args.out = args.resume
+    cfg = resolve_config(args)  # plain Python: JAX has not started its backends yet
+    shape = (cfg.rows, cfg.cols) if args.map else None
+    fld = field_options(args, shape)
+    # a field is rasterised first (host only), so that its size enters the layout's estimate
+    prepared = None if fld is None else field_grid(fld)
+    estimate_cfg = cfg
+    if prepared is not None:
+        estimate_cfg = cfg.replace(rows=prepared[0].rows, cols=prepared[0].cols)
+    # before anything starts JAX's backends: on a CPU, one device per core for a long run (on an
+    # accelerator the extra CPU devices go unused)
+    devices = args.devices
+    single_process = args.num_processes is None and not os.environ.get("JAX_NUM_PROCESSES")
+    if devices is None and single_process:
+        devices = default_cpu_devices(estimate_cfg)
+    if devices is not None:
+        dist.claim_cpu_cores(devices)
+    dist.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
+    cfg, task = build_task(cfg, fld, prepared)
+    print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
+    print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
+    if jax.default_backend() == "cpu" and single_process:
+        used = min(len(jax.local_devices()), cfg.seeds, args.devices or cfg.seeds)
+        print(cpu_layout_note(used, cfg, chosen=args.devices is None))
+    out = Path(args.out) if args.out else default_run_folder(cfg)
+    if args.resume is not None and not out.is_dir():
+        raise UserError(f"--resume {out}: no such run folder")
+    try:  # a bad output folder must fail now, not after the training
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
+    RUN_FOLDER["train"] = out
+    checkpointing = None
+    if args.checkpoint_every is not None or args.resume is not None:
+        checkpointing = Checkpointing(
+            out,
+            every_chunks=args.checkpoint_every,
+            resume="required" if args.resume is not None else "never",
+            at_end=args.checkpoint_every is not None,
+        )
+    bar = None
+    if not args.quiet and jax.process_index() == 0:
+        local = dist.process_seed_slice(cfg.seeds)
+        total = (local.stop - local.start) * cfg.episodes
+        bar = tqdm(total=total, unit="episode", desc="training", file=sys.stderr)
+    try:
+        result = run_training(
+            cfg,
+            task,
+            devices=args.devices,
+            seed_block=args.seed_block,
+            seed_chunk=args.seed_chunk,
+            chunk_steps=args.chunk,
+            checkpointing=checkpointing,
+            on_chunk=_progress(bar, cfg),
+            log=print if bar is None else bar.write,
+        )
+    except ResumeError as error:
+        raise UserError(str(error)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    if jax.process_index() != 0:  # process 0 writes the run folder for everyone
+        return 0
+    state = result.state
+    summary = summarise_run(cfg, task, state, result.compile_s, result.run_s, result.executed_steps)
+    summary.update(seed_block=result.seed_block, devices=result.devices)
+    bad = guards.report_nonfinite(state.metrics)
+    summary["nonfinite_episodes"] = [list(pair) for pair in bad]
+    if bad:
+        seeds = sorted({seed for seed, _ in bad})
+        print(f"warning: NaN/inf in {len(bad)} episode(s) of seed(s) {seeds}", file=sys.stderr)
+    write_run(out, cfg, task, state, summary)
+    print(format_summary(summary, f"{task.description}: {cfg.seeds} seeds"))
+    if task.grid.georeferenced:
+        seed, paths = best_paths(state)
+        stats = export_run(out, task.grid, paths, task.drones, task.recipe.get("photo_stop_s"))
+        summary["flight_plans"] = {"seed": seed, **stats}
+        write_summary(out, summary)
+    print(f"run folder: {out}")
+    return 0
+
+
+def _progress(bar: tqdm | None, cfg: TrainConfig):
+    """``on_chunk``: the bar's episodes and solutions, and a warning the moment a seed's numbers
+    turn NaN/inf (not only in the summary at the end)."""
+    part = dist.process_seed_slice(cfg.seeds)
+    warned: set[int] = set()
+
+    def on_chunk(loop: dist.LoopState) -> None:
+        if loop.live is not None:
+            bad = np.asarray(loop.live.state.metrics.nonfinite)[loop.live.real]
+            offset = part.start + (0 if loop.finished is None else len(loop.finished.episode))
+            for index, episode in zip(*np.nonzero(bad), strict=True):
+                if (seed := offset + int(index)) not in warned:
+                    warned.add(seed)
+                    line = f"warning: seed {seed} became non-finite (NaN/inf) in episode {episode}"
+                    (print if bar is None else bar.write)(line, file=sys.stderr)
+        if bar is not None:
+            bar.set_postfix_str(f"solutions/seed {loop.solved().mean():.1f}")
+            bar.update(loop.episodes_done() - bar.n)
+
+    return on_chunk
+
+
+def _main_train() -> None:  # pragma: no cover - console script shim
+    exit_with(train_main())

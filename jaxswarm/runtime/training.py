@@ -1,0 +1,279 @@
+"""The one run path (host only): train every seed of a config on a task, with progress,
+checkpoints and resumes. ``jaxswarm-train`` and ``jaxswarm-sweep`` both call ``run_training``.
+
+The seeds of this process are cut into groups (``seed_chunk``), split over the devices of a
+mesh and played ``seed_block`` vmapped seeds at a time, in calls of ``chunk_steps`` steps
+(``devices.SeedRunner``). After every call the host may checkpoint the loop: every N calls
+(``jaxswarm-train --checkpoint-every``) or every S seconds (the sweep). A checkpoint records the
+resolved config, the task recipe, the seed range and the seed block; a resume refuses (or, for a
+sweep's scratch folder, discards) a checkpoint made with anything else.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import jax
+import numpy as np
+from jax.experimental import multihost_utils
+
+from jaxswarm.config import TrainConfig
+from jaxswarm.core.train import TrainState, make_stages
+from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import devices as dist
+from jaxswarm.runtime import guards
+from jaxswarm.runtime.tasks import Task
+
+DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates and checkpoints
+MAX_DEFAULT_CPU_DEVICES = 8  # each device compiles its own executable: bound that cost
+# One more CPU device costs one more compilation (run in a thread beside the first) and halves
+# the run time: on this project's 2-core machine it paid for runs of >= ~20 s on one device
+# (results/bench/README.md). The single-device time is estimated from the work:
+BREAK_EVEN_S = 20.0
+# cell-agent-steps per second of the paper learner on one CPU device (one agent-step's fit
+# costs about proportionally to the map's cells): 9x9 with 3 UAVs ran 1,867 agent-steps/s.
+CELL_AGENT_STEPS_PER_S = 81 * 1867
+
+
+class ResumeError(ValueError):
+    """A checkpoint that cannot be resumed with these settings; one line naming the folder."""
+
+
+@dataclass(frozen=True)
+class Checkpointing:
+    """Where and when the loop is checkpointed, and whether a run starts from a checkpoint.
+
+    ``resume``: ``"never"`` starts afresh; ``"required"`` (``--resume``) needs a checkpoint of
+    this run's settings and refuses any other; ``"if_matching"`` (a sweep's scratch folder)
+    resumes a matching checkpoint and deletes the folder's checkpoints otherwise.
+    """
+
+    folder: Path
+    every_chunks: int | None = None  # save after every N compiled calls
+    every_s: float | None = None  # save when S seconds have passed since the last save
+    resume: Literal["never", "required", "if_matching"] = "never"
+    at_end: bool = True  # also save the finished loop (a --resume of it only rewrites it)
+    label: str | None = None  # how a resume names the run in its log line
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a training returns: all seeds' final state (host arrays) and how it was played."""
+
+    state: TrainState  # leaves with a leading (seeds,) axis
+    compile_s: float
+    run_s: float  # includes the sessions before a resume
+    executed_steps: int  # env-steps executed over all seeds (padding and finished seeds too)
+    seed_block: int
+    devices: int  # devices this process split its seeds over
+    resumed_from_chunk: int | None
+
+
+class RunnerCache:
+    """A compiled ``devices.SeedRunner`` per (config without its ``seed``, task, layout): runs
+    that differ only in the base seed share one compilation. Keeps the last ``size``."""
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self.entries: OrderedDict[tuple, dist.SeedRunner] = OrderedDict()
+        self.compilations = 0
+
+    def get(self, key: tuple, build: Callable[[], dist.SeedRunner]) -> dist.SeedRunner:
+        if key in self.entries:
+            self.entries.move_to_end(key)
+            return self.entries[key]
+        runner = build()
+        self.compilations += 1
+        self.entries[key] = runner
+        while len(self.entries) > self.size:
+            self.entries.popitem(last=False)
+        return runner
+
+
+def estimated_single_device_s(cfg: TrainConfig) -> float:
+    """An upper bound of the run's seconds on one CPU device: every episode uses its budget."""
+    work = cfg.seeds * cfg.episodes * cfg.step_budget * cfg.num_uavs * cfg.rows * cfg.cols
+    return work / CELL_AGENT_STEPS_PER_S
+
+
+def default_cpu_devices(cfg: TrainConfig, cores: int | None = None) -> int:
+    """CPU devices for a run: one per core (at most 8, at most one per seed) when the run is long
+    enough to pay for the extra compilations, else 1."""
+    cores = dist.cpu_cores() if cores is None else cores
+    if estimated_single_device_s(cfg) < BREAK_EVEN_S:
+        return 1
+    return max(1, min(cores, MAX_DEFAULT_CPU_DEVICES, cfg.seeds))
+
+
+def run_training(
+    cfg: TrainConfig,
+    task: Task,
+    *,
+    devices: int | None = None,
+    seed_block: int | None = None,
+    seed_chunk: int | None = None,
+    chunk_steps: int | None = None,
+    checkpointing: Checkpointing | None = None,
+    on_chunk: Callable[[dist.LoopState], None] | None = None,
+    cache: RunnerCache | None = None,
+    log: Callable[[str], None] = print,
+) -> RunResult:
+    """Train every seed of ``cfg`` on ``task``: this process's seeds, in groups of
+    ``seed_chunk``, over the first ``devices`` local devices (None: all, at most one per seed),
+    ``seed_block`` vmapped seeds at a time, ``chunk_steps`` steps per compiled call.
+
+    ``on_chunk(loop)`` runs on the host after every call (progress). Every process returns all
+    seeds' final state.
+    """
+    process = (jax.process_index(), jax.process_count())
+    part = dist.process_seed_slice(cfg.seeds)
+    keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
+    local = part.stop - part.start
+    group = min(seed_chunk or local, local)  # seeds played at once
+    mesh = dist.seed_mesh(devices, seeds=group)
+    guards.check_memory(
+        cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
+    )
+
+    def build() -> dist.SeedRunner:
+        init, run = make_stages(cfg, task.env_params)
+        return dist.SeedRunner(
+            init, run, group=group, episodes=cfg.episodes, block=seed_block, mesh=mesh
+        )
+
+    recipe = json.dumps(task.recipe, sort_keys=True)
+    runner_key = (cfg.replace(seed=0), recipe, group, seed_block, mesh.size)
+    runner = build() if cache is None else cache.get(runner_key, build)
+    meta = {
+        "config": cfg.to_dict(),
+        "recipe": task.recipe,
+        "seeds": [part.start, part.stop],
+        "seed_block": runner.block,
+    }
+    loop, run_before = None, 0.0  # a refused resume fails here, before any compilation
+    if checkpointing is not None and checkpointing.resume != "never":
+        loop, run_before = _resume(checkpointing, meta, runner.init, keys, seed_chunk, process, log)
+    resumed_from = None if loop is None else loop.chunks
+    compile_s = runner.compile()  # 0 for a cached runner
+    t0 = last_save = time.perf_counter()
+
+    def save(loop: dist.LoopState) -> None:
+        nonlocal last_save
+        run_s = run_before + time.perf_counter() - t0
+        ckpt.save_loop(
+            checkpointing.folder,
+            loop,
+            {**meta, "run_s": run_s},
+            seed_chunk=seed_chunk,
+            process=process,
+        )
+        last_save = time.perf_counter()
+
+    def after_chunk(loop: dist.LoopState) -> None:
+        if checkpointing is not None:
+            every, seconds = checkpointing.every_chunks, checkpointing.every_s
+            due = every is not None and loop.chunks % every == 0
+            due |= seconds is not None and time.perf_counter() - last_save >= seconds
+            if due and (loop.live is not None or every is not None):
+                save(loop)
+        if on_chunk is not None:
+            on_chunk(loop)
+
+    loop = dist.run_seeds(
+        runner,
+        keys,
+        chunk_steps=chunk_steps or DEFAULT_CHUNK_STEPS,
+        seed_chunk=seed_chunk,
+        resume=loop,
+        on_chunk=after_chunk,
+    )
+    if checkpointing is not None and checkpointing.at_end:
+        save(loop)
+    run_s = run_before + time.perf_counter() - t0
+    executed = loop.executed
+    if process[1] > 1:
+        executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
+    return RunResult(
+        state=dist.gather_seeds(loop.finished, cfg.seeds),
+        compile_s=compile_s,
+        run_s=run_s,
+        executed_steps=executed,
+        seed_block=runner.block,
+        devices=mesh.size,
+        resumed_from_chunk=resumed_from,
+    )
+
+
+def _resume(
+    checkpointing: Checkpointing,
+    meta: dict[str, Any],
+    init: Callable,
+    keys: jax.Array,
+    seed_chunk: int | None,
+    process: tuple[int, int],
+    log: Callable[[str], None],
+) -> tuple[dist.LoopState | None, float]:
+    """The loop state of the newest checkpoint and the run seconds spent before it."""
+    folder = checkpointing.folder
+    required = checkpointing.resume == "required"
+    latest = ckpt.latest_checkpoint(folder, process) if folder.is_dir() else None
+    if latest is None:
+        if required:
+            raise ResumeError(f"--resume {folder}: no checkpoint of process {process[0]} there")
+        return None, 0.0
+    saved = ckpt.read_meta(latest)
+    problem = _mismatch(saved, meta)
+    if problem is not None:
+        if required:
+            raise ResumeError(f"--resume {folder}: {problem}")
+        shutil.rmtree(folder, ignore_errors=True)  # a scratch folder: never mixed in
+        return None, 0.0
+    loop, _ = ckpt.load_loop(latest, init, keys, seed_chunk=seed_chunk)
+    if checkpointing.label is None:
+        log(f"resuming from {latest} (chunk {loop.chunks})")
+    else:
+        log(f"resuming {checkpointing.label} from chunk {loop.chunks}")
+    return loop, float(saved.get("run_s", 0.0))
+
+
+def _mismatch(saved: dict[str, Any], meta: dict[str, Any]) -> str | None:
+    """Why a checkpoint's settings differ from this run's, or None."""
+    if saved.get("config") != meta["config"] or saved.get("recipe") != meta["recipe"]:
+        old = saved.get("config") or {}
+        changed = sorted(k for k, v in meta["config"].items() if old.get(k) != v)
+        return (
+            "the checkpoint was made with other settings "
+            f"({', '.join(changed) or 'task'}): pass the original flags"
+        )
+    if saved.get("seeds", meta["seeds"]) != meta["seeds"]:
+        return f"the checkpoint holds seeds {saved['seeds']}, this run {meta['seeds']}"
+    if saved.get("seed_block", meta["seed_block"]) != meta["seed_block"]:
+        return (
+            f"the checkpoint was made with --seed-block {saved['seed_block']} "
+            "(it changes the rounding): pass it again"
+        )
+    return None
+
+
+def cpu_layout_note(devices: int, cfg: TrainConfig, chosen: bool) -> str:
+    """One line saying how the seeds are laid out and why."""
+    estimate = estimated_single_device_s(cfg)
+    if not chosen:
+        return f"layout: {devices} device(s) (--devices)"
+    if devices == 1:
+        return (
+            f"layout: 1 CPU device (about {math.ceil(estimate)} s of work at most: below the "
+            f"{BREAK_EVEN_S:.0f} s that pays for another compilation; --devices N to override)"
+        )
+    return (
+        f"layout: {devices} CPU devices, one per core (up to about {math.ceil(estimate)} s of "
+        "work on one; --devices 1 to opt out)"
+    )
