@@ -11,8 +11,7 @@ import pytest
 
 from jaxswarm.bench import run as bench
 from jaxswarm.config import TrainConfig
-
-REPO = Path(__file__).resolve().parents[1]
+from tests.conftest import REPO
 
 
 @pytest.fixture(scope="module")

@@ -21,21 +21,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.core.train import make_stages, square_task
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def _leaves(tree):
-    leaves = jax.tree.leaves(tree)
-    return [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x) for x in leaves]
-
-
-def _assert_same(a, b):
-    la, lb = _leaves(a), _leaves(b)
-    assert len(la) == len(lb)
-    for x, y in zip(la, lb, strict=True):
-        assert x.dtype == y.dtype
-        np.testing.assert_array_equal(x, y)
+from tests.conftest import assert_trees_equal, subprocess_env
 
 
 def test_round_trip_keeps_keys_dtypes_and_meta(tmp_path):
@@ -50,7 +36,7 @@ def test_round_trip_keeps_keys_dtypes_and_meta(tmp_path):
     restored, meta_back = ckpt.load_checkpoint(path, state)
     assert meta_back == meta
     assert dist.is_key(restored["key"])
-    _assert_same(state, restored)
+    assert_trees_equal(state, restored)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.msgpack"]  # no temp left over
 
 
@@ -114,9 +100,9 @@ def test_five_save_load_five_equals_ten_straight(controller, uavs, tmp_path):
     template = jax.eval_shape(jax.vmap(init), dist.global_keys(0, 2))
     loaded, meta = ckpt.load_checkpoint(path, template)
     assert meta["config"]["controller"] == controller
-    _assert_same(half, loaded)
+    assert_trees_equal(half, loaded)
     resumed = vrun(loaded, 10, 10_000)
-    _assert_same(straight, resumed)
+    assert_trees_equal(straight, resumed)
     assert np.all(np.asarray(resumed.episode) == 10)
 
 
@@ -153,17 +139,9 @@ print("done", loop.chunks, flush=True)
 
 
 def _start(script: Path, run_dir: Path, slow: float, cache: Path) -> subprocess.Popen:
-    env = {
-        **os.environ,
-        "PYTHONPATH": str(ROOT),
-        "JAX_PLATFORMS": "cpu",
-        "JAX_COMPILATION_CACHE_DIR": str(cache),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-    }
     return subprocess.Popen(
         [sys.executable, str(script), str(run_dir), str(slow)],
-        env=env,
+        env=subprocess_env(cache=cache),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -11,17 +11,13 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.core.train import make_stages, square_task
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime import guards
+from tests.conftest import assert_trees_equal, tree_leaves
 
 TINY = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=3, epochs=1)
 
 
-def _leaves(tree):
-    leaves = jax.tree.leaves(tree)
-    return [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x) for x in leaves]
-
-
 def _bytes(tree) -> int:
-    return sum(leaf.nbytes for leaf in _leaves(tree))
+    return sum(leaf.nbytes for leaf in tree_leaves(tree))
 
 
 @pytest.mark.parametrize("controller", ["global", "per-uav"])
@@ -112,8 +108,7 @@ def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
     runner = dist.SeedRunner(init, run, group=2, episodes=TINY.episodes, block=TINY.seeds)
     loop = dist.run_seeds(runner, keys, chunk_steps=9)
     assert loop.group == 2 and loop.chunks >= 2
-    for a, b in zip(_leaves(final), _leaves(loop.finished), strict=True):
-        np.testing.assert_array_equal(a, b)
+    assert_trees_equal(final, loop.finished)
 
 
 def test_report_nonfinite_flags_exactly_the_poisoned_seed(tiny):
