@@ -14,7 +14,6 @@ import csv
 import io
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -35,8 +34,9 @@ from jaxswarm.geo import drone
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime.runs import config_to_toml
 from jaxswarm.runtime.tasks import FieldOptions, build_task, field_grid
+from tests.conftest import REPO
+from tests.conftest import subprocess_env as _subprocess_env
 
-REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "tests" / "data"
 NL_FIELD = DATA / "nl_field_188.wkt"
 CORUNA = DATA / "original_data.json"  # the published code's data.json: 3 drones
@@ -111,14 +111,6 @@ def _run_main(main, argv: list[str]) -> tuple[int, str, str]:
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(argv)
     return code, out.getvalue(), err.getvalue()
-
-
-def _subprocess_env(**extra: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
-    env["JAX_PLATFORMS"] = "cpu"
-    env.update(extra)
-    return env
 
 
 def _console(main: str, argv: list[str], cwd: Path, **env: str) -> subprocess.CompletedProcess:

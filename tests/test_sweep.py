@@ -31,8 +31,9 @@ from jaxswarm.runtime import sweep as sw
 from jaxswarm.runtime.devices import cpu_cores
 from jaxswarm.runtime.runs import write_run
 from jaxswarm.runtime.tasks import square_task
+from tests.conftest import REPO as ROOT
+from tests.conftest import subprocess_env
 
-ROOT = Path(__file__).resolve().parent.parent
 TINY = (
     "hidden = 8\nmemory_size = 8\nbatch_size = 8\nepochs = 1\n"
     "epsilon_start = 1.0\nepsilon_decay = 1.0\nepsilon_min = 1.0\n"
@@ -186,15 +187,10 @@ def _sweep_cmd(path: Path, out: Path) -> list[str]:
 
 
 def _env(tmp_path: Path) -> dict[str, str]:
-    return {
-        **os.environ,
-        "PYTHONPATH": str(ROOT),
-        "JAX_PLATFORMS": "cpu",
-        # the rerun loads the compiled program instead of compiling it again (test speed)
-        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jaxcache"),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
-    }
+    # the rerun loads the compiled program instead of compiling it again (test speed)
+    return subprocess_env(
+        cache=tmp_path / "jaxcache", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="-1"
+    )
 
 
 def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
