@@ -86,7 +86,9 @@ def test_latest_and_prune_per_process(tmp_path):
     assert len(ckpt.list_checkpoints(tmp_path, (1, 2))) == 3
 
 
-@pytest.mark.parametrize(("controller", "uavs"), [("global", 1), ("per-uav", 2)])
+@pytest.mark.parametrize(
+    ("controller", "uavs"), [("global", 1), pytest.param("per-uav", 2, marks=pytest.mark.slow)]
+)
 def test_five_save_load_five_equals_ten_straight(controller, uavs, tmp_path):
     cfg = TrainConfig(rows=3, cols=3, num_uavs=uavs, episodes=10, max_steps=20, seeds=2, epochs=1)
     cfg = cfg.replace(controller=controller)
@@ -148,6 +150,7 @@ def _start(script: Path, run_dir: Path, slow: float, cache: Path) -> subprocess.
     )
 
 
+@pytest.mark.slow
 def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path):
     script = tmp_path / "train_chunks.py"
     script.write_text(textwrap.dedent(SCRIPT))

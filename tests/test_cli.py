@@ -217,6 +217,7 @@ def test_export_not_a_run_folder(tmp_path, capsys):
     assert "not a jaxswarm run folder" in _error_line(capsys, "export")
 
 
+@pytest.mark.slow
 def test_export_square_run_needs_field(square_run, capsys):
     out, _, _ = square_run
     assert export_cli.export_main([str(out)]) == 2
@@ -224,6 +225,7 @@ def test_export_square_run_needs_field(square_run, capsys):
     assert not (out / "plans").exists()
 
 
+@pytest.mark.slow
 def test_export_seed_out_of_range(field_run, tmp_path, capsys):
     out, _, _ = field_run
     assert export_cli.export_main([str(out), "--seed", "2", "--out", str(tmp_path)]) == 2
@@ -244,6 +246,7 @@ def test_plan_bad_arguments_exit_2_with_one_line(argv, named, capsys):
     assert named in _error_line(capsys, "plan")
 
 
+@pytest.mark.slow
 def test_console_error_is_one_line_without_traceback(tmp_path):
     result = _console("train_main", ["--map", "9x"], tmp_path)
     assert result.returncode == 2
@@ -388,6 +391,7 @@ def square_run(tmp_path_factory, jax_cache):
     return out, result.stdout, result.stderr
 
 
+@pytest.mark.slow
 def test_square_run_writes_the_run_folder(square_run):
     out, stdout, stderr = square_run
     names = {p.name for p in out.iterdir()}
@@ -401,6 +405,7 @@ def test_square_run_writes_the_run_folder(square_run):
     assert json.loads((out / "task.json").read_text()) == {"kind": "square", "rows": 2, "cols": 3}
 
 
+@pytest.mark.slow
 def test_square_run_config_loads_back(square_run):
     out, _, _ = square_run
     original = cli.resolve_config(_parse(SQUARE_ARGS))
@@ -412,6 +417,7 @@ def test_square_run_config_loads_back(square_run):
         assert written[key] == value, key
 
 
+@pytest.mark.slow
 def test_square_run_metrics_and_summary_agree(square_run):
     out, _, _ = square_run
     seeds, episodes, k, budget = 2, 2, 2, 20
@@ -453,6 +459,7 @@ def test_square_run_metrics_and_summary_agree(square_run):
     assert summary["step_budget"] == budget
 
 
+@pytest.mark.slow
 def test_square_run_best_paths_are_valid(square_run):
     out, _, _ = square_run
     saved = np.load(out / "paths.npz")
@@ -481,6 +488,7 @@ def test_square_run_best_paths_are_valid(square_run):
     assert num_solved > 0, "no seed solved a 2x3 map in 2 episodes of 20 steps"
 
 
+@pytest.mark.slow
 def test_square_run_params_load(square_run):
     import jax
     from flax import serialization
@@ -497,6 +505,7 @@ def test_square_run_params_load(square_run):
 # ---------------------------------------------------------------------------- determinism ---
 
 
+@pytest.mark.slow
 def test_same_seed_same_results_through_the_console(square_run, jax_cache, tmp_path):
     first, _, _ = square_run  # --seed 0 (the default)
     for name, seed in (("again", "0"), ("other", "1")):
@@ -517,6 +526,7 @@ def _played(run: Path) -> int:
         return sum(int(row["steps"]) for row in csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_seed_block_layouts_play_every_seed(square_run, tmp_path, capsys):
     """Blocks of vmapped seeds (here 1 block of 2) give a complete run; the default on CPU
     plays the seeds one at a time and so executes exactly the steps it plays."""
@@ -549,6 +559,7 @@ def field_run(tmp_path_factory):
     return out, stdout, stderr
 
 
+@pytest.mark.slow
 def test_field_run_writes_flight_plans(field_run):
     out, stdout, _ = field_run
     plans = out / "plans"
@@ -568,6 +579,7 @@ def test_field_run_writes_flight_plans(field_run):
     assert cli.resolve_config(_parse(["--config", str(out / "config.toml")])).rows == 6
 
 
+@pytest.mark.slow
 def test_export_reproduces_the_training_waypoints(field_run, tmp_path, capsys):
     out, _, _ = field_run
     other = tmp_path / "exported"
@@ -655,6 +667,7 @@ def test_plan_field_writes_flight_plans(tmp_path, capsys):
 # ------------------------------------------------------------------ checkpoints and resume ---
 
 
+@pytest.mark.slow
 def test_sigkilled_console_run_resumes_to_the_uninterrupted_run(jax_cache, tmp_path):
     """``--checkpoint-every 1 --chunk 1`` checkpoints after every step; a SIGKILL at a random
     checkpoint, then ``--resume``, gives the same metrics, parameters and executed steps as the
@@ -697,6 +710,7 @@ def test_sigkilled_console_run_resumes_to_the_uninterrupted_run(jax_cache, tmp_p
     assert a["solutions_per_seed_mean"] == b["solutions_per_seed_mean"]
 
 
+@pytest.mark.slow
 def test_resume_with_other_settings_is_a_one_line_error(jax_cache, tmp_path, capsys):
     run_dir = tmp_path / "run"
     flags = [*SQUARE_ARGS, "--checkpoint-every", "50", "--out", str(run_dir)]
@@ -728,6 +742,7 @@ def test_internal_error_names_the_run_folder_and_the_log(monkeypatch, tmp_path, 
     assert "Traceback" in (out / common.CRASH_LOG).read_text()
 
 
+@pytest.mark.slow
 def test_non_finite_seeds_are_named_during_the_run_and_in_the_summary(tmp_path, capsys):
     config = tmp_path / "explode.toml"
     config.write_text("[run]\nlearning_rate = 1e38\n")  # RMSprop steps overflow at once

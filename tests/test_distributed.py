@@ -135,26 +135,31 @@ def _assert_same(a, b, n=None):
         np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.slow
 def test_one_device_runner_is_bit_identical_to_the_plain_mapped_run(runs):
     _assert_same(runs["plain"], runs["one"])
 
 
+@pytest.mark.slow
 def test_two_devices_are_bit_identical_to_one_device(runs):
     """Each device runs the single-device executable on its shard: the same bits per seed."""
     _assert_same(runs["one"], runs["two"])
     _assert_same(runs["one_b2"], runs["two_b2"])
 
 
+@pytest.mark.slow
 def test_train_with_devices_2_writes_the_same_run_as_one_device(runs):
     assert runs["cli1"] == runs["cli2"]
 
 
+@pytest.mark.slow
 def test_padding_and_seed_chunks_over_two_devices_change_no_seed(runs):
     """3 seeds (one padded slot), and groups of 3 + 1 seeds (a device holding only padding)."""
     _assert_same(runs["one"], runs["two3"], 3)
     _assert_same(runs["one"], runs["two_chunked"])
 
 
+@pytest.mark.slow
 def test_two_processes_match_one_process_bit_for_bit(runs):
     """One device per process: each runs the single-device program, identical to one process."""
     _assert_same(runs["one"], runs["multi"], 3)

@@ -103,6 +103,7 @@ def test_seed_chunks_cover_every_seed_once():
         dist.seed_chunks(5, 0)
 
 
+@pytest.mark.slow
 def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
     init, run, keys, _, _, final = tiny
     runner = dist.SeedRunner(init, run, group=2, episodes=TINY.episodes, block=TINY.seeds)

@@ -6,6 +6,7 @@ import struct
 from pathlib import Path
 
 import numpy as np
+import pytest
 from test_sweep import fake_experiment, fake_run
 
 from jaxswarm.analysis import plots
@@ -35,6 +36,7 @@ def test_run_figures(tmp_path):
         assert png_size(path) == expected(kind), kind
 
 
+@pytest.mark.slow
 def test_sweep_figures_and_partial_sweep(tmp_path):
     out = tmp_path / "sweep"
     base = TrainConfig(seeds=3, episodes=3, max_steps=60)

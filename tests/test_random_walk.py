@@ -32,6 +32,7 @@ def test_two_cell_map_is_solved_with_the_geometric_law(num_uavs):
     assert np.all(np.asarray(m.visited) == np.where(solved, 2, 1))
 
 
+@pytest.mark.slow
 def test_non_square_map_with_a_hole_keeps_the_invariants():
     mask = np.ones((2, 3), bool)
     mask[1, 1] = False  # 5 visitable cells
@@ -46,6 +47,7 @@ def test_non_square_map_with_a_hole_keeps_the_invariants():
         assert np.all(steps[~solved] == budget)
 
 
+@pytest.mark.slow
 def test_same_key_same_walk_other_key_other_walk_with_and_without_jit():
     params = env.square_params(3, 4, num_uavs=2, max_steps=30)
     walk = make_random_walk(params, 6)

@@ -193,6 +193,7 @@ def _env(tmp_path: Path) -> dict[str, str]:
     )
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
     path = sweep_file(tmp_path, RESUME)
     out = tmp_path / "out"
@@ -254,6 +255,7 @@ LONG = (  # one experiment of 1000 episodes: long enough to be killed in flight
 )
 
 
+@pytest.mark.slow
 def test_sigkill_inside_an_experiment_resumes_it_from_its_checkpoint(tmp_path, presets):
     """``--checkpoint-s 0`` checkpoints the running experiment after every chunk; killed at a
     random early checkpoint, the rerun resumes it and ends with the uninterrupted results."""
@@ -457,6 +459,7 @@ def test_read_back_run_folder(tmp_path):
         runs.load_run(tmp_path)
 
 
+@pytest.mark.slow
 def test_table3_with_partial_results(tmp_path):
     out = tmp_path / "sweep"
     base = TrainConfig(seeds=6, episodes=30, max_steps=200)
