@@ -21,7 +21,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 def test_defaults_are_the_published_code_constants():
     cfg = TrainConfig()
-    # Config.py of TheMVS/uav_swarm_reinforcement_learning (reference/original-behaviour.md)
+    # Config.py of TheMVS/uav_swarm_reinforcement_learning (docs/original-code.md)
     assert cfg.gamma == 0.902865796260127
     assert cfg.epsilon_start == 0.468937067929711
     assert cfg.epsilon_decay == 0.929049010143763

@@ -40,7 +40,7 @@ from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
 from jaxswarm.core.paper import fit
 
-# Recorded, not re-measured (reference/original-behaviour.md): the published TensorFlow code's
+# Recorded, not re-measured (docs/original-code.md): the published TensorFlow code's
 # steady state on a 2-core x86 CPU, 5x5/1 UAV and 9x9/3 UAVs.
 ORIGINAL_AGENT_STEPS_PER_S = (0.14, 0.15)
 # Targets on the 2-core CPU, 9x9 with 3 UAVs (the issue).
@@ -751,7 +751,7 @@ def write_readme(path: Path, report: dict) -> None:
         lines += [
             f"Best learner case: {b['case']}: {_fmt(b['agent_steps_per_s'])} agent-steps/s, "
             f"{lo:,.0f}-{hi:,.0f} x the original code's 0.14-0.15 agent-steps/s (a figure "
-            "recorded in `reference/original-behaviour.md` on this kind of machine, not "
+            "recorded in `docs/original-code.md` on this kind of machine, not "
             "re-measured).",
             "",
         ]
