@@ -18,8 +18,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
-from jaxswarm.analysis.metrics import forward_fill_curves, makespan_lower_bound, mean_ci
+from jaxswarm.analysis.metrics import forward_fill_curves, mean_ci
 from jaxswarm.analysis.table3 import paper_table3, random_walk, seconds_per_step
+from jaxswarm.classic.bounds import makespan_lower_bound
+from jaxswarm.runtime.files import atomic_write
 from jaxswarm.runtime.runs import RunData, finished_experiments, load_run
 
 DPI = 110
@@ -50,10 +52,7 @@ def _figure(kind: str, **kwargs) -> Figure:
 
 def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=DPI)
-    tmp.replace(path)
-    return path
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
 
 
 def _seeds_note(run: RunData) -> str:
@@ -494,5 +493,3 @@ def plot_sweep(
             for name in RUN_FIGURES:
                 written.append(PLOTTERS[name](run, out / run.path.name / f"{name}.png"))
     return written
-
-

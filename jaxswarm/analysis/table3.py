@@ -15,7 +15,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxswarm.analysis.metrics import makespan_lower_bound, mean_ci
+from jaxswarm.analysis.metrics import mean_ci
 from jaxswarm.analysis.stats import (
     bootstrap_slope,
     holm,
@@ -23,6 +23,7 @@ from jaxswarm.analysis.stats import (
     mann_whitney,
     spearman_exact,
 )
+from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.env import square_params
 from jaxswarm.core.rollout import make_random_walk
@@ -288,7 +289,7 @@ def _growth(presets, runs) -> list[dict[str, Any]]:
             row["maps"] = sum(np.isfinite(medians))
             paper_slope = loglog_slope([p.cells for p in maps], [p.min_time_s for p in maps])
             row["paper_time_slope"] = paper_slope
-            bound = [makespan_bound(c, k) for c in cells]
+            bound = [makespan_lower_bound(c, k) for c in cells]
             row["lower_bound_slope"] = loglog_slope(cells, bound) if len(cells) >= 2 else math.nan
             if row["maps"] >= 2:
                 slope, low, high = bootstrap_slope(cells, per_seed)
@@ -310,10 +311,6 @@ def _growth(presets, runs) -> list[dict[str, Any]]:
                 )
             growth.append(row)
     return growth
-
-
-def makespan_bound(cells: int, k: int) -> int:
-    return makespan_lower_bound(cells, k)
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -509,5 +506,3 @@ def _verdict(tests: list[dict[str, Any]]) -> str:
             f"significant difference in {len(done) - len(sig)} of {len(done)} pairs"
         )
     return "At 5% (Holm): " + "; ".join(parts) + "."
-
-

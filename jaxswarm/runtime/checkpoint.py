@@ -19,9 +19,7 @@ output, or ``jax.eval_shape`` of it: only its structure is used).
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +28,7 @@ import numpy as np
 from flax import serialization
 
 from jaxswarm.runtime.devices import is_key
+from jaxswarm.runtime.files import atomic_write_bytes
 
 FORMAT = 1
 _KEY = "__prng_key__"
@@ -102,35 +101,10 @@ def _check_shapes(template: Any, state: Any, name: str) -> None:
 
 
 def save_checkpoint(path: str | Path, state: Any, meta: dict) -> Path:
-    """Write ``state`` (any pytree) and ``meta`` (JSON-able) to ``path`` atomically."""
+    """Write ``state`` (any pytree) and ``meta`` (JSON-able) to ``path`` atomically and durably."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = to_bytes(state, meta)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-    return path
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # some platforms cannot open folders
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+    return atomic_write_bytes(path, to_bytes(state, meta), durable=True)
 
 
 def load_checkpoint(path: str | Path, template_state: Any) -> tuple[Any, dict]:
