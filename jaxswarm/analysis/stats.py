@@ -124,5 +124,3 @@ def bootstrap_slope(
     alpha = (1.0 - confidence) / 2.0
     low, high = np.quantile(slopes, [alpha, 1.0 - alpha])
     return (point, float(low), float(high))
-
-

@@ -191,5 +191,3 @@ def format_plan_stats(stats: dict) -> str:
             f"longest flight {swarm.get('flight_time_s', float('nan')):.1f} s"
         )
     return "\n".join(lines)
-
-

@@ -95,7 +95,6 @@ def train_parser() -> argparse.ArgumentParser:
     return p
 
 
-
 def resolve_config(args: argparse.Namespace) -> TrainConfig:
     """Defaults of the main job, then the config file, then the command-line flags."""
     cfg = TrainConfig(**DEFAULT_RUN)
@@ -110,7 +109,6 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
         if value is not None:
             overrides[key] = value
     return cfg.replace(**overrides)
-
 
 
 @guarded

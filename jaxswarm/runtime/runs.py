@@ -43,7 +43,6 @@ def default_run_folder(cfg: TrainConfig) -> Path:
     return Path("results") / "runs" / name
 
 
-
 def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
     """``summary.json``'s content: statistics across seeds plus how the run was made."""
 
@@ -151,7 +150,6 @@ def metrics_csv(m: dict[str, np.ndarray]) -> str:
     return "\n".join(rows) + "\n"
 
 
-
 def best_paths(state) -> tuple[int, np.ndarray]:
     """The best seed's best episode as ``(num_uavs, steps + 1, 2)`` cells (row, col)."""
     score = np.asarray(state.best_score)
@@ -160,7 +158,6 @@ def best_paths(state) -> tuple[int, np.ndarray]:
     steps = int(np.asarray(state.metrics.steps)[seed, episode])
     path = np.asarray(state.best_path)[seed, : steps + 1]  # (T + 1, k, 2)
     return seed, np.swapaxes(path, 0, 1)
-
 
 
 # ------------------------------------------------------------------------------- reading ---
@@ -264,5 +261,3 @@ def load_run(path: str | Path) -> RunData:
 def finished_experiments(out: Path) -> list[Path]:
     """Experiment folders of a sweep folder, in id order."""
     return sorted(p.parent for p in Path(out).glob(f"*/{EXPERIMENT_FILE}"))
-
-

@@ -486,5 +486,3 @@ def write_sweep_table(sweep: Sweep, out: Path) -> list[dict[str, Any]]:
     writer.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in rows)
     atomic_write_text(out / "sweep.csv", buffer.getvalue())
     return rows
-
-
