@@ -472,10 +472,19 @@ def compare_with_reference(mask, starts, max_steps, actions) -> int:
 
 
 # Each (shape, UAV count) compiles the rollout once (~1 s on CI): a few chosen combinations
-# cover square and non-square maps, a single row, and 1 to 4 UAVs.
+# cover square and non-square maps, a single row, and 1 to 4 UAVs (two in the quick loop).
+SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize(
     ("rows", "cols", "num_uavs"),
-    [(5, 5, 1), (5, 5, 3), (2, 5, 2), (4, 3, 4), (1, 6, 2)],
+    [
+        pytest.param(5, 5, 1, marks=SLOW),
+        (5, 5, 3),
+        (2, 5, 2),
+        pytest.param(4, 3, 4, marks=SLOW),
+        pytest.param(1, 6, 2, marks=SLOW),
+    ],
 )
 @given(data=st.data())
 def test_matches_numpy_reference(rows, cols, num_uavs, data):
@@ -484,6 +493,7 @@ def test_matches_numpy_reference(rows, cols, num_uavs, data):
     assert 1 <= steps <= min(max_steps, HORIZON)
 
 
+@pytest.mark.slow
 def test_matches_numpy_reference_long_random_episodes():
     # Long seeded rollouts on bigger maps reach full coverage and the budget, which short
     # hypothesis examples rarely do.
@@ -610,6 +620,7 @@ def batched_params(batch: int, rows: int, cols: int, num_uavs: int, seed: int) -
     )
 
 
+@pytest.mark.slow
 def test_vmap_over_1024_states_matches_unbatched():
     # 5x5 with 3 UAVs and HORIZON steps: the unbatched rollout reuses the reference test's
     # compilation. Every task has its own holes and starts, every episode its own actions.
@@ -746,6 +757,7 @@ def test_negative_uav_count_message_names_uavs():
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_bench_rollout_auto_resets_and_reports():
     from jaxswarm.bench import env as bench_env
 
