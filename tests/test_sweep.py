@@ -20,7 +20,7 @@ from scipy import stats
 
 from jaxswarm.analysis import stats as sweep_stats
 from jaxswarm.analysis import table3
-from jaxswarm.analysis.metrics import makespan_lower_bound
+from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env

@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-# Also imported from here by sweep and plots (to be switched to jaxswarm.classic.bounds).
 from jaxswarm.classic.bounds import makespan_lower_bound
 
 
