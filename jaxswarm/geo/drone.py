@@ -28,16 +28,12 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    tomllib = None  # type: ignore[assignment]
 
 # A multirotor stops over each cell centre for a still photo: decelerate, settle the gimbal,
 # expose, accelerate again. 2 s is a typical figure for a small quadcopter (about 1 s settle +
@@ -196,8 +192,6 @@ def load_drones(path: str | Path) -> tuple[DroneSpec, ...]:
         if isinstance(data, dict) and raw is None:
             raise DroneError(f"{path}: no 'drones' list in this JSON file")
     else:
-        if tomllib is None:
-            raise DroneError(f"{path}: reading TOML needs Python 3.11+ (tomllib)")
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:

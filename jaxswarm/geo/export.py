@@ -63,10 +63,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 import pyproj
 import shapely
 import shapely.geometry
+from matplotlib.collections import PolyCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 from shapely.geometry.polygon import orient
 
 from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S, DroneSpec
@@ -610,13 +615,6 @@ def _swarm_geojson(grid: Grid, plans: list[_UavPlan]) -> dict[str, Any]:
 
 
 def _swarm_png(path: Path, grid: Grid, plans: list[_UavPlan], stats: dict[str, Any]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import PolyCollection
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     corners = grid.cell_corners_m()  # (rows * cols, 4, 2)
     e0 = math.floor(corners[..., 0].min() / 10.0) * 10.0
@@ -626,7 +624,8 @@ def _swarm_png(path: Path, grid: Grid, plans: list[_UavPlan], stats: dict[str, A
     aspect = float(span[1] / max(span[0], 1e-9))
     width_in = 9.0
     height_in = float(np.clip(width_in * aspect * 0.85 + 1.2, 4.0, 12.0))
-    fig, ax = plt.subplots(figsize=(width_in, height_in), dpi=120)
+    fig = Figure(figsize=(width_in, height_in), dpi=120)
+    ax = fig.subplots()
 
     flat = grid.visitable.reshape(-1)
     colours = np.where(flat[:, None], [[1.0, 1.0, 1.0]], [[0.72, 0.72, 0.72]])
@@ -647,7 +646,7 @@ def _swarm_png(path: Path, grid: Grid, plans: list[_UavPlan], stats: dict[str, A
                 xy = np.asarray(ring.coords) - offset
                 ax.plot(xy[:, 0], xy[:, 1], color="black", ls="--", lw=1.2, zorder=2)
 
-    cmap = plt.get_cmap("tab10")
+    cmap = matplotlib.colormaps["tab10"]
     cell_min = min(grid.cell_size_m)
     handles = [
         Patch(facecolor="white", edgecolor="0.4", label="visitable"),
@@ -692,7 +691,6 @@ def _swarm_png(path: Path, grid: Grid, plans: list[_UavPlan], stats: dict[str, A
         frameon=False,
     )
     fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
 
 
 def _readme(stats: dict[str, Any], files: list[str], merge: bool, stop: float) -> str:

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from jaxswarm.runtime.devices import is_key
+from jaxswarm.runtime.devices import LoopState, is_key
 from jaxswarm.runtime.files import atomic_write_bytes
 
 FORMAT = 1
@@ -196,8 +196,6 @@ def load_loop(path: str | Path, init: Any, keys: jax.Array, *, seed_chunk: int |
     ``init`` and ``keys`` (this process's seeds) give the template; ``seed_chunk`` must be the
     one the checkpoint was written with.
     """
-    from jaxswarm.runtime.devices import LoopState
-
     meta = read_meta(path)
     info = meta.get("loop")
     if info is None:

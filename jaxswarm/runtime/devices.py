@@ -45,6 +45,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, SingleDeviceSharding
 from jax.sharding import PartitionSpec as P
 
@@ -375,8 +376,6 @@ def gather_seeds(local: Any, num_seeds: int) -> Any:
     arrays. Every process must call it (a collective); one process: returns ``local``."""
     if jax.process_count() == 1:
         return local
-    from jax.experimental import multihost_utils
-
     n = jax.process_count()
     block = -(-num_seeds // n)
     sizes = [process_seed_slice(num_seeds, p, n) for p in range(n)]

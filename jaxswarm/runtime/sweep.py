@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from jaxswarm import __version__
 from jaxswarm.config import (
     CONFIGS_DIR,
@@ -363,8 +365,6 @@ def run_sweep(
     )
     bar = None
     if progress and todo:
-        from tqdm import tqdm
-
         bar = tqdm(
             total=sum(work_bound(e.cfg) for e in todo),
             file=sys.stderr,
