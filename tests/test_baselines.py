@@ -329,7 +329,7 @@ def replay(mask: np.ndarray, start, num_uavs: int, plan: ClassicPlan) -> tuple[i
     """
     params = env.make_params(mask, start, num_uavs, max_steps=10 * (plan.makespan + 1))
     step = jax.jit(env.step)
-    key = jax.random.PRNGKey(0)
+    key = jax.random.key(0)
     _, state = env.reset(key, params)
     actions = [actions_from_path(p) for p in plan.paths]
     rows, cols = mask.shape

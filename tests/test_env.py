@@ -22,7 +22,7 @@ NEW = 358.736076826821
 REV = -31.1376955791041
 INV = -225.171111437135
 L, U, R, D = 0, 1, 2, 3
-KEY = jax.random.PRNGKey(0)
+KEY = jax.random.key(0)
 
 step_jit = jax.jit(env.step)
 reset_jit = jax.jit(env.reset)
@@ -650,7 +650,7 @@ def test_vmap_over_1024_states_matches_unbatched():
 def test_smoke_rollout_is_finite():
     params = env.square_params(9, 9, 3, max_steps=200)
     final, (_, obs, rewards, dones, coverage) = jax.jit(random_rollout, static_argnums=2)(
-        jax.random.PRNGKey(5), params, 200
+        jax.random.key(5), params, 200
     )
     chex.assert_tree_all_finite((obs, rewards, coverage, final))
     chex.assert_shape(rewards, (200, 3))
@@ -667,10 +667,10 @@ def test_same_actions_give_identical_states():
     for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(second), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # The key is documented as unused: another key gives the same transitions.
-    _, state_a = env.reset(jax.random.PRNGKey(1), params)
-    _, state_b = env.reset(jax.random.PRNGKey(2), params)
-    out_a = step_jit(jax.random.PRNGKey(3), state_a, actions[0], params)
-    out_b = step_jit(jax.random.PRNGKey(4), state_b, actions[0], params)
+    _, state_a = env.reset(jax.random.key(1), params)
+    _, state_b = env.reset(jax.random.key(2), params)
+    out_a = step_jit(jax.random.key(3), state_a, actions[0], params)
+    out_b = step_jit(jax.random.key(4), state_b, actions[0], params)
     for a, b in zip(jax.tree.leaves(out_a), jax.tree.leaves(out_b), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
