@@ -1,0 +1,104 @@
+"""The package layout of docs/architecture.md, checked on the import lines of every module.
+
+The jitted core imports no host library and nothing above it; host tools never import the CLI;
+the statistics modules that the runtime uses import nothing that reads or writes files. A module
+that breaks a rule fails here with its name and the offending import.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "jaxswarm"
+HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse", "csv", "os"}
+
+# module prefix -> jaxswarm modules it may import (prefix match); None: anything in jaxswarm
+MAY_IMPORT = {
+    "jaxswarm.config": (),
+    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.config"),
+    "jaxswarm.geo": ("jaxswarm.geo",),
+    "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.env"),
+    "jaxswarm.analysis.metrics": ("jaxswarm.classic.bounds",),
+    "jaxswarm.analysis.stats": (),
+    "jaxswarm.runtime": (
+        "jaxswarm.runtime",
+        "jaxswarm.core",
+        "jaxswarm.geo",
+        "jaxswarm.classic",
+        "jaxswarm.config",
+        "jaxswarm.analysis.metrics",
+        "jaxswarm.analysis.stats",
+        "jaxswarm.__init__",
+    ),
+    "jaxswarm.analysis": (
+        "jaxswarm.analysis",
+        "jaxswarm.runtime",
+        "jaxswarm.core",
+        "jaxswarm.geo",
+        "jaxswarm.classic",
+        "jaxswarm.config",
+    ),
+    "jaxswarm.bench": ("jaxswarm.bench", "jaxswarm.core", "jaxswarm.config", "jaxswarm.runtime"),
+    "jaxswarm.cli": None,
+}
+
+
+def _modules() -> list[tuple[str, Path]]:
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        found.append((".".join(parts).removesuffix(".__init__"), path))
+    return found
+
+
+def _imports(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module == "jaxswarm":  # from jaxswarm import x -> jaxswarm.x
+                names += [f"jaxswarm.{alias.name}" for alias in node.names]
+            else:
+                names.append(node.module)
+    return names
+
+
+def _rule(module: str) -> tuple[str, ...] | None:
+    best = max((p for p in MAY_IMPORT if module == p or module.startswith(p + ".")), key=len)
+    return MAY_IMPORT[best]
+
+
+@pytest.mark.parametrize("module, path", _modules(), ids=[m for m, _ in _modules()])
+def test_imports_follow_the_layout(module, path):
+    if module == "jaxswarm":
+        return
+    allowed = _rule(module)
+    for name in _imports(path):
+        if not name.startswith("jaxswarm") or allowed is None:
+            continue
+        if name == "jaxswarm.__version__" or name.startswith(("jaxswarm.__", module)):
+            continue
+        ok = any(name == a or name.startswith(a + ".") for a in allowed)
+        assert ok, f"{module} imports {name}; docs/architecture.md allows {allowed}"
+
+
+@pytest.mark.parametrize(
+    "module, path",
+    [(m, p) for m, p in _modules() if m.startswith("jaxswarm.core")],
+    ids=[m for m, _ in _modules() if m.startswith("jaxswarm.core")],
+)
+def test_core_imports_no_host_library(module, path):
+    host = {name for name in _imports(path) if name.split(".")[0] in HOST_LIBRARIES}
+    assert not host, f"{module} (jitted core) imports host-only {sorted(host)}"
+
+
+def test_rules_cover_every_subpackage():
+    packages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
+    covered = {prefix.split(".")[1] for prefix in MAY_IMPORT}
+    assert packages - {"data"} <= covered
+    # and the rules are not vacuous: the core really does import the environment
+    assert "jaxswarm.core" in {n.rsplit(".", 1)[0] for n in _imports(PACKAGE / "core/train.py")}
