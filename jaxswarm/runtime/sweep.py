@@ -371,73 +371,88 @@ def run_sweep(
             bar_format="sweep {percentage:3.0f}%|{bar}| {desc} [{elapsed}<{remaining}]",
         )
     cache = RunnerCache()
+    say = log if bar is None else (lambda line: bar.write(line, file=sys.stdout))
     for number, experiment in enumerate(todo, 1):
-        cfg = experiment.cfg
-        t0 = time.perf_counter()
-        task = square_task(cfg)
-
         doing = f"{number - 1}/{len(todo)} done; {experiment.id}: seed-episodes"
+        total = experiment.cfg.seeds * experiment.cfg.episodes
 
-        def show(done: int, doing: str = doing, total: int = cfg.seeds * cfg.episodes) -> None:
+        def show(done: int, doing: str = doing, total: int = total) -> None:
             if bar is not None:
                 bar.set_description_str(f"{doing} {done}/{total}")
 
         show(0)
-        partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
-        result = run_training(
-            cfg,
-            task,
-            devices=devices,
-            checkpointing=Checkpointing(
-                partial,
-                every_s=checkpoint_s,
-                resume="if_matching",
-                at_end=False,
-                label=experiment.id,
-            ),
-            on_chunk=lambda loop, show=show: show(loop.episodes_done()),
-            cache=cache,
-            log=log if bar is None else (lambda line: bar.write(line, file=sys.stdout)),
+        summary, meta = run_experiment(
+            experiment, sweep.name, out, cache, devices, checkpoint_s, keep_params, show, say
         )
-        state, compile_s, run_s = result.state, result.compile_s, result.run_s
-        summary = summarise_run(cfg, task, state, compile_s, run_s, result.executed_steps)
-        summary.update(seed_block=result.seed_block, devices=result.devices)
-        wall_s = time.perf_counter() - t0
-        tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        write_run(tmp, cfg, task, state, summary)
-        if not keep_params:
-            (tmp / "params.msgpack").unlink(missing_ok=True)
-        meta = {
-            **experiment.meta(),
-            "hash_of": HASH_OF,
-            "jaxswarm_version": __version__,
-            "sweep": sweep.name,
-            "wall_s": wall_s,
-            "compile_s": compile_s,
-            "run_s": run_s,
-            "resumed_from_chunk": result.resumed_from_chunk,
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        }
-        atomic_write_text(tmp / EXPERIMENT_FILE, json.dumps(meta, indent=2) + "\n")
-        os.replace(tmp, out / experiment.id)  # atomic: the folder is whole or absent
-        shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
         best = summary["best_makespan"]
         line = (
-            f"[{number}/{len(todo)}] {experiment.id}: {cfg.seeds} seeds x {cfg.episodes} "
-            f"episodes, solutions/seed {summary['solutions_per_seed_mean']:.2f}, best makespan "
-            f"{'-' if best is None else best}, {wall_s:.1f} s (compile {compile_s:.1f} s)"
+            f"[{number}/{len(todo)}] {experiment.id}: {experiment.cfg.seeds} seeds x "
+            f"{experiment.cfg.episodes} episodes, solutions/seed "
+            f"{summary['solutions_per_seed_mean']:.2f}, best makespan "
+            f"{'-' if best is None else best}, {meta['wall_s']:.1f} s "
+            f"(compile {meta['compile_s']:.1f} s)"
         )
         if bar is not None:
-            bar.update(work_bound(cfg))
+            bar.update(work_bound(experiment.cfg))
             bar.set_description_str(f"{number}/{len(todo)} done")
-            bar.write(line, file=sys.stdout)
-        else:
-            log(line)
+        say(line)
     if bar is not None:
         bar.close()
     write_sweep_table(sweep, out)
     return {"ran": len(todo), "skipped": skipped, "compilations": cache.compilations}
+
+
+def run_experiment(
+    experiment: Experiment,
+    sweep_name: str,
+    out: Path,
+    cache: RunnerCache,
+    devices: int | None,
+    checkpoint_s: float,
+    keep_params: bool,
+    show: Callable[[int], None],
+    log: Callable[[str], None],
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Train one experiment (resuming its scratch checkpoints in ``out/.partial-<id>``) and move
+    its run folder into ``out/<id>`` atomically. Returns its summary and ``experiment.json``."""
+    cfg = experiment.cfg
+    t0 = time.perf_counter()
+    task = square_task(cfg)
+    partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
+    result = run_training(
+        cfg,
+        task,
+        devices=devices,
+        checkpointing=Checkpointing(
+            partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
+        ),
+        on_chunk=lambda loop: show(loop.episodes_done()),
+        cache=cache,
+        log=log,
+    )
+    state = result.state
+    summary = summarise_run(cfg, task, state, result.compile_s, result.run_s, result.executed_steps)
+    summary.update(seed_block=result.seed_block, devices=result.devices)
+    tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    write_run(tmp, cfg, task, state, summary)
+    if not keep_params:
+        (tmp / "params.msgpack").unlink(missing_ok=True)
+    meta = {
+        **experiment.meta(),
+        "hash_of": HASH_OF,
+        "jaxswarm_version": __version__,
+        "sweep": sweep_name,
+        "wall_s": time.perf_counter() - t0,
+        "compile_s": result.compile_s,
+        "run_s": result.run_s,
+        "resumed_from_chunk": result.resumed_from_chunk,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    atomic_write_text(tmp / EXPERIMENT_FILE, json.dumps(meta, indent=2) + "\n")
+    os.replace(tmp, out / experiment.id)  # atomic: the folder is whole or absent
+    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
+    return summary, meta
 
 
 def write_plan(sweep: Sweep, out: Path) -> None:
