@@ -23,6 +23,7 @@ from jaxswarm.core.nets import QNetwork, apply_collapsed, init_params
 from jaxswarm.core.paper import (
     allowed_actions,
     fit,
+    hparams_from_config,
     make_optimizer,
     observe,
     select_action,
@@ -264,7 +265,7 @@ def random_batch(seed, n=7, scale=1.0):
 def test_numpy_reference_matches_jax_grad_of_the_plain_network():
     """Check the reference itself against jax.grad of ``QNetwork.apply`` (no collapsing)."""
     for head in ("softmax", "linear"):
-        params = random_params(jax.random.PRNGKey(3), OBS_DIM, 167, head)
+        params = random_params(jax.random.key(3), OBS_DIM, 167, head)
         x, y = random_batch(4, scale=50.0)
         value, grads = plain_value_and_grad(params, x, y, head)
         ref_value, ref_grads = np_loss_grad(to_np(params), np.asarray(x), np.asarray(y), head)
@@ -276,7 +277,7 @@ def test_numpy_reference_matches_jax_grad_of_the_plain_network():
 @pytest.mark.parametrize("head", ["softmax", "linear"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_apply_collapsed_equals_plain_network_values_and_grads(head, seed):
-    params = random_params(jax.random.PRNGKey(seed), OBS_DIM, 167, head)
+    params = random_params(jax.random.key(seed), OBS_DIM, 167, head)
     x, y = random_batch(seed, scale=1.0 if head == "softmax" else 100.0)
 
     plain = plain_forward(params, x, head)
@@ -295,7 +296,7 @@ def test_apply_collapsed_equals_plain_network_values_and_grads(head, seed):
 def test_apply_collapsed_grads_under_vmap_per_uav():
     """Per-UAV networks: vmapped gradients of the fold equal the plain network's, UAV by UAV."""
     head = "linear"
-    nets = [random_params(jax.random.PRNGKey(9 + uav), OBS_DIM, 167, head) for uav in range(2)]
+    nets = [random_params(jax.random.key(9 + uav), OBS_DIM, 167, head) for uav in range(2)]
     params = jax.tree.map(lambda *leaves: jnp.stack(leaves), *nets)
     batches = [random_batch(20 + uav, scale=100.0) for uav in range(2)]
     x, y = (jnp.stack(parts) for parts in zip(*batches, strict=True))
@@ -313,7 +314,7 @@ def test_apply_collapsed_grads_under_vmap_per_uav():
 
 
 def test_network_shapes_and_init():
-    params = random_params(jax.random.PRNGKey(0), OBS_DIM, 167, "softmax", 0.0)  # plain init
+    params = random_params(jax.random.key(0), OBS_DIM, 167, "softmax", 0.0)  # plain init
     p = params["params"]
     assert p["hidden"]["kernel"].shape == (OBS_DIM, 167) and p["out"]["kernel"].shape == (167, 4)
     assert not np.any(np.asarray(p["hidden"]["bias"])) and not np.any(np.asarray(p["out"]["bias"]))
@@ -341,10 +342,10 @@ def test_fit_full_batch_matches_numpy(variant, pushes):
     """Memory <= batch: 2 epochs of one batch each over the valid samples only."""
     obs_dim, capacity = OBS_DIM, 10
     cfg = TrainConfig(memory_size=capacity, **variant)
-    params = random_params(jax.random.PRNGKey(pushes), obs_dim, cfg.hidden, cfg.head)
+    params = random_params(jax.random.key(pushes), obs_dim, cfg.hidden, cfg.head)
     opt_state = make_optimizer(cfg).init(params)
     memory = random_memory(100 + pushes, capacity, pushes, obs_dim)
-    new_params, new_state, loss = fit_jit(params, opt_state, memory, jax.random.PRNGKey(1), cfg)
+    new_params, new_state, loss = fit_jit(params, opt_state, memory, jax.random.key(1), cfg)
 
     slots = np.arange(min(pushes, capacity))
     p0 = to_np(params)
@@ -383,10 +384,10 @@ def with_garbage(memory: rb.Replay) -> rb.Replay:
 def test_fit_ignores_empty_slots(batch_size):
     obs_dim = OBS_DIM
     cfg = TrainConfig(memory_size=10, batch_size=batch_size, head="linear")
-    params = random_params(jax.random.PRNGKey(2), obs_dim, cfg.hidden, cfg.head)
+    params = random_params(jax.random.key(2), obs_dim, cfg.hidden, cfg.head)
     opt_state = make_optimizer(cfg).init(params)
     memory = random_memory(5, 10, 5, obs_dim)
-    key = jax.random.PRNGKey(4)
+    key = jax.random.key(4)
     clean = fit_jit(params, opt_state, memory, key, cfg)
     dirty = fit_jit(params, opt_state, with_garbage(memory), key, cfg)
     chex.assert_trees_all_close(clean, dirty, rtol=1e-6, atol=1e-7)
@@ -409,10 +410,10 @@ def test_fit_minibatches_match_numpy_with_the_same_order(pushes):
     """Memory 10, batch 4: 3 minibatches (4, 4, 2) per epoch when full; with 5 samples (4, 1)."""
     obs_dim = OBS_DIM
     cfg = TrainConfig(memory_size=10, batch_size=4, head="linear", target="max")
-    params = random_params(jax.random.PRNGKey(pushes), obs_dim, cfg.hidden, cfg.head)
+    params = random_params(jax.random.key(pushes), obs_dim, cfg.hidden, cfg.head)
     opt_state = make_optimizer(cfg).init(params)
     memory = random_memory(pushes, 10, pushes, obs_dim)
-    key = jax.random.PRNGKey(11)
+    key = jax.random.key(11)
     new_params, new_state, loss = fit_jit(params, opt_state, memory, key, cfg)
 
     orders = keyed_orders(key, memory, cfg.epochs)
@@ -431,10 +432,10 @@ def test_fit_minibatches_match_numpy_with_the_same_order(pushes):
 def test_fit_loss_is_that_of_the_last_batch_with_samples():
     """With 5 samples the third batch is empty: the loss reported is the second batch's."""
     cfg = TrainConfig(memory_size=10, batch_size=4, head="linear")
-    params = random_params(jax.random.PRNGKey(5), OBS_DIM, cfg.hidden, cfg.head)
+    params = random_params(jax.random.key(5), OBS_DIM, cfg.hidden, cfg.head)
     opt_state = make_optimizer(cfg).init(params)
     memory = random_memory(5, 10, 5, OBS_DIM)  # batches of 4, 1 and 0 samples per epoch
-    key = jax.random.PRNGKey(11)
+    key = jax.random.key(11)
     *_, loss = fit_jit(params, opt_state, memory, key, cfg)
     p0 = to_np(params)
     orders = keyed_orders(key, memory, cfg.epochs)
@@ -450,10 +451,10 @@ def test_fit_minibatch_step_count_with_equal_samples(pushes, steps_per_epoch):
     step, not even a decay of the RMS state, for a batch with no sample)."""
     obs_dim = OBS_DIM
     cfg = TrainConfig(memory_size=10, batch_size=4, head="linear")
-    params = random_params(jax.random.PRNGKey(6), obs_dim, cfg.hidden, cfg.head)
+    params = random_params(jax.random.key(6), obs_dim, cfg.hidden, cfg.head)
     opt_state = make_optimizer(cfg).init(params)
     memory = random_memory(3, 10, pushes, obs_dim, same=True)
-    new_params, new_state, _ = fit_jit(params, opt_state, memory, jax.random.PRNGKey(0), cfg)
+    new_params, new_state, _ = fit_jit(params, opt_state, memory, jax.random.key(0), cfg)
 
     p0 = to_np(params)
     one = np.zeros(steps_per_epoch * cfg.epochs, int)  # sample 0, one step per batch
@@ -467,6 +468,39 @@ def test_fit_minibatch_step_count_with_equal_samples(pushes, steps_per_epoch):
         np.testing.assert_allclose(got_velocity[name], velocity[name], rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("variant", FIT_VARIANTS)
+@pytest.mark.parametrize("batch_size", [63, 4])
+def test_fit_with_traced_hparams_is_bit_identical_to_the_config_constants(variant, batch_size):
+    """gamma and the learning rate as traced leaves change no bit (XLA must not fuse the target's
+    ``r + gamma * best`` into an FMA that it does not form with a constant gamma)."""
+    cfg = TrainConfig(memory_size=10, batch_size=batch_size, **variant)
+    params = random_params(jax.random.key(7), OBS_DIM, cfg.hidden, cfg.head)
+    opt_state = make_optimizer(cfg).init(params)
+    memory = random_memory(8, 10, 10, OBS_DIM)
+    hp = hparams_from_config(cfg, env.square_params(2, 3, 1))
+    traced = jax.jit(lambda p, o, m, k, h: fit(p, o, m, k, cfg, h))
+    constant = jax.jit(lambda p, o, m, k: fit(p, o, m, k, cfg))
+    a, b = (params, opt_state), (params, opt_state)
+    for step in range(5):
+        key = jax.random.key(step)
+        a = traced(*a, memory, key, hp)[:2]
+        b = constant(*b, memory, key)[:2]
+    chex.assert_trees_all_equal(a, b)
+    # and the leaves are used: another learning rate, another result
+    other = traced(params, opt_state, memory, key, hp.replace(learning_rate=jnp.float32(0.1)))
+    assert not np.allclose(other[0]["params"]["out"]["kernel"], b[0]["params"]["out"]["kernel"])
+
+
+class TracedGammaTest(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_a_traced_gamma_gives_the_config_targets(self):
+        for (target, terminal_targets), expected in TD_CASES.items():
+            cfg = TrainConfig(gamma=0.9, target=target, terminal_targets=terminal_targets)
+            fn = self.variant(lambda *a, cfg=cfg: td_targets(*a, cfg, jnp.float32(0.5)))
+            got = fn(Q_OBS, Q_NEXT, ACTION, REWARD, TERMINAL)
+            np.testing.assert_allclose(got, expected, rtol=1e-6, err_msg=f"{target}")
+
+
 def test_fit_traced_once_across_memory_contents():
     cfg = TrainConfig(memory_size=10, head="linear")
 
@@ -475,14 +509,14 @@ def test_fit_traced_once_across_memory_contents():
     def step(params, opt_state, memory, key):
         return fit(params, opt_state, memory, key, cfg)
 
-    params = random_params(jax.random.PRNGKey(0), OBS_DIM, cfg.hidden, cfg.head)
+    params = random_params(jax.random.key(0), OBS_DIM, cfg.hidden, cfg.head)
     opt_state = make_optimizer(cfg).init(params)
     for pushes in (1, 4, 9):
         params, opt_state, loss = step(
             params,
             opt_state,
             random_memory(pushes, 10, pushes, OBS_DIM),
-            jax.random.PRNGKey(pushes),
+            jax.random.key(pushes),
         )
         chex.assert_tree_all_finite((params, loss))
 
@@ -496,7 +530,7 @@ def counts(actions) -> np.ndarray:
     return np.bincount(np.asarray(actions).ravel(), minlength=4)
 
 
-KEYS = jax.random.split(jax.random.PRNGKey(1), 4000)
+KEYS = jax.random.split(jax.random.key(1), 4000)
 
 
 @jax.jit

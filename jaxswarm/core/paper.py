@@ -2,6 +2,10 @@
 
 All functions act on one UAV's view and one network; the training loop vmaps (per-UAV networks)
 or scans (one global network, updated by each UAV in turn) over the UAV axis.
+
+The numeric hyperparameters are leaves of ``PaperHParams`` (traced: a sweep vmaps over them and
+compiles once); the structural ones (sizes, epochs, switches, RMSprop's ``rho`` and ``eps``) stay
+static in ``TrainConfig``.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
 
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import replay as rb
@@ -16,9 +21,81 @@ from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
 from jaxswarm.core.nets import apply_collapsed
 
 
-def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
-    """RMSprop as Keras: ``v <- rho v + (1 - rho) g^2``, ``w <- w - lr g / (sqrt(v) + eps)``."""
-    return optax.rmsprop(cfg.learning_rate, decay=cfg.rms_decay, eps=cfg.rms_eps, eps_in_sqrt=False)
+@struct.dataclass
+class PaperHParams:
+    """The learner's numeric hyperparameters, float32 scalar leaves (a sweep adds leading axes).
+
+    The reward constants are the task's (``env.EnvParams`` leaves, their one source): copied here
+    by ``hparams_from_config`` so that ``train(key, hparams)`` vmaps over them too.
+    """
+
+    gamma: jax.Array  # discount of the Bellman target
+    learning_rate: jax.Array  # RMSprop step size
+    epsilon_start: jax.Array  # exploration rate of the first episode
+    epsilon_decay: jax.Array  # epsilon <- max(epsilon_min, epsilon * decay) after each episode
+    epsilon_min: jax.Array
+    new_cell_reward: jax.Array  # env.step's reward constants (see ``with_rewards``)
+    revisit_reward: jax.Array
+    invalid_reward: jax.Array
+
+    def with_rewards(self, env_params: EnvParams) -> EnvParams:
+        """``env_params`` with these reward constants: the task the learner plays."""
+        return env_params.replace(
+            new_cell_reward=self.new_cell_reward,
+            revisit_reward=self.revisit_reward,
+            invalid_reward=self.invalid_reward,
+        )
+
+
+def hparams_from_config(cfg: TrainConfig, env_params: EnvParams) -> PaperHParams:
+    """The config's learner values and the task's reward constants, as float32 leaves.
+
+    float32 is what the static Python floats became in the float32 arithmetic before: results
+    are bit-identical to closing over the config.
+    """
+
+    def f32(x):
+        return jnp.asarray(x, jnp.float32)
+
+    return PaperHParams(
+        gamma=f32(cfg.gamma),
+        learning_rate=f32(cfg.learning_rate),
+        epsilon_start=f32(cfg.epsilon_start),
+        epsilon_decay=f32(cfg.epsilon_decay),
+        epsilon_min=f32(cfg.epsilon_min),
+        new_cell_reward=f32(env_params.new_cell_reward),
+        revisit_reward=f32(env_params.revisit_reward),
+        invalid_reward=f32(env_params.invalid_reward),
+    )
+
+
+def task_step_budget(cfg: TrainConfig, env_params: EnvParams) -> int:
+    """The task's ``max_steps`` (read on the host); the config must agree where it sets one.
+
+    Raises ``ValueError`` (one line) on a mismatch in the number of UAVs or the budget.
+    """
+    if env_params.num_uavs != cfg.num_uavs:
+        raise ValueError(
+            f"task has {env_params.num_uavs} UAVs but the config says num_uavs = {cfg.num_uavs}"
+        )
+    budget = int(env_params.max_steps)
+    if cfg.max_steps is not None and cfg.max_steps != budget:
+        raise ValueError(f"task has max_steps = {budget} but the config says {cfg.max_steps}")
+    return budget
+
+
+def make_optimizer(
+    cfg: TrainConfig, learning_rate: jax.Array | float | None = None
+) -> optax.GradientTransformation:
+    """RMSprop as Keras: ``v <- rho v + (1 - rho) g^2``, ``w <- w - lr g / (sqrt(v) + eps)``.
+
+    ``learning_rate`` (default ``cfg.learning_rate``) may be traced: it only scales the update
+    (``-lr * u``, the same float32 product as with a constant), and the state, one ``nu`` per
+    weight, does not depend on it. ``rho`` and ``eps`` stay static: ``1 - rho`` folded on the
+    host in float64 differs in its last bit from ``1 - rho`` computed in float32.
+    """
+    lr = cfg.learning_rate if learning_rate is None else learning_rate
+    return optax.rmsprop(lr, decay=cfg.rms_decay, eps=cfg.rms_eps, eps_in_sqrt=False)
 
 
 def observe(
@@ -86,17 +163,24 @@ def td_targets(
     reward: jax.Array,
     terminal: jax.Array,
     cfg: TrainConfig,
+    gamma: jax.Array | float | None = None,
 ) -> jax.Array:
     """Regression targets ``(n, 4)``: the network's own prediction, the taken action's entry set
     to ``r + gamma * best``; ``best`` is ``max Q(s')`` or, as the published code (and the paper's
-    Eq. 1) write, the *index* ``argmax Q(s')``; zero after a terminal transition if enabled."""
+    Eq. 1) write, the *index* ``argmax Q(s')``; zero after a terminal transition if enabled.
+    ``gamma`` (default ``cfg.gamma``) may be traced."""
+    gamma = cfg.gamma if gamma is None else gamma
     if cfg.target == "max":
         best = jnp.max(q_next, axis=-1)
     else:
         best = jnp.argmax(q_next, axis=-1).astype(q_next.dtype)
+    discounted = gamma * best
     if cfg.terminal_targets:
-        best = jnp.where(terminal, 0.0, best)
-    y = reward + cfg.gamma * best
+        # zeroed after the product, not before: the same numbers (gamma >= 0), and the select
+        # between the product and the sum keeps XLA's CPU backend from fusing them into one FMA
+        # when gamma is traced, which it does not do with a constant: bit-identical either way
+        discounted = jnp.where(terminal, 0.0, discounted)
+    y = reward + discounted
     taken = jax.nn.one_hot(action, NUM_ACTIONS, dtype=jnp.bool_)
     return jnp.where(taken, y[..., None], q_obs)
 
@@ -107,21 +191,24 @@ def fit(
     memory: rb.Replay,
     key: jax.Array,
     cfg: TrainConfig,
+    hparams: PaperHParams | None = None,
 ) -> tuple[dict, optax.OptState, jax.Array]:
     """The update after one action: targets for the whole memory once, then ``epochs`` epochs of
     minibatch RMSprop on the mean squared error (Keras' ``fit``: mean over outputs and batch).
 
     With ``memory_size <= batch_size`` (the paper: 60 <= 63) each epoch is one full batch, so the
     random order of the samples cannot change the result and is skipped.
+    ``hparams`` gives gamma and the learning rate (traced); without it they are the config's.
     Returns ``(net, opt_state, loss of the last batch)``.
     """
-    optimizer = make_optimizer(cfg)
+    gamma = None if hparams is None else hparams.gamma
+    optimizer = make_optimizer(cfg, None if hparams is None else hparams.learning_rate)
     obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim)
     next_obs = memory.next_obs.astype(jnp.float32)
     both = apply_collapsed(net, jnp.concatenate([obs, next_obs]), cfg.head)
     q_obs, q_next = jnp.split(both, 2)
     targets = jax.lax.stop_gradient(
-        td_targets(q_obs, q_next, memory.action, memory.reward, memory.terminal, cfg)
+        td_targets(q_obs, q_next, memory.action, memory.reward, memory.terminal, cfg, gamma)
     )
     capacity = memory.capacity
     slot_valid = rb.valid(memory).astype(jnp.float32)
