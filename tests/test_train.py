@@ -24,8 +24,8 @@ from jaxswarm.core.paper import observe
 from jaxswarm.core.train import agent_steps, make_stages, make_train, square_task
 from tests.xla_options import FAST_COMPILE
 
-KEYS = jax.random.split(jax.random.PRNGKey(0), 3)
-OTHER_KEYS = jax.random.split(jax.random.PRNGKey(1), 3)
+KEYS = jax.random.split(jax.random.key(0), 3)
+OTHER_KEYS = jax.random.split(jax.random.key(1), 3)
 NO_STEP_LIMIT = 1_000_000
 
 # 3x3, 2 UAVs, one global network; budget 12 steps, lower bound ceil(8 / 2) = 4
@@ -310,7 +310,7 @@ PROBES = {"1x3": PROBE.replace(cols=3, max_steps=8), "1x4": PROBE}
 def corridor_probe(request):
     cfg = PROBES[request.param]
     train, _ = run_seeds(cfg)
-    keys = jax.random.split(jax.random.PRNGKey(42), cfg.seeds)
+    keys = jax.random.split(jax.random.key(42), cfg.seeds)
     state, metrics = train(keys)
     return cfg, state, host(metrics)
 

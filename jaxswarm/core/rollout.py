@@ -17,7 +17,7 @@ from flax import struct
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
 from jaxswarm.core.nets import apply_collapsed
-from jaxswarm.core.paper import allowed_actions, observe, select_action
+from jaxswarm.core.paper import allowed_actions, observe, select_action, task_step_budget
 
 
 class Outcome(struct.PyTreeNode):
@@ -80,18 +80,16 @@ def make_greedy_episode(cfg: TrainConfig, env_params: env.EnvParams) -> Callable
     """``play(net) -> Outcome`` of one greedy episode (scalar leaves; vmap over seeds).
 
     ``net`` is ``TrainState.net``: one network, or with ``controller = "per-uav"`` leaves with a
-    leading ``(num_uavs,)`` axis. The step budget is ``cfg.step_budget``, as in training.
+    leading ``(num_uavs,)`` axis. The step budget is the task's ``max_steps``, as in training
+    (read on the host; a ``cfg.max_steps`` that disagrees is a ``ValueError``).
     """
+    budget = task_step_budget(cfg, env_params)
     k = env_params.num_uavs
-    if k != cfg.num_uavs:
-        raise ValueError(f"task has {k} UAVs but the config says num_uavs = {cfg.num_uavs}")
-    budget = cfg.step_budget
-    params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
 
     def act(net, state: env.EnvState, uav):
-        obs = observe(state.visited, state.positions, uav, params, cfg)
+        obs = observe(state.visited, state.positions, uav, env_params, cfg)
         q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
-        allowed = allowed_actions(state.positions[uav], params) if cfg.mask_invalid else None
+        allowed = allowed_actions(state.positions[uav], env_params) if cfg.mask_invalid else None
         # training's own action choice with epsilon 0: the key's draws are never used
         return select_action(jax.random.key(0), q, jnp.zeros(()), allowed)
 
@@ -99,6 +97,6 @@ def make_greedy_episode(cfg: TrainConfig, env_params: env.EnvParams) -> Callable
     actions = jax.vmap(act, in_axes=(net_axis, None, 0))
 
     def play_greedy(net: dict) -> Outcome:
-        return play(params, lambda state, _: actions(net, state, jnp.arange(k)), length=budget)
+        return play(env_params, lambda state, _: actions(net, state, jnp.arange(k)), length=budget)
 
     return play_greedy

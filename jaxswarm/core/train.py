@@ -1,4 +1,4 @@
-"""The training loop: ``make_train(cfg, env_params) -> train(key) -> (state, metrics)``.
+"""The training loop: ``make_train(cfg, env_params) -> train(key, hparams) -> (state, metrics)``.
 
 The whole run is one ``lax.while_loop`` over simultaneous steps. Episodes are not a loop of their
 own: when an episode ends the loop resets the environment in place and moves to the next, so a
@@ -8,16 +8,24 @@ fixed number of steps (``run(state, until_episode, max_steps)``) for progress an
 that never makes a seed wait, so under ``vmap`` only the tail of the run, after the first seeds
 have played all their episodes, is spent on finished seeds.
 
-One simultaneous step, for each UAV in turn (the published code's order): build its input from
-the start-of-step maps, act epsilon-greedily, judge its move against the start-of-step state,
-push the transition (its own move only; the other UAVs still at their old cells) into its own
-memory, and fit its network. With one global network the UAVs update it one after another
-(``lax.scan``); with one network per UAV the turns are independent and run vmapped.
+One simultaneous step (``train_step``), for each UAV in turn (the published code's order,
+``uav_turn``): build its input from the start-of-step maps, act epsilon-greedily, judge its move
+against the start-of-step state, push the transition (its own move only; the other UAVs still at
+their old cells) into its own memory, and fit its network. With one global network the UAVs
+update it one after another (``lax.scan``); with one network per UAV the turns are independent
+and run vmapped (``all_turns``). Then the environment steps and, where the episode ended,
+``end_episode`` books it and resets.
+
+Static and traced: ``cfg`` (sizes, switches) is static and hashable; the task (``env_params``)
+is a pytree argument of every stage; the numeric hyperparameters (``PaperHParams``) live in the
+state, so ``jax.vmap(train)(keys, hparams)`` sweeps them in one compilation. The step budget is
+the task's ``max_steps``: read on the host at make time for the static buffer lengths.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -29,13 +37,25 @@ from jaxswarm.core import env
 from jaxswarm.core import replay as rb
 from jaxswarm.core.nets import apply_collapsed, init_params
 from jaxswarm.core.paper import (
+    PaperHParams,
     allowed_actions,
     fit,
+    hparams_from_config,
     make_optimizer,
     observe,
     select_action,
+    task_step_budget,
     training_input,
 )
+
+# ``env.step`` and ``env.reset`` ignore their keys (transitions and starts are deterministic).
+# They get keys of their own, ``fold_in(key, ENV_STREAM)``, so that no key is used twice. The tag
+# is far above any index ``jax.random.split`` gives (with threefry_partitionable, ``split(key,
+# n)[i] == fold_in(key, i)``), and the splits of the learner are those of before: results are
+# bit-identical to the runs recorded before the keys were separated.
+ENV_STREAM = 0x656E76  # "env"
+# The published code's new global network each episode (``reset_global_net_each_episode``).
+NET_STREAM = 1
 
 
 @struct.dataclass
@@ -61,6 +81,7 @@ class TrainState:
     opt_state: optax.OptState
     memory: rb.Replay  # leaves with a leading (num_uavs,) axis
     env_state: env.EnvState
+    hparams: PaperHParams  # () float32 leaves: gamma, learning rate, epsilon schedule, rewards
     episode: jax.Array  # () int32: the episode being played (== episodes when finished)
     epsilon: jax.Array  # () float32
     key: jax.Array
@@ -83,234 +104,307 @@ class TrainState:
         return jnp.take_along_axis(self.paths, best[:, None, None, None, None], axis=1)[:, 0]
 
 
+class Turn(struct.PyTreeNode):
+    """One UAV's turn (``uav_turn``); ``all_turns`` gives action, loss, bad per UAV ``(k,)``."""
+
+    net: dict
+    opt_state: optax.OptState
+    memory: rb.Replay  # the UAV's own memory (``all_turns``: all of them)
+    action: jax.Array  # () int32
+    loss: jax.Array  # () float32: the fit's last batch loss
+    bad: jax.Array  # () bool: a Q-value or the loss was NaN/inf
+
+
 def agent_steps(metrics: EpisodeMetrics) -> jax.Array:
     """Agent-steps (one UAV action and its network update) actually played."""
     return jnp.sum(metrics.total_actions)
 
 
+def init_nets(key: jax.Array, task: env.EnvParams, cfg: TrainConfig) -> tuple[dict, optax.OptState]:
+    """Fresh network(s) and RMSprop state: one, or ``num_uavs`` from the split of ``key``."""
+    obs_dim = task.rows * task.cols * cfg.num_channels
+    optimizer = make_optimizer(cfg)  # the state does not depend on the learning rate
+    if cfg.controller == "per-uav":
+        keys = jax.random.split(key, task.num_uavs)
+        net = jax.vmap(lambda key: init_params(key, obs_dim, cfg.hidden, cfg.head))(keys)
+        return net, jax.vmap(optimizer.init)(net)
+    net = init_params(key, obs_dim, cfg.hidden, cfg.head)
+    return net, optimizer.init(net)
+
+
+def empty_metrics(episodes: int, num_uavs: int, budget: int) -> EpisodeMetrics:
+    e, k = episodes, num_uavs
+    return EpisodeMetrics(
+        solved=jnp.zeros((e,), bool),
+        steps=jnp.zeros((e,), jnp.int32),
+        visited=jnp.zeros((e,), jnp.int32),
+        valid_actions=jnp.zeros((e, k), jnp.int32),
+        total_actions=jnp.zeros((e, k), jnp.int32),
+        revisits=jnp.zeros((e, k), jnp.int32),
+        reward=jnp.zeros((e, k), jnp.float32),
+        epsilon=jnp.zeros((e,), jnp.float32),
+        loss=jnp.zeros((e,), jnp.float32),
+        nonfinite=jnp.zeros((e,), bool),
+        curve=jnp.zeros((e, budget), jnp.int32),
+    )
+
+
+def init_state(
+    key: jax.Array,
+    hparams: PaperHParams,
+    task: env.EnvParams,
+    cfg: TrainConfig,
+    budget: int,
+) -> TrainState:
+    """The state before the first step: ``budget`` (static) sizes the paths and curves."""
+    k = task.num_uavs
+    net_key, loop_key = jax.random.split(key)
+    net, opt_state = init_nets(net_key, task, cfg)
+    obs_dim = task.rows * task.cols * cfg.num_channels
+    memory = jax.tree.map(
+        lambda leaf: jnp.broadcast_to(leaf, (k, *leaf.shape)), rb.init(cfg.memory_size, obs_dim)
+    )
+    _, env_state = env.reset(jax.random.fold_in(key, ENV_STREAM), task)
+    return TrainState(
+        net=net,
+        opt_state=opt_state,
+        memory=memory,
+        env_state=env_state,
+        hparams=hparams,
+        episode=jnp.zeros((), jnp.int32),
+        epsilon=jnp.asarray(hparams.epsilon_start, jnp.float32),
+        key=loop_key,
+        ep_reward=jnp.zeros((k,), jnp.float32),
+        ep_loss=jnp.zeros((), jnp.float32),
+        ep_bad=jnp.zeros((), bool),
+        paths=jnp.broadcast_to(task.start, (2, budget + 1, k, 2)),
+        path_slot=jnp.zeros((), jnp.int32),
+        best_episode=jnp.full((), -1, jnp.int32),
+        best_score=jnp.full((), -1, jnp.int32),
+        steps_played=jnp.zeros((), jnp.int32),
+        metrics=empty_metrics(cfg.episodes, k, budget),
+    )
+
+
+def uav_turn(
+    net: dict,
+    opt_state: optax.OptState,
+    memory: rb.Replay,
+    uav: jax.Array,
+    key: jax.Array,
+    frozen: env.EnvState,
+    unvisited: jax.Array,
+    epsilon: jax.Array,
+    hparams: PaperHParams,
+    task: env.EnvParams,
+    cfg: TrainConfig,
+) -> Turn:
+    """UAV ``uav`` acts against the start-of-step state ``frozen`` (``unvisited``: its ``U``),
+    stores its transition in ``memory`` (its own) and fits ``net``."""
+    act_key, fit_key = jax.random.split(key)
+    position = frozen.positions[uav]
+    obs = observe(frozen.visited, frozen.positions, uav, task, cfg)
+    q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
+    allowed = allowed_actions(position, task) if cfg.mask_invalid else None
+    action = select_action(act_key, q, epsilon, allowed)
+    move = env.judge_move(frozen.visited, position, action, frozen.revisits[uav], unvisited, task)
+    next_visited = frozen.visited.at[move.position[0], move.position[1]].set(True)
+    next_positions = frozen.positions.at[uav].set(move.position)
+    next_obs = observe(next_visited, next_positions, uav, task, cfg)
+    terminal = env.num_unvisited(next_visited, task) == 0
+    memory = rb.push(
+        memory,
+        training_input(obs, cfg),
+        action,
+        move.reward,
+        training_input(next_obs, cfg),
+        terminal,
+    )
+    net, opt_state, loss = fit(net, opt_state, memory, fit_key, cfg, hparams)
+    bad = ~jnp.all(jnp.isfinite(q)) | ~jnp.isfinite(loss)
+    return Turn(net, opt_state, memory, action, loss, bad)
+
+
+def all_turns(ts: TrainState, key: jax.Array, task: env.EnvParams, cfg: TrainConfig) -> Turn:
+    """Every UAV's turn from the same start-of-step state; ``key`` splits into one per UAV."""
+    frozen = ts.env_state
+    unvisited = env.num_unvisited(frozen.visited, task)
+    k = task.num_uavs
+    keys = jax.random.split(key, k)
+    uavs = jnp.arange(k)
+    turn = partial(uav_turn, cfg=cfg)
+    if cfg.controller == "per-uav":
+        batched = jax.vmap(turn, in_axes=(0, 0, 0, 0, 0, None, None, None, None, None))
+        return batched(
+            ts.net,
+            ts.opt_state,
+            ts.memory,
+            uavs,
+            keys,
+            frozen,
+            unvisited,
+            ts.epsilon,
+            ts.hparams,
+            task,
+        )
+
+    def one(carry, inputs):
+        net, opt_state, memory = carry
+        uav, key = inputs
+        own = jax.tree.map(lambda leaf: leaf[uav], memory)
+        t = turn(net, opt_state, own, uav, key, frozen, unvisited, ts.epsilon, ts.hparams, task)
+        memory = jax.tree.map(lambda all_, one_: all_.at[uav].set(one_), memory, t.memory)
+        return (t.net, t.opt_state, memory), (t.action, t.loss, t.bad)
+
+    (net, opt_state, memory), (actions, losses, bad) = jax.lax.scan(
+        one, (ts.net, ts.opt_state, ts.memory), (uavs, keys)
+    )
+    return Turn(net, opt_state, memory, actions, losses, bad)
+
+
+def end_episode(
+    ts: TrainState,
+    done: jax.Array,
+    solved: jax.Array,
+    key: jax.Array,
+    task: env.EnvParams,
+    cfg: TrainConfig,
+) -> TrainState:
+    """Book-keeping where an episode ended (``done``), a no-op elsewhere.
+
+    Written with selects on O(1)-sized pieces rather than ``lax.cond``: under ``vmap`` a cond
+    turns into a select over the whole training state (networks, optimiser, memories) at every
+    step. The best path is kept by swapping two path buffers, never by a copy. ``key`` gives the
+    published code's new global network (``fold_in(key, NET_STREAM)``) and the reset's key.
+    """
+    e, s = ts.episode, ts.env_state
+    steps = s.step_count
+    visited = jnp.sum(s.visited & task.visitable, dtype=jnp.int32)
+    params_ok = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(ts.net)]))
+    m = ts.metrics
+
+    def put(column, value):
+        return column.at[e].set(jnp.where(done, value, column[e]))
+
+    metrics = m.replace(
+        solved=put(m.solved, solved),
+        steps=put(m.steps, steps),
+        visited=put(m.visited, visited),
+        valid_actions=put(m.valid_actions, s.valid_actions),
+        total_actions=put(m.total_actions, s.total_actions),
+        revisits=put(m.revisits, s.revisits),
+        reward=put(m.reward, ts.ep_reward),
+        epsilon=put(m.epsilon, ts.epsilon),
+        loss=put(m.loss, ts.ep_loss / jnp.maximum(steps, 1)),
+        nonfinite=put(m.nonfinite, ts.ep_bad | ~params_ok),
+    )
+    score = jnp.where(solved, 1_000_000 - steps, visited)
+    better = done & (score > ts.best_score)
+    _, fresh = env.reset(jax.random.fold_in(key, ENV_STREAM), task)
+    if cfg.persist_revisit_counter:
+        fresh = fresh.replace(revisits=s.revisits)
+
+    def if_done(new, old):
+        return jax.tree.map(lambda a, b: jnp.where(done, a, b), new, old)
+
+    net, opt_state = ts.net, ts.opt_state
+    if cfg.reset_global_net_each_episode and cfg.controller != "per-uav":
+        new = init_nets(jax.random.fold_in(key, NET_STREAM), task, cfg)
+        net, opt_state = if_done(new, (net, opt_state))
+    hp = ts.hparams
+    return ts.replace(
+        net=net,
+        opt_state=opt_state,
+        env_state=if_done(fresh, s),
+        episode=e + done.astype(jnp.int32),
+        epsilon=if_done(jnp.maximum(hp.epsilon_min, ts.epsilon * hp.epsilon_decay), ts.epsilon),
+        ep_reward=if_done(jnp.zeros_like(ts.ep_reward), ts.ep_reward),
+        ep_loss=if_done(jnp.zeros_like(ts.ep_loss), ts.ep_loss),
+        ep_bad=ts.ep_bad & ~done,
+        # a better episode keeps its buffer; the next episode writes over the old best
+        path_slot=jnp.where(better, 1 - ts.path_slot, ts.path_slot),
+        best_episode=jnp.where(better, e, ts.best_episode),
+        best_score=jnp.where(better, score, ts.best_score),
+        metrics=metrics,
+    )
+
+
+def train_step(ts: TrainState, task: env.EnvParams, cfg: TrainConfig) -> TrainState:
+    """One simultaneous step: every UAV's turn, the environment's step, the episode's end."""
+    task = ts.hparams.with_rewards(task)
+    key, turn_key, reset_key = jax.random.split(ts.key, 3)
+    turn = all_turns(ts, turn_key, task, cfg)
+    t = ts.env_state.step_count
+    env_key = jax.random.fold_in(turn_key, ENV_STREAM)
+    _, env_state, rewards, done, info = env.step(env_key, ts.env_state, turn.action, task)
+    visited = jnp.sum(env_state.visited & task.visitable, dtype=jnp.int32)
+    ts = ts.replace(
+        net=turn.net,
+        opt_state=turn.opt_state,
+        memory=turn.memory,
+        env_state=env_state,
+        key=key,
+        ep_reward=ts.ep_reward + rewards,
+        ep_loss=ts.ep_loss + jnp.mean(turn.loss),
+        ep_bad=ts.ep_bad | jnp.any(turn.bad),
+        paths=ts.paths.at[ts.path_slot, t + 1].set(env_state.positions),
+        steps_played=ts.steps_played + 1,
+        metrics=ts.metrics.replace(curve=ts.metrics.curve.at[ts.episode, t].set(visited)),
+    )
+    return end_episode(ts, done, info["covered"], reset_key, task, cfg)
+
+
+def run_until(
+    ts: TrainState,
+    until_episode: jax.Array | int,
+    max_steps: jax.Array | int | None,
+    task: env.EnvParams,
+    cfg: TrainConfig,
+) -> TrainState:
+    """Play until episode ``until_episode`` starts, or ``max_steps`` more steps (if given)."""
+    until = jnp.minimum(jnp.asarray(until_episode, jnp.int32), cfg.episodes)
+    step = partial(train_step, task=task, cfg=cfg)
+    if max_steps is None:
+        return jax.lax.while_loop(lambda x: x.episode < until, step, ts)
+    stop = ts.steps_played + jnp.asarray(max_steps, jnp.int32)
+    return jax.lax.while_loop(lambda x: (x.episode < until) & (x.steps_played < stop), step, ts)
+
+
 def make_stages(
     cfg: TrainConfig, env_params: env.EnvParams
-) -> tuple[Callable[[jax.Array], TrainState], Callable[[TrainState, int], TrainState]]:
-    """``init(key) -> state`` and ``run(state, until_episode, max_steps=None) -> state``; both
-    pure and jittable (the limits are traced ints: chunks of any length share one compilation)."""
-    k = env_params.num_uavs
-    if k != cfg.num_uavs:
-        raise ValueError(f"task has {k} UAVs but the config says num_uavs = {cfg.num_uavs}")
-    rows, cols = env_params.rows, env_params.cols
-    budget = cfg.step_budget
-    env_params = env_params.replace(max_steps=jnp.asarray(budget, jnp.int32))
-    obs_dim = rows * cols * cfg.num_channels
-    optimizer = make_optimizer(cfg)
-    per_uav = cfg.controller == "per-uav"
+) -> tuple[Callable[..., TrainState], Callable[..., TrainState]]:
+    """``init(key, hparams=None) -> state`` and ``run(state, until_episode, max_steps=None) ->
+    state``; both pure and jittable (the limits are traced ints: chunks of any length share one
+    compilation). ``hparams`` defaults to ``hparams_from_config(cfg, env_params)``; ``run`` reads
+    them from the state. The step budget is ``env_params.max_steps`` (see ``task_step_budget``)."""
+    budget = task_step_budget(cfg, env_params)
 
-    def new_net(key):
-        if per_uav:
-            net = jax.vmap(lambda key: init_params(key, obs_dim, cfg.hidden, cfg.head))(
-                jax.random.split(key, k)
-            )
-            return net, jax.vmap(optimizer.init)(net)
-        net = init_params(key, obs_dim, cfg.hidden, cfg.head)
-        return net, optimizer.init(net)
-
-    def init(key: jax.Array) -> TrainState:
-        net_key, loop_key = jax.random.split(key)
-        net, opt_state = new_net(net_key)
-        memory = jax.tree.map(
-            lambda leaf: jnp.broadcast_to(leaf, (k, *leaf.shape)), rb.init(cfg.memory_size, obs_dim)
-        )
-        _, env_state = env.reset(loop_key, env_params)
-        start_path = jnp.broadcast_to(env_params.start, (2, budget + 1, k, 2))
-        e = cfg.episodes
-        metrics = EpisodeMetrics(
-            solved=jnp.zeros((e,), bool),
-            steps=jnp.zeros((e,), jnp.int32),
-            visited=jnp.zeros((e,), jnp.int32),
-            valid_actions=jnp.zeros((e, k), jnp.int32),
-            total_actions=jnp.zeros((e, k), jnp.int32),
-            revisits=jnp.zeros((e, k), jnp.int32),
-            reward=jnp.zeros((e, k), jnp.float32),
-            epsilon=jnp.zeros((e,), jnp.float32),
-            loss=jnp.zeros((e,), jnp.float32),
-            nonfinite=jnp.zeros((e,), bool),
-            curve=jnp.zeros((e, budget), jnp.int32),
-        )
-        return TrainState(
-            net=net,
-            opt_state=opt_state,
-            memory=memory,
-            env_state=env_state,
-            episode=jnp.zeros((), jnp.int32),
-            epsilon=jnp.asarray(cfg.epsilon_start, jnp.float32),
-            key=loop_key,
-            ep_reward=jnp.zeros((k,), jnp.float32),
-            ep_loss=jnp.zeros((), jnp.float32),
-            ep_bad=jnp.zeros((), bool),
-            paths=start_path,
-            path_slot=jnp.zeros((), jnp.int32),
-            best_episode=jnp.full((), -1, jnp.int32),
-            best_score=jnp.full((), -1, jnp.int32),
-            steps_played=jnp.zeros((), jnp.int32),
-            metrics=metrics,
-        )
-
-    def uav_turn(net, opt_state, memory, uav, key, frozen: env.EnvState, unvisited, epsilon):
-        """One UAV acts against the start-of-step state, stores its transition, and learns."""
-        act_key, fit_key = jax.random.split(key)
-        position = frozen.positions[uav]
-        obs = observe(frozen.visited, frozen.positions, uav, env_params, cfg)
-        q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
-        allowed = allowed_actions(position, env_params) if cfg.mask_invalid else None
-        action = select_action(act_key, q, epsilon, allowed)
-        move = env.judge_move(
-            frozen.visited, position, action, frozen.revisits[uav], unvisited, env_params
-        )
-        next_visited = frozen.visited.at[move.position[0], move.position[1]].set(True)
-        next_positions = frozen.positions.at[uav].set(move.position)
-        next_obs = observe(next_visited, next_positions, uav, env_params, cfg)
-        terminal = env.num_unvisited(next_visited, env_params) == 0
-        memory = rb.push(
-            memory,
-            training_input(obs, cfg),
-            action,
-            move.reward,
-            training_input(next_obs, cfg),
-            terminal,
-        )
-        net, opt_state, loss = fit(net, opt_state, memory, fit_key, cfg)
-        bad = ~jnp.all(jnp.isfinite(q)) | ~jnp.isfinite(loss)
-        return net, opt_state, memory, action, loss, bad
-
-    def all_turns(ts: TrainState, key):
-        frozen = ts.env_state
-        unvisited = env.num_unvisited(frozen.visited, env_params)
-        keys = jax.random.split(key, k)
-        uavs = jnp.arange(k)
-        if per_uav:
-            turn = jax.vmap(uav_turn, in_axes=(0, 0, 0, 0, 0, None, None, None))
-            net, opt_state, memory, actions, losses, bad = turn(
-                ts.net, ts.opt_state, ts.memory, uavs, keys, frozen, unvisited, ts.epsilon
-            )
-            return net, opt_state, memory, actions, losses, bad
-
-        def one(carry, inputs):
-            net, opt_state, memory = carry
-            uav, key = inputs
-            own = jax.tree.map(lambda leaf: leaf[uav], memory)
-            net, opt_state, own, action, loss, bad = uav_turn(
-                net, opt_state, own, uav, key, frozen, unvisited, ts.epsilon
-            )
-            memory = jax.tree.map(lambda all_, one_: all_.at[uav].set(one_), memory, own)
-            return (net, opt_state, memory), (action, loss, bad)
-
-        (net, opt_state, memory), (actions, losses, bad) = jax.lax.scan(
-            one, (ts.net, ts.opt_state, ts.memory), (uavs, keys)
-        )
-        return net, opt_state, memory, actions, losses, bad
-
-    def end_episode(ts: TrainState, done, solved, key) -> TrainState:
-        """Book-keeping where an episode ended (``done``), a no-op elsewhere.
-
-        Written with selects on O(1)-sized pieces rather than ``lax.cond``: under ``vmap`` a cond
-        turns into a select over the whole training state (networks, optimiser, memories) at
-        every step. The best path is kept by swapping two path buffers, never by a copy.
-        """
-        e, s = ts.episode, ts.env_state
-        steps = s.step_count
-        visited = jnp.sum(s.visited & env_params.visitable, dtype=jnp.int32)
-        params_ok = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(ts.net)]))
-        m = ts.metrics
-
-        def put(column, value):
-            return column.at[e].set(jnp.where(done, value, column[e]))
-
-        metrics = m.replace(
-            solved=put(m.solved, solved),
-            steps=put(m.steps, steps),
-            visited=put(m.visited, visited),
-            valid_actions=put(m.valid_actions, s.valid_actions),
-            total_actions=put(m.total_actions, s.total_actions),
-            revisits=put(m.revisits, s.revisits),
-            reward=put(m.reward, ts.ep_reward),
-            epsilon=put(m.epsilon, ts.epsilon),
-            loss=put(m.loss, ts.ep_loss / jnp.maximum(steps, 1)),
-            nonfinite=put(m.nonfinite, ts.ep_bad | ~params_ok),
-        )
-        score = jnp.where(solved, 1_000_000 - steps, visited)
-        better = done & (score > ts.best_score)
-        _, fresh = env.reset(key, env_params)
-        if cfg.persist_revisit_counter:
-            fresh = fresh.replace(revisits=s.revisits)
-        net, opt_state = ts.net, ts.opt_state
-        if cfg.reset_global_net_each_episode and not per_uav:
-            new, new_opt = new_net(jax.random.fold_in(key, 1))
-            net, opt_state = jax.tree.map(
-                lambda a, b: jnp.where(done, a, b), (new, new_opt), (net, opt_state)
-            )
-
-        def if_done(new, old):
-            return jax.tree.map(lambda a, b: jnp.where(done, a, b), new, old)
-
-        return ts.replace(
-            net=net,
-            opt_state=opt_state,
-            env_state=if_done(fresh, s),
-            episode=e + done.astype(jnp.int32),
-            epsilon=if_done(
-                jnp.maximum(cfg.epsilon_min, ts.epsilon * cfg.epsilon_decay), ts.epsilon
-            ),
-            ep_reward=if_done(jnp.zeros_like(ts.ep_reward), ts.ep_reward),
-            ep_loss=if_done(jnp.zeros_like(ts.ep_loss), ts.ep_loss),
-            ep_bad=ts.ep_bad & ~done,
-            # a better episode keeps its buffer; the next episode writes over the old best
-            path_slot=jnp.where(better, 1 - ts.path_slot, ts.path_slot),
-            best_episode=jnp.where(better, e, ts.best_episode),
-            best_score=jnp.where(better, score, ts.best_score),
-            metrics=metrics,
-        )
-
-    def step(ts: TrainState) -> TrainState:
-        key, turn_key, reset_key = jax.random.split(ts.key, 3)
-        net, opt_state, memory, actions, losses, bad = all_turns(ts, turn_key)
-        t = ts.env_state.step_count
-        _, env_state, rewards, done, info = env.step(turn_key, ts.env_state, actions, env_params)
-        visited = jnp.sum(env_state.visited & env_params.visitable, dtype=jnp.int32)
-        ts = ts.replace(
-            net=net,
-            opt_state=opt_state,
-            memory=memory,
-            env_state=env_state,
-            key=key,
-            ep_reward=ts.ep_reward + rewards,
-            ep_loss=ts.ep_loss + jnp.mean(losses),
-            ep_bad=ts.ep_bad | jnp.any(bad),
-            paths=ts.paths.at[ts.path_slot, t + 1].set(env_state.positions),
-            steps_played=ts.steps_played + 1,
-            metrics=ts.metrics.replace(curve=ts.metrics.curve.at[ts.episode, t].set(visited)),
-        )
-        return end_episode(ts, done, info["covered"], reset_key)
+    def init(key: jax.Array, hparams: PaperHParams | None = None) -> TrainState:
+        if hparams is None:
+            hparams = hparams_from_config(cfg, env_params)
+        return init_state(key, hparams, env_params, cfg, budget)
 
     def run(ts: TrainState, until_episode, max_steps=None) -> TrainState:
-        """Play until episode ``until_episode`` starts, or ``max_steps`` more steps (if given)."""
-        until = jnp.minimum(jnp.asarray(until_episode, jnp.int32), cfg.episodes)
-        if max_steps is None:
-            return jax.lax.while_loop(lambda x: x.episode < until, step, ts)
-        stop = ts.steps_played + jnp.asarray(max_steps, jnp.int32)
-        return jax.lax.while_loop(lambda x: (x.episode < until) & (x.steps_played < stop), step, ts)
+        return run_until(ts, until_episode, max_steps, env_params, cfg)
 
     return init, run
 
 
 def make_train(
     cfg: TrainConfig, env_params: env.EnvParams
-) -> Callable[[jax.Array], tuple[TrainState, EpisodeMetrics]]:
-    """``train(key) -> (final state, per-episode metrics)``: the whole run, pure and jittable.
+) -> Callable[..., tuple[TrainState, EpisodeMetrics]]:
+    """``train(key, hparams=None) -> (final state, per-episode metrics)``: the whole run, pure
+    and jittable.
 
-    Run S seeds at once with ``jax.jit(jax.vmap(train))(jax.random.split(key, S))``.
+    Run S seeds at once with ``jax.jit(jax.vmap(train))(jax.random.split(key, S))``; a sweep
+    vmaps over ``(keys, hparams)`` too (``hparams`` leaves with the same leading axis).
     """
     init, run = make_stages(cfg, env_params)
 
-    def train(key: jax.Array) -> tuple[TrainState, EpisodeMetrics]:
-        state = run(init(key), cfg.episodes)
+    def train(
+        key: jax.Array, hparams: PaperHParams | None = None
+    ) -> tuple[TrainState, EpisodeMetrics]:
+        state = run(init(key, hparams), cfg.episodes)
         return state, state.metrics
 
     return train
