@@ -26,6 +26,7 @@ def smoke(tmp_path_factory):
     return code, lines, cwd / bench.DEFAULT_OUT
 
 
+@pytest.mark.slow
 def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
     code, lines, _ = smoke
     assert code == 0
@@ -53,6 +54,7 @@ def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
     assert lines[-1]["case"] == "summary"
 
 
+@pytest.mark.slow
 def test_smoke_writes_the_machine_json(smoke):
     _, lines, out = smoke
     files = list(out.glob("*-smoke.json"))
