@@ -86,9 +86,8 @@ def test_latest_and_prune_per_process(tmp_path):
     assert len(ckpt.list_checkpoints(tmp_path, (1, 2))) == 3
 
 
-@pytest.mark.parametrize(
-    ("controller", "uavs"), [("global", 1), pytest.param("per-uav", 2, marks=pytest.mark.slow)]
-)
+@pytest.mark.slow
+@pytest.mark.parametrize(("controller", "uavs"), [("global", 1), ("per-uav", 2)])
 def test_five_save_load_five_equals_ten_straight(controller, uavs, tmp_path):
     cfg = TrainConfig(rows=3, cols=3, num_uavs=uavs, episodes=10, max_steps=20, seeds=2, epochs=1)
     cfg = cfg.replace(controller=controller)

@@ -58,6 +58,7 @@ def tiny():
     return init, run, keys, vrun, start, final
 
 
+@pytest.mark.slow
 def test_total_estimate_within_factor_2_of_compiled_memory(tiny):
     _, _, _, vrun, start, _ = tiny
     stats = vrun.lower(start, TINY.episodes, 1).compile().memory_analysis()
@@ -112,6 +113,7 @@ def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
     assert_trees_equal(final, loop.finished)
 
 
+@pytest.mark.slow
 def test_report_nonfinite_flags_exactly_the_poisoned_seed(tiny):
     _, _, _, vrun, start, final = tiny
     assert guards.report_nonfinite(final.metrics) == []
@@ -122,4 +124,9 @@ def test_report_nonfinite_flags_exactly_the_poisoned_seed(tiny):
     flagged = guards.report_nonfinite(poisoned.metrics)
     assert {seed for seed, _ in flagged} == {1}
     assert (1, 0) in flagged
+
+
+def test_report_nonfinite_reads_seed_by_episode_flags():
     assert guards.report_nonfinite(np.array([[False, True], [False, False]])) == [(0, 1)]
+    assert guards.report_nonfinite(np.array([True, False, True])) == [(0, 0), (0, 2)]
+    assert guards.report_nonfinite(np.zeros((3, 4), bool)) == []
