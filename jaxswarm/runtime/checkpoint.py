@@ -30,7 +30,7 @@ from flax import serialization
 from jaxswarm.runtime.devices import LoopState, is_key
 from jaxswarm.runtime.files import atomic_write_bytes
 
-FORMAT = 1
+FORMAT = 2  # 2: TrainState carries its hyperparameters (PaperHParams)
 _KEY = "__prng_key__"
 CHECKPOINT_DIR = "checkpoints"
 _NAME = re.compile(r"^ckpt-(\d{8})(?:-p(\d+)of(\d+))?\.msgpack$")
