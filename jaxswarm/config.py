@@ -1,7 +1,7 @@
 """Typed, frozen training configuration; TOML loading with validation (host only).
 
 Every switch that separates the paper as written, the published code, and our improvements is a
-typed field here (see ``configs/*.toml`` and ``reference/original-behaviour.md`` for the defects).
+typed field here (see ``configs/*.toml`` and ``docs/original-code.md`` for the defects).
 """
 
 from __future__ import annotations

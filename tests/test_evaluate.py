@@ -47,6 +47,7 @@ def test_per_uav_networks_each_fly_their_own_choice_and_a_global_one_is_shared()
     assert int(g.visited) == 2  # both UAVs take the same move
 
 
+@pytest.mark.slow
 def test_trained_networks_evaluate_deterministically_with_and_without_jit():
     cfg = TrainConfig(rows=3, cols=4, num_uavs=2, episodes=2, seeds=2, max_steps=12)
     task = square_task(cfg)

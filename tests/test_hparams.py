@@ -43,6 +43,7 @@ def sweep():
     return state, metrics, again, separate
 
 
+@pytest.mark.slow
 def test_a_vmap_over_learning_rates_equals_the_separate_runs(sweep):
     """Equal up to float32 rounding, which a second vmap axis may change (its matmuls may sum in
     another order): integer metrics exactly, float metrics within rtol 1e-5, network weights

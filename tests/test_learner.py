@@ -469,7 +469,7 @@ def test_fit_minibatch_step_count_with_equal_samples(pushes, steps_per_epoch):
 
 
 @pytest.mark.parametrize("variant", FIT_VARIANTS)
-@pytest.mark.parametrize("batch_size", [63, 4])
+@pytest.mark.parametrize("batch_size", [63, pytest.param(4, marks=pytest.mark.slow)])
 def test_fit_with_traced_hparams_is_bit_identical_to_the_config_constants(variant, batch_size):
     """gamma and the learning rate as traced leaves change no bit (XLA must not fuse the target's
     ``r + gamma * best`` into an FMA that it does not form with a constant gamma)."""

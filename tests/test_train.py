@@ -211,6 +211,7 @@ def stages():
     return vinit, vrun
 
 
+@pytest.mark.slow
 def test_chunks_do_not_change_results(stages, global_run):
     vinit, vrun = stages
     start = vinit(KEYS)
@@ -252,6 +253,7 @@ def test_steps_limit_stops_mid_episode(stages):
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_reset_global_net_each_episode_changes_results(global_run):
     train, keys = run_seeds(GLOBAL.replace(reset_global_net_each_episode=True))
     state, metrics = train(keys)
@@ -315,6 +317,7 @@ def corridor_probe(request):
     return cfg, state, host(metrics)
 
 
+@pytest.mark.slow
 def test_corridor_greedy_first_move_is_right(corridor_probe):
     cfg, state, _ = corridor_probe
     task = square_task(cfg)
@@ -328,6 +331,7 @@ def test_corridor_greedy_first_move_is_right(corridor_probe):
         assert q[env.RIGHT] > q[[env.LEFT, env.UP, env.DOWN]].max() + 25.0, (seed, q)
 
 
+@pytest.mark.slow
 def test_corridor_greedy_policy_covers_the_map(corridor_probe):
     cfg, state, metrics = corridor_probe
     task = square_task(cfg)

@@ -243,10 +243,14 @@ def judge_move(
     )
 
 
+def occupancy(positions: jax.Array, like: jax.Array) -> jax.Array:
+    """``like``-shaped (rows, cols) bool: cells holding at least one of ``positions`` (n, 2)."""
+    return jnp.zeros_like(like, dtype=jnp.bool_).at[positions[:, 0], positions[:, 1]].set(True)
+
+
 def positions_map(state: EnvState, params: EnvParams) -> jax.Array:
     """``(rows, cols)`` bool: cells holding at least one UAV now."""
-    empty = jnp.zeros_like(params.visitable)
-    return empty.at[state.positions[:, 0], state.positions[:, 1]].set(True)
+    return occupancy(state.positions, params.visitable)
 
 
 def get_obs(state: EnvState, params: EnvParams) -> jax.Array:

@@ -16,6 +16,7 @@ import optax
 from flax import struct
 
 from jaxswarm.config import TrainConfig
+from jaxswarm.core import env
 from jaxswarm.core import replay as rb
 from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
 from jaxswarm.core.nets import apply_collapsed
@@ -112,12 +113,12 @@ def observe(
     maps never clear a cell another UAV's map still holds, so the channel ends up holding every
     cell ever occupied, which is exactly the visited map.
     """
-    here = jnp.zeros_like(visited).at[positions[:, 0], positions[:, 1]].set(True)
+    here = env.occupancy(positions, visited)
     if cfg.positions_channel == "trail" and positions.shape[0] > 1:
         here = visited | here
     maps = [visited, here, env_params.visitable]
     if cfg.ego_channel:
-        own = jnp.zeros_like(visited).at[positions[uav, 0], positions[uav, 1]].set(True)
+        own = env.occupancy(positions[uav][None], visited)
         maps.append(own)
     return jnp.stack(maps, axis=-1).reshape(-1)
 
