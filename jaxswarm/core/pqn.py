@@ -1,0 +1,506 @@
+"""PQN for coverage: vectorised Q(lambda) over many envs, no target network, no replay.
+
+After Gallici et al. (ICLR 2025), "Simplifying Deep Temporal Difference Learning", read like
+purejaxql's ``pqn_gymnax.py``, with the hyperparameters as a pytree of leaves like rejax:
+
+    train(key, hparams) = scan over evaluations of
+        scan over updates of
+            1. rollout: ``rollout_length`` steps of ``num_envs`` envs; every active UAV acts
+               epsilon-greedily on its own UAV-centred view with ONE shared network; a finished
+               env starts its next task at once (auto-reset);
+            2. targets: Q(lambda) returns, backwards over the rollout, per UAV stream;
+            3. ``epochs`` x ``minibatches`` gradient steps on the rollout's transitions;
+        then a greedy evaluation (epsilon 0, no learning) on fixed eval tasks.
+
+Each UAV slot of each env is its own TD stream with its own reward (+new cell / -step cost):
+a k-UAV env yields k transitions per step. Inactive slots (sampled tasks with fewer UAVs) carry
+zero weight in the loss and are not counted as agent-steps. The step budget ends an episode like
+coverage does (``done``), without a bootstrap: the view has no clock, so the budget is part of
+the task as the UAV sees it.
+
+``make_train(cfg)`` returns a pure ``train(key, hparams=None) -> (TrainState, Metrics)``; run
+seeds with ``jax.jit(jax.vmap(train))(keys)``, and sweeps by vmapping ``hparams`` leaves too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from jaxswarm.core import env, swarm, views
+from jaxswarm.core.qnets import QMLP
+from jaxswarm.core.swarm import RewardParams
+from jaxswarm.core.tasks import (
+    Task,
+    TaskSpec,
+    counting_bound,
+    sample_task,
+    table2_tasks,
+    task_from_params,
+)
+from jaxswarm.pqn_config import PQNConfig
+
+EVAL_SEED = 20_250_101  # sampled eval tasks: one fixed set for every seed and run
+NUM_SAMPLED_EVAL_TASKS = 16
+
+
+# --------------------------------------------------------------------------- pytrees
+
+
+@struct.dataclass
+class HParams:
+    """Numeric hyperparameters as leaves (vmap a sweep over them)."""
+
+    gamma: jax.Array
+    lam: jax.Array
+    learning_rate: jax.Array
+    max_grad_norm: jax.Array
+    epsilon_start: jax.Array
+    epsilon_end: jax.Array
+    epsilon_decay_fraction: jax.Array  # of the run's env steps
+    reward: RewardParams
+
+    @classmethod
+    def from_config(cls, cfg: PQNConfig) -> HParams:
+        f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        return cls(
+            gamma=f(cfg.gamma),
+            lam=f(cfg.lam),
+            learning_rate=f(cfg.learning_rate),
+            max_grad_norm=f(cfg.max_grad_norm),
+            epsilon_start=f(cfg.epsilon_start),
+            epsilon_end=f(cfg.epsilon_end),
+            epsilon_decay_fraction=f(cfg.epsilon_decay_fraction),
+            reward=RewardParams(
+                new_cell=f(cfg.new_cell_reward),
+                step_cost=f(cfg.step_cost),
+                invalid_penalty=f(cfg.invalid_penalty),
+                completion_bonus=f(cfg.completion_bonus),
+                paper_scale=f(cfg.paper_scale),
+            ),
+        )
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    opt_state: optax.OptState
+    updates: jax.Array  # () int32: updates done
+    env_steps: jax.Array  # () int32: steps of all envs together
+    agent_steps: jax.Array  # () int32: actions of active UAVs
+
+
+@struct.dataclass
+class Runner:
+    """The carry of the update loop."""
+
+    train: TrainState
+    env_state: env.EnvState  # leaves (E, ...)
+    task: Task  # leaves (E, ...)
+    ep_return: jax.Array  # (E,) float32: running return of the current episodes (UAVs summed)
+    key: jax.Array
+
+
+class Transition(struct.PyTreeNode):
+    """One env step of all envs; a rollout stacks them on a leading (T,) axis."""
+
+    obs: jax.Array  # (E, K, D) float32
+    action: jax.Array  # (E, K) int32
+    reward: jax.Array  # (E, K) float32
+    done: jax.Array  # (E,) bool: the episode ended with this step (next obs is a reset)
+    active: jax.Array  # (E, K) bool
+    q: jax.Array  # (E, K, 4) float32: Q(s_t) under the acting parameters
+    allowed: jax.Array  # (E, K, 4) bool: moves allowed in s_t
+
+
+class UpdateMetrics(struct.PyTreeNode):
+    """Per update (scalars)."""
+
+    agent_steps: jax.Array  # int32, cumulative
+    epsilon: jax.Array
+    loss: jax.Array  # mean over the update's minibatches
+    q_mean: jax.Array  # mean Q(s, a) of the actions taken
+    episodes: jax.Array  # int32: episodes finished in this rollout
+    solved: jax.Array  # int32: of those, covered within the budget
+    return_sum: jax.Array  # summed return (UAVs summed) of those episodes
+    steps_sum: jax.Array  # int32: summed length of those episodes
+
+
+class GreedyEpisode(struct.PyTreeNode):
+    """An epsilon-0 episode; batched episodes add leading axes."""
+
+    positions: jax.Array  # (T + 1, K, 2) int32: cells per step (frozen after the end)
+    finished: jax.Array  # () bool: covered within the budget
+    steps: jax.Array  # () int32: steps played: the makespan when finished, else the budget
+    coverage: jax.Array  # () float32: share of visitable cells visited
+
+
+class EvalMetrics(struct.PyTreeNode):
+    agent_steps: jax.Array  # () int32 at the evaluation
+    makespan: jax.Array  # (n,) int32: steps (the budget where not finished)
+    finished: jax.Array  # (n,) bool
+    coverage: jax.Array  # (n,) float32
+
+
+class Metrics(struct.PyTreeNode):
+    train: UpdateMetrics  # leaves (num_evals, updates_per_eval)
+    eval: EvalMetrics  # leaves (num_evals, ...)
+
+
+# --------------------------------------------------------------------------- pure pieces
+
+
+def lambda_returns(
+    rewards: jax.Array, dones: jax.Array, next_q_max: jax.Array, gamma, lam
+) -> jax.Array:
+    """Q(lambda) targets of one stream, ``(T,)`` each, computed backwards.
+
+    ``next_q_max[t] = max_a Q(s_{t+1}, a)``; ``dones[t]``: step t ended the episode.
+        G_t = r_t + gamma (1 - d_t) [(1 - lambda) max Q(s_{t+1}) + lambda G_{t+1}],
+    with G_T := max Q(s_T), so G_{T-1} = r_{T-1} + gamma (1 - d_{T-1}) max Q(s_T). (purejaxql's
+    scan bootstraps the second-to-last target from Q(s_T) instead of Q(s_{T-1}), its issue #12.)
+    """
+    chex.assert_rank([rewards, dones, next_q_max], 1)
+    chex.assert_equal_shape([rewards, dones, next_q_max])
+
+    def backwards(g_next, x):
+        r, d, q_next = x
+        g = r + gamma * (1.0 - d) * ((1.0 - lam) * q_next + lam * g_next)
+        return g, g
+
+    xs = (rewards, dones.astype(rewards.dtype), next_q_max)
+    _, returns = jax.lax.scan(backwards, next_q_max[-1], xs, reverse=True)
+    return returns
+
+
+def masked_max(q: jax.Array, allowed: jax.Array) -> jax.Array:
+    """``max_a Q`` over allowed moves (..., 4) -> (...); 0 where no move is allowed."""
+    best = jnp.max(jnp.where(allowed, q, -jnp.inf), axis=-1)
+    return jnp.where(jnp.any(allowed, axis=-1), best, 0.0)
+
+
+def greedy_actions(q: jax.Array, allowed: jax.Array) -> jax.Array:
+    """``argmax`` over allowed moves (first of ties: deterministic, no noise)."""
+    return jnp.argmax(jnp.where(allowed, q, -jnp.inf), axis=-1).astype(jnp.int32)
+
+
+def epsilon_greedy(key: jax.Array, q: jax.Array, allowed: jax.Array, epsilon) -> jax.Array:
+    """Per UAV: with probability ``epsilon`` a uniform allowed move, else the greedy one."""
+    k_explore, k_move = jax.random.split(key)
+    some = jnp.any(allowed, axis=-1, keepdims=True)
+    logits = jnp.where(allowed | ~some, 0.0, -jnp.inf)
+    random = jax.random.categorical(k_move, logits).astype(jnp.int32)
+    explore = jax.random.uniform(k_explore, q.shape[:-1]) < epsilon
+    return jnp.where(explore, random, greedy_actions(q, allowed))
+
+
+def tree_where(cond: jax.Array, a, b):
+    """``where(cond, a, b)`` leaf by leaf, ``cond`` (E,) broadcast over trailing axes."""
+
+    def pick(x, y):
+        return jnp.where(cond.reshape(cond.shape + (1,) * (x.ndim - cond.ndim)), x, y)
+
+    return jax.tree.map(pick, a, b)
+
+
+def observe_team(spec: views.ViewSpec, state: env.EnvState, task: Task) -> jax.Array:
+    """``(K, D)`` float32: every slot's UAV-centred observation (one env)."""
+    uavs = jnp.arange(task.active.shape[-1])
+    return jax.vmap(views.observe, in_axes=(None, None, None, None, None, 0))(
+        spec, task.env.visitable, state.visited, state.positions, task.active, uavs
+    )
+
+
+def allowed_team(state: env.EnvState, task: Task, mask_invalid: bool) -> jax.Array:
+    """``(K, 4)`` bool: allowed moves per slot (all four when moves are not masked)."""
+    if not mask_invalid:
+        return jnp.ones(state.positions.shape[:-1] + (env.NUM_ACTIONS,), bool)
+    return jax.vmap(swarm.allowed_moves, in_axes=(None, 0))(task.env.visitable, state.positions)
+
+
+def greedy_episode(
+    q_fn: Callable[[jax.Array], jax.Array],
+    spec: views.ViewSpec,
+    mask_invalid: bool,
+    task: Task,
+    length: int,
+) -> GreedyEpisode:
+    """One epsilon-0 episode of ``q_fn`` ((K, D) -> (K, 4)) on ``task``, ``length`` steps at most
+    (static; the task's ``max_steps`` ends it earlier). A looping policy is "not finished"."""
+    first = swarm.reset(task)
+
+    def body(carry, _):
+        state, done = carry
+        q = q_fn(observe_team(spec, state, task))
+        actions = greedy_actions(q, allowed_team(state, task, mask_invalid))
+        out = swarm.step(state, actions, task, RewardParams())
+        state = tree_where(done, state, out.state)
+        return (state, done | out.done), state.positions
+
+    (last, _), path = jax.lax.scan(body, (first, jnp.zeros((), bool)), None, length=length)
+    return GreedyEpisode(
+        positions=jnp.concatenate([first.positions[None], path]),
+        finished=env.num_unvisited(last.visited, task.env) == 0,
+        steps=last.step_count,
+        coverage=env.coverage(last, task.env),
+    )
+
+
+# --------------------------------------------------------------------------- eval tasks
+
+
+def eval_tasks(cfg: PQNConfig) -> tuple[list[str], Task]:
+    """Host-side: names and stacked tasks for the greedy evaluations during training.
+
+    Fixed: the training map. Sampled: the Table 2 rows that fit the canvas plus
+    ``NUM_SAMPLED_EVAL_TASKS`` tasks from a fixed key (the same for every seed).
+    """
+    spec = cfg.task_spec
+    if spec.mode == "fixed":
+        task = sample_task(jax.random.key(0), spec)  # the key is unused in fixed mode
+        name = f"{spec.rows}x{spec.cols}/{spec.num_uavs}"
+        return [name], jax.tree.map(lambda x: x[None], task)
+    named = table2_tasks(spec)
+    keys = jax.random.split(jax.random.key(EVAL_SEED), NUM_SAMPLED_EVAL_TASKS)
+    sampled = jax.vmap(sample_task, in_axes=(0, None))(keys, spec)
+    names = [n for n, _ in named] + [f"sampled{i}" for i in range(NUM_SAMPLED_EVAL_TASKS)]
+    tasks = jax.tree.map(lambda *xs: jnp.stack(xs), *[t for _, t in named]) if named else None
+    if tasks is None:
+        return names, sampled
+    return names, jax.tree.map(lambda a, b: jnp.concatenate([a, b]), tasks, sampled)
+
+
+# --------------------------------------------------------------------------- the learner
+
+
+def make_train(cfg: PQNConfig) -> Callable[..., tuple[TrainState, Metrics]]:
+    """``train(key, hparams=None) -> (TrainState, Metrics)``, pure; jit and vmap it."""
+    task_spec: TaskSpec = cfg.task_spec
+    view_spec = cfg.view_spec
+    network = QMLP(cfg.width, cfg.depth)
+    num_envs, horizon = cfg.num_envs, cfg.rollout_length
+    obs_size = views.obs_size(view_spec, task_spec.rows, task_spec.cols)
+    total_env_steps = cfg.num_evals * cfg.updates_per_eval * num_envs * horizon
+    _, eval_set = eval_tasks(cfg)
+    eval_length = int(np.max(np.asarray(eval_set.env.max_steps)))
+
+    observe_envs = jax.vmap(lambda s, t: observe_team(view_spec, s, t))
+    allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, cfg.mask_invalid))
+    step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None))
+    sample_envs = jax.vmap(sample_task, in_axes=(0, None))
+
+    def train(key: jax.Array, hparams: HParams | None = None) -> tuple[TrainState, Metrics]:
+        hp = HParams.from_config(cfg) if hparams is None else hparams
+        k_net, k_tasks, k_run = jax.random.split(key, 3)
+        params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
+        tx = optax.chain(
+            optax.clip_by_global_norm(hp.max_grad_norm),
+            optax.radam(hp.learning_rate)
+            if cfg.optimizer == "radam"
+            else optax.adam(hp.learning_rate),
+        )
+        tasks = sample_envs(jax.random.split(k_tasks, num_envs), task_spec)
+        runner = Runner(
+            train=TrainState(
+                params=params,
+                opt_state=tx.init(params),
+                updates=jnp.zeros((), jnp.int32),
+                env_steps=jnp.zeros((), jnp.int32),
+                agent_steps=jnp.zeros((), jnp.int32),
+            ),
+            env_state=jax.vmap(swarm.reset)(tasks),
+            task=tasks,
+            ep_return=jnp.zeros((num_envs,), jnp.float32),
+            key=k_run,
+        )
+
+        def epsilon_at(env_steps):
+            decay_steps = jnp.maximum(hp.epsilon_decay_fraction * total_env_steps, 1.0)
+            frac = jnp.minimum(env_steps / decay_steps, 1.0)
+            return hp.epsilon_start + frac * (hp.epsilon_end - hp.epsilon_start)
+
+        # ---- 1. rollout
+        def rollout(runner: Runner, key: jax.Array):
+            k_next, k_steps = jax.random.split(key)
+            # the tasks a finished env moves on to, drawn once per rollout
+            next_tasks = sample_envs(jax.random.split(k_next, num_envs), task_spec)
+            params = runner.train.params
+            epsilon = epsilon_at(runner.train.env_steps)
+
+            def env_step(carry, step_key):
+                env_state, task, ep_return = carry
+                obs = observe_envs(env_state, task)  # (E, K, D)
+                allowed = allowed_envs(env_state, task)  # (E, K, 4)
+                q = network.apply(params, obs)  # (E, K, 4)
+                actions = epsilon_greedy(step_key, q, allowed, epsilon)
+                out = step_envs(env_state, actions, task, hp.reward, cfg.reward)
+                ep_return = ep_return + out.reward.sum(-1)
+                stats = (
+                    out.done.sum(dtype=jnp.int32),
+                    (out.done & out.covered).sum(dtype=jnp.int32),
+                    jnp.where(out.done, ep_return, 0.0).sum(),
+                    jnp.where(out.done, out.state.step_count, 0).sum(dtype=jnp.int32),
+                )
+                transition = Transition(obs, actions, out.reward, out.done, task.active, q, allowed)
+                # auto-reset: a finished env starts its next task
+                task = tree_where(out.done, next_tasks, task)
+                env_state = tree_where(out.done, jax.vmap(swarm.reset)(task), out.state)
+                ep_return = jnp.where(out.done, 0.0, ep_return)
+                return (env_state, task, ep_return), (transition, stats)
+
+            carry = (runner.env_state, runner.task, runner.ep_return)
+            carry, (traj, stats) = jax.lax.scan(env_step, carry, jax.random.split(k_steps, horizon))
+            env_state, task, ep_return = carry
+            last_q = network.apply(params, observe_envs(env_state, task))
+            last_allowed = allowed_envs(env_state, task)
+            runner = runner.replace(env_state=env_state, task=task, ep_return=ep_return)
+            return runner, traj, (last_q, last_allowed), stats, epsilon
+
+        # ---- 2. Q(lambda) targets per UAV stream
+        def targets(traj: Transition, last_q, last_allowed) -> jax.Array:
+            q_next = jnp.concatenate([traj.q[1:], last_q[None]])  # (T, E, K, 4)
+            allowed_next = jnp.concatenate([traj.allowed[1:], last_allowed[None]])
+            next_max = masked_max(q_next, allowed_next)  # (T, E, K)
+            dones = jnp.broadcast_to(traj.done[..., None], traj.reward.shape)
+            per_stream = jax.vmap(lambda_returns, in_axes=(1, 1, 1, None, None), out_axes=1)
+            per_stream = jax.vmap(per_stream, in_axes=(2, 2, 2, None, None), out_axes=2)
+            return per_stream(traj.reward, dones, next_max, hp.gamma, hp.lam)
+
+        # ---- 3. epochs of minibatch updates
+        def loss_fn(params, batch):
+            obs, action, target, weight = batch
+            q = network.apply(params, obs)
+            q_taken = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
+            err = q_taken - jax.lax.stop_gradient(target)
+            loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
+            return loss, jnp.sum(weight * q_taken) / jnp.maximum(jnp.sum(weight), 1.0)
+
+        def learn(train_state: TrainState, traj: Transition, returns, key):
+            flat = (
+                traj.obs.reshape(-1, obs_size),
+                traj.action.reshape(-1),
+                returns.reshape(-1),
+                traj.active.reshape(-1).astype(jnp.float32),
+            )
+
+            def epoch(ts: TrainState, epoch_key):
+                order = jax.random.permutation(epoch_key, flat[1].shape[0])
+                shuffled = jax.tree.map(
+                    lambda x: x[order].reshape(cfg.minibatches, -1, *x.shape[1:]), flat
+                )
+
+                def minibatch(ts: TrainState, batch):
+                    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+                    (loss, q_mean), grads = grad_fn(ts.params, batch)
+                    updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
+                    params = optax.apply_updates(ts.params, updates)
+                    return ts.replace(params=params, opt_state=opt_state), (loss, q_mean)
+
+                return jax.lax.scan(minibatch, ts, shuffled)
+
+            train_state, (loss, q_mean) = jax.lax.scan(
+                epoch, train_state, jax.random.split(key, cfg.epochs)
+            )
+            return train_state, loss.mean(), q_mean.mean()
+
+        def update(runner: Runner, _) -> tuple[Runner, UpdateMetrics]:
+            k_rollout, k_learn, k_carry = jax.random.split(runner.key, 3)
+            runner, traj, (last_q, last_allowed), stats, epsilon = rollout(runner, k_rollout)
+            returns = targets(traj, last_q, last_allowed)
+            ts, loss, q_mean = learn(runner.train, traj, returns, k_learn)
+            ts = ts.replace(
+                updates=ts.updates + 1,
+                env_steps=ts.env_steps + num_envs * horizon,
+                agent_steps=ts.agent_steps + traj.active.sum(dtype=jnp.int32),
+            )
+            episodes, solved, return_sum, steps_sum = (s.sum() for s in stats)
+            metrics = UpdateMetrics(
+                agent_steps=ts.agent_steps,
+                epsilon=epsilon,
+                loss=loss,
+                q_mean=q_mean,
+                episodes=episodes,
+                solved=solved,
+                return_sum=return_sum,
+                steps_sum=steps_sum,
+            )
+            return runner.replace(train=ts, key=k_carry), metrics
+
+        # ---- 4. greedy evaluation between blocks of updates
+        def evaluate(params) -> EvalMetrics:
+            def q_fn(obs):
+                return network.apply(params, obs)
+
+            play = jax.vmap(
+                lambda t: greedy_episode(q_fn, view_spec, cfg.mask_invalid, t, eval_length)
+            )
+            ep = play(eval_set)
+            return ep.steps, ep.finished, ep.coverage
+
+        def block(runner: Runner, _):
+            runner, train_metrics = jax.lax.scan(update, runner, None, cfg.updates_per_eval)
+            makespan, finished, cov = evaluate(runner.train.params)
+            ev = EvalMetrics(runner.train.agent_steps, makespan, finished, cov)
+            return runner, (train_metrics, ev)
+
+        runner, (train_metrics, eval_metrics) = jax.lax.scan(block, runner, None, cfg.num_evals)
+        return runner.train, Metrics(train=train_metrics, eval=eval_metrics)
+
+    return train
+
+
+# --------------------------------------------------------------------------- host helpers
+
+
+def greedy_plan(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> dict[str, np.ndarray]:
+    """Host-side: the greedy flight of trained ``params`` on any ``EnvParams`` (a Table 2 map, a
+    field's grid) within its ``max_steps``. Returns numpy ``positions`` (steps + 1, k, 2) (row,
+    col), ``steps``, ``finished``, ``coverage`` and ``bound`` (``ceil((N - 1) / k)``).
+
+    ``view = "full"`` needs the map to fit the training canvas; ``"crop+pooled"`` flies any size.
+    """
+    spec = cfg.task_spec
+    if cfg.view == "crop+pooled":
+        spec = TaskSpec(rows=env_params.rows, cols=env_params.cols, max_uavs=cfg.max_uavs)
+    else:
+        spec = TaskSpec(rows=spec.rows, cols=spec.cols, max_uavs=cfg.max_uavs)
+    task = task_from_params(env_params, spec)
+    network = QMLP(cfg.width, cfg.depth)
+    length = int(env_params.max_steps)
+
+    @jax.jit
+    def run(params, task):
+        def q_fn(obs):
+            return network.apply(params, obs)
+
+        return greedy_episode(q_fn, cfg.view_spec, cfg.mask_invalid, task, length)
+
+    ep = run(params, task)
+    k, steps = env_params.num_uavs, int(ep.steps)
+    return {
+        "positions": np.asarray(ep.positions)[: steps + 1, :k],
+        "steps": steps,
+        "finished": bool(ep.finished),
+        "coverage": float(ep.coverage),
+        "bound": int(counting_bound(task)),
+    }
+
+
+def summarize(cfg: PQNConfig, metrics: Metrics) -> dict[str, np.ndarray]:
+    """Host-side: the last greedy evaluation per seed (leading seed axis where vmapped)."""
+    ev = jax.tree.map(np.asarray, metrics.eval)
+    names, tasks = eval_tasks(cfg)
+    return {
+        "names": np.array(names),
+        "bound": np.asarray(jax.vmap(counting_bound)(tasks)),
+        "makespan": ev.makespan[..., -1, :],
+        "finished": ev.finished[..., -1, :],
+        "coverage": ev.coverage[..., -1, :],
+        "agent_steps": ev.agent_steps[..., -1],
+    }

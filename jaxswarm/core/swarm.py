@@ -1,0 +1,94 @@
+"""A thin team step over ``env.judge_move`` for ``tasks.Task``: only active UAVs act, move and
+count, and the reward is the learner's (shaped, or the paper's rescaled). Pure jnp, unbatched.
+
+Moves are judged exactly as ``env.step`` judges them (all UAVs at once against the start-of-step
+state); only the reward differs. Rewards are individual: each UAV is paid for the new cell it
+entered itself (two UAVs entering one new cell are both paid, as in ``env.step``).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxswarm.core import env
+from jaxswarm.core.tasks import Task
+
+RewardMode = Literal["shaped", "paper"]
+
+
+@struct.dataclass
+class RewardParams:
+    """Reward constants (leaves, so a sweep can vmap over them)."""
+
+    new_cell: jax.Array = 1.0  # shaped: a move onto a cell nobody had visited
+    step_cost: jax.Array = 0.1  # shaped: paid by every other move (revisit or invalid)
+    invalid_penalty: jax.Array = 0.0  # shaped: paid on top of step_cost by an invalid move
+    completion_bonus: jax.Array = 0.0  # both modes: paid to every active UAV when covered
+    # paper: env's Table 1 rewards times this; 1 / NEW_CELL_REWARD makes a new cell worth ~1
+    paper_scale: jax.Array = 1.0 / env.NEW_CELL_REWARD
+
+
+class StepOut(struct.PyTreeNode):
+    state: env.EnvState
+    reward: jax.Array  # (k,) float32; 0 for inactive UAVs
+    done: jax.Array  # () bool: covered or the step budget spent
+    covered: jax.Array  # () bool: every visitable cell visited
+    new_cell: jax.Array  # (k,) bool
+    invalid: jax.Array  # (k,) bool: active UAV tried to leave the grid / enter a hole
+
+
+def reset(task: Task) -> env.EnvState:
+    """Every slot on its start cell (inactive ones parked there), start cells visited."""
+    return env.reset(jax.random.key(0), task.env)[1]  # the key is unused by env.reset
+
+
+def allowed_moves(visitable: jax.Array, position: jax.Array) -> jax.Array:
+    """``(4,)`` bool: moves from ``position`` (2,) that stay on the grid and on visitable cells."""
+    rows, cols = visitable.shape
+    target = position + jnp.asarray(env.MOVES)  # (4, 2)
+    inside = (target[:, 0] >= 0) & (target[:, 0] < rows) & (target[:, 1] >= 0)
+    inside &= target[:, 1] < cols
+    row = jnp.clip(target[:, 0], 0, rows - 1)
+    col = jnp.clip(target[:, 1], 0, cols - 1)
+    return inside & visitable[row, col]
+
+
+def step(
+    state: env.EnvState,
+    actions: jax.Array,
+    task: Task,
+    rewards: RewardParams,
+    mode: RewardMode = "shaped",
+) -> StepOut:
+    """Move the active UAVs at once; ``actions`` (k,) int32 (inactive slots' actions ignored)."""
+    params, active = task.env, task.active
+    unvisited = env.num_unvisited(state.visited, params)
+    move = jax.vmap(env.judge_move, in_axes=(None, 0, 0, 0, None, None))(
+        state.visited, state.positions, actions, state.revisits, unvisited, params
+    )
+    positions = jnp.where(active[:, None], move.position, state.positions)
+    new_cell = move.new_cell & active
+    invalid = ~move.allowed & active
+    visited = state.visited.at[positions[:, 0], positions[:, 1]].set(True)
+    state = env.EnvState(
+        visited=visited,
+        positions=positions,
+        step_count=state.step_count + 1,
+        revisits=jnp.where(active, move.revisits, state.revisits),
+        valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
+        total_actions=state.total_actions + active.astype(jnp.int32),
+    )
+    covered = env.num_unvisited(visited, params) == 0
+    done = covered | (state.step_count >= params.max_steps)
+    if mode == "shaped":
+        reward = jnp.where(new_cell, rewards.new_cell, -rewards.step_cost)
+        reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
+    else:
+        reward = move.reward * rewards.paper_scale
+    reward += jnp.where(covered, rewards.completion_bonus, 0.0)
+    reward = jnp.where(active, reward, 0.0).astype(jnp.float32)
+    return StepOut(state, reward, done, covered, new_cell, invalid)

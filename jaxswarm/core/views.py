@@ -1,0 +1,137 @@
+"""UAV-centred observations (pure jnp, one UAV; vmap over UAVs and envs at the call site).
+
+Each UAV sees the grid shifted so that its own cell sits at the centre of the canvas. Channels:
+
+- 0: unvisited visitable cells (1.0), everything else 0.0;
+- 1: cells it may not enter: outside the grid, holes, no-fly (1.0);
+- 2: the other active UAVs, as a count per cell.
+
+``"full"``: a ``(2 rows - 1, 2 cols - 1, 3)`` canvas shows the whole field from any cell.
+``"crop+pooled"``: a ``(2 r + 1, 2 r + 1, 3)`` crop of radius ``view_radius`` around the UAV, plus
+the UAV-centred canvas of the whole field mean-pooled to ``(pooled_size, pooled_size, 3)``, so the
+far frontier stays visible at a fixed input size whatever the field's size.
+
+The observation vector is the flattened view(s) followed by a one-hot of the UAV's index
+(``max_uavs`` wide): UAVs that start on one cell see identical views, and without it a shared
+greedy policy never separates them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+NUM_CHANNELS = 3
+UNVISITED, BLOCKED, OTHERS = 0, 1, 2
+# what a channel reads outside the grid
+_PAD_VALUES = (0.0, 1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ViewSpec:
+    """Static description of the observation (Python ints: changing one recompiles)."""
+
+    mode: Literal["full", "crop+pooled"] = "full"
+    view_radius: int = 4  # crop+pooled: crop of (2 r + 1) x (2 r + 1) cells
+    pooled_size: int = 5  # crop+pooled: pooled map of P x P blocks (P odd keeps the UAV central)
+    max_uavs: int = 3  # width of the UAV-index one-hot
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("full", "crop+pooled"):
+            raise ValueError(f"view mode must be full or crop+pooled, got {self.mode!r}")
+        if self.view_radius < 1 or self.pooled_size < 1 or self.pooled_size % 2 == 0:
+            raise ValueError("view_radius must be >= 1 and pooled_size odd and >= 1")
+        if self.max_uavs < 1:
+            raise ValueError(f"max_uavs must be at least 1, got {self.max_uavs}")
+
+
+def field_maps(
+    visitable: jax.Array, visited: jax.Array, positions: jax.Array, active: jax.Array, uav
+) -> jax.Array:
+    """``(rows, cols, 3)`` float32 channels of the grid as seen by ``uav`` (not yet centred).
+
+    ``visitable``/``visited`` (rows, cols) bool; ``positions`` (k, 2) int32; ``active`` (k,) bool.
+    """
+    rows, cols = visitable.shape
+    unvisited = visitable & ~visited
+    weight = active.astype(jnp.float32)
+    others = jnp.zeros((rows, cols), jnp.float32).at[positions[:, 0], positions[:, 1]].add(weight)
+    others = others.at[positions[uav, 0], positions[uav, 1]].add(-weight[uav])
+    return jnp.stack([unvisited.astype(jnp.float32), (~visitable).astype(jnp.float32), others], -1)
+
+
+def centred_window(maps: jax.Array, position: jax.Array, half_rows: int, half_cols: int):
+    """``(2 half_rows + 1, 2 half_cols + 1, ch)`` window of ``maps`` centred on ``position``.
+
+    Cells beyond the grid read the channel's outside value (blocked for channel 1).
+    """
+    channels = [
+        jnp.pad(maps[..., c], ((half_rows, half_rows), (half_cols, half_cols)), constant_values=v)
+        for c, v in enumerate(_PAD_VALUES)
+    ]
+    padded = jnp.stack(channels, -1)
+    # grid cell (row, col) sits at padded (row + half_rows, col + half_cols): slicing from
+    # (row, col) puts it at the centre; the slice never reaches past the padding, so no clamping
+    size = (2 * half_rows + 1, 2 * half_cols + 1, maps.shape[-1])
+    return jax.lax.dynamic_slice(padded, (position[0], position[1], 0), size)
+
+
+def pool_blocks(rows: int, cols: int, pooled_size: int) -> tuple[int, int]:
+    """Odd block edge (rows, cols) so that ``pooled_size`` blocks cover the full canvas."""
+
+    def odd_ceil(n: int) -> int:
+        b = max(1, math.ceil(n / pooled_size))
+        return b if b % 2 else b + 1
+
+    return odd_ceil(2 * rows - 1), odd_ceil(2 * cols - 1)
+
+
+def full_view(maps: jax.Array, position: jax.Array) -> jax.Array:
+    """``(2 rows - 1, 2 cols - 1, 3)``: the whole field, centred on ``position``."""
+    rows, cols = maps.shape[:2]
+    return centred_window(maps, position, rows - 1, cols - 1)
+
+
+def pooled_view(maps: jax.Array, position: jax.Array, pooled_size: int) -> jax.Array:
+    """``(P, P, 3)``: the centred canvas of the whole field, mean-pooled in odd blocks."""
+    rows, cols = maps.shape[:2]
+    block_r, block_c = pool_blocks(rows, cols, pooled_size)
+    # odd * odd blocks: the centre cell is the centre of the central block
+    window = centred_window(
+        maps, position, (pooled_size * block_r - 1) // 2, (pooled_size * block_c - 1) // 2
+    )
+    blocks = window.reshape(pooled_size, block_r, pooled_size, block_c, maps.shape[-1])
+    return blocks.mean(axis=(1, 3))
+
+
+def observe(
+    spec: ViewSpec,
+    visitable: jax.Array,
+    visited: jax.Array,
+    positions: jax.Array,
+    active: jax.Array,
+    uav,
+) -> jax.Array:
+    """``(obs_size(spec, rows, cols),)`` float32 observation of UAV ``uav`` (unbatched)."""
+    maps = field_maps(visitable, visited, positions, active, uav)
+    position = positions[uav]
+    if spec.mode == "full":
+        parts = [full_view(maps, position)]
+    else:
+        crop = centred_window(maps, position, spec.view_radius, spec.view_radius)
+        parts = [crop, pooled_view(maps, position, spec.pooled_size)]
+    one_hot = jax.nn.one_hot(uav, spec.max_uavs, dtype=jnp.float32)
+    return jnp.concatenate([p.reshape(-1) for p in parts] + [one_hot])
+
+
+def obs_size(spec: ViewSpec, rows: int, cols: int) -> int:
+    """Length of ``observe``'s vector on a ``rows x cols`` grid."""
+    if spec.mode == "full":
+        cells = (2 * rows - 1) * (2 * cols - 1)
+    else:
+        cells = (2 * spec.view_radius + 1) ** 2 + spec.pooled_size**2
+    return cells * NUM_CHANNELS + spec.max_uavs

@@ -1,0 +1,210 @@
+"""Typed, frozen configuration of the PQN learner family; TOML loading (host only).
+
+Static fields (sizes, switches) shape the compiled program; the numeric hyperparameters are
+copied into ``jaxswarm.core.pqn.HParams`` leaves, so a sweep can vmap over them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin, get_type_hints
+
+from jaxswarm.config import CONFIGS_DIR, ConfigError, read_toml
+from jaxswarm.core.env import NEW_CELL_REWARD
+from jaxswarm.core.tasks import TaskSpec
+from jaxswarm.core.views import ViewSpec
+
+_AT_LEAST_ONE = (
+    *("rows", "cols", "num_uavs", "max_uavs", "min_rows", "min_cols", "max_block_size"),
+    *("view_radius", "pooled_size", "width", "depth", "num_envs", "rollout_length", "epochs"),
+    *("minibatches", "total_agent_steps", "eval_every", "seeds"),
+)
+_NON_NEGATIVE = (
+    *("seed", "max_blocks", "start_row", "start_col", "step_cost", "invalid_penalty"),
+    "completion_bonus",
+)
+
+
+@dataclass(frozen=True)
+class PQNConfig:
+    """One PQN run (of ``seeds`` seeds). Units: steps; one agent-step is one UAV's action."""
+
+    # task: one fixed map, or maps sampled on a rows x cols canvas
+    task: Literal["fixed", "sampled"] = "fixed"
+    rows: int = 5  # fixed: map rows; sampled: canvas rows
+    cols: int = 5
+    num_uavs: int = 1  # fixed: UAVs flying
+    start_row: int = 0  # fixed: start cell of every UAV
+    start_col: int = 0
+    max_uavs: int = 3  # width of the UAV-index one-hot; sampled: 1..max_uavs UAVs fly
+    min_rows: int = 2  # sampled
+    min_cols: int = 2
+    max_hole_fraction: float = 0.15
+    max_blocks: int = 2
+    max_block_size: int = 3
+    budget_factor: float = 4.0  # step budget = ceil(budget_factor * ceil((N - 1) / k))
+    # observation
+    view: Literal["full", "crop+pooled"] = "full"
+    view_radius: int = 4
+    pooled_size: int = 5
+    # network
+    width: int = 256
+    depth: int = 2
+    # run
+    num_envs: int = 128
+    rollout_length: int = 32  # env steps per env per update
+    epochs: int = 2
+    minibatches: int = 4
+    total_agent_steps: int = 1_000_000
+    eval_every: int = 50  # updates between greedy evaluations
+    seed: int = 0
+    seeds: int = 4
+    # learner
+    optimizer: Literal["radam", "adam"] = "radam"
+    learning_rate: float = 5e-4
+    max_grad_norm: float = 10.0
+    gamma: float = 0.99
+    lam: float = 0.65
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    epsilon_decay_fraction: float = 0.5  # of the run's env steps
+    mask_invalid: bool = True  # mask invalid moves when acting and in the targets' max
+    # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
+    reward: Literal["shaped", "paper"] = "shaped"
+    new_cell_reward: float = 1.0
+    step_cost: float = 0.1
+    invalid_penalty: float = 0.0
+    completion_bonus: float = 0.0
+    paper_scale: float = 1.0 / NEW_CELL_REWARD  # a paper new cell (at large U) is worth ~1
+
+    def __post_init__(self) -> None:
+        hints = get_type_hints(PQNConfig)
+        for f in fields(self):
+            _check_type(f.name, getattr(self, f.name), hints[f.name])
+        for name in _AT_LEAST_ONE:
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
+        for name in _NON_NEGATIVE:
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if self.num_envs > 1024:
+            raise ConfigError(f"num_envs must be at most 1024, got {self.num_envs}")
+        if self.num_uavs > self.max_uavs:
+            raise ConfigError(f"num_uavs ({self.num_uavs}) exceeds max_uavs ({self.max_uavs})")
+        if self.start_row >= self.rows or self.start_col >= self.cols:
+            raise ConfigError(f"start cell ({self.start_row}, {self.start_col}) is off the map")
+        if self.min_rows > self.rows or self.min_cols > self.cols:
+            raise ConfigError("min_rows/min_cols must not exceed rows/cols")
+        if self.pooled_size % 2 == 0:
+            raise ConfigError(f"pooled_size must be odd, got {self.pooled_size}")
+        for name in ("gamma", "lam", "epsilon_start", "epsilon_end", "epsilon_decay_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.max_hole_fraction < 1.0:
+            raise ConfigError(f"max_hole_fraction must be in [0, 1), got {self.max_hole_fraction}")
+        for name in ("learning_rate", "max_grad_norm", "new_cell_reward", "paper_scale"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.budget_factor < 1.0:
+            raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
+        if self.batch_size % self.minibatches:
+            raise ConfigError(
+                f"minibatches ({self.minibatches}) must divide num_envs * rollout_length * UAV "
+                f"slots ({self.batch_size})"
+            )
+
+    # ------------------------------------------------------------------ derived (static)
+    @property
+    def slots(self) -> int:
+        """UAV slots per env: the fixed map's UAVs, or max_uavs when sampling."""
+        return self.num_uavs if self.task == "fixed" else self.max_uavs
+
+    @property
+    def batch_size(self) -> int:
+        """Transitions per update: envs x rollout steps x UAV slots."""
+        return self.num_envs * self.rollout_length * self.slots
+
+    @property
+    def mean_uavs(self) -> float:
+        return float(self.num_uavs) if self.task == "fixed" else (1 + self.max_uavs) / 2
+
+    @property
+    def num_updates(self) -> int:
+        """Updates to spend ``total_agent_steps`` (counted with the mean number of UAVs)."""
+        per_update = self.num_envs * self.rollout_length * self.mean_uavs
+        return max(1, round(self.total_agent_steps / per_update))
+
+    @property
+    def updates_per_eval(self) -> int:
+        return min(self.eval_every, self.num_updates)
+
+    @property
+    def num_evals(self) -> int:
+        """Greedy evaluations; the run is ``num_evals * updates_per_eval`` updates."""
+        return math.ceil(self.num_updates / self.updates_per_eval)
+
+    @property
+    def task_spec(self) -> TaskSpec:
+        return TaskSpec(
+            mode=self.task,
+            rows=self.rows,
+            cols=self.cols,
+            max_uavs=self.slots,
+            num_uavs=self.num_uavs if self.task == "fixed" else 1,
+            start=(self.start_row, self.start_col),
+            min_rows=self.min_rows,
+            min_cols=self.min_cols,
+            max_hole_fraction=self.max_hole_fraction,
+            max_blocks=self.max_blocks,
+            max_block_size=self.max_block_size,
+            budget_factor=self.budget_factor,
+        )
+
+    @property
+    def view_spec(self) -> ViewSpec:
+        return ViewSpec(self.view, self.view_radius, self.pooled_size, self.max_uavs)
+
+    def replace(self, **changes: Any) -> PQNConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _check_type(name: str, value: Any, kind: Any) -> None:
+    if get_origin(kind) is Literal:
+        if value not in get_args(kind):
+            choices = " | ".join(map(str, get_args(kind)))
+            raise ConfigError(f"{name} must be one of {choices}, got {value!r}")
+        return
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return
+    if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+        raise ConfigError(f"{name} must be {kind.__name__}, got {value!r}")
+
+
+KEYS = frozenset(f.name for f in fields(PQNConfig))
+
+
+def pqn_config_from_dict(values: dict[str, Any], base: PQNConfig | None = None) -> PQNConfig:
+    """A config from key/values (TOML sections are for readability only); unknown keys fail."""
+    flat: dict[str, Any] = {}
+    for key, value in values.items():
+        flat.update(value if isinstance(value, dict) else {key: value})
+    flat = {key.replace("-", "_"): value for key, value in flat.items()}
+    unknown = sorted(set(flat) - KEYS)
+    if unknown:
+        raise ConfigError(f"unknown pqn config key(s): {', '.join(unknown)}")
+    return dataclasses.replace(base or PQNConfig(), **flat)
+
+
+def load_pqn_config(path: str | Path = CONFIGS_DIR / "pqn.toml", **overrides: Any) -> PQNConfig:
+    """Read a PQN TOML preset (default ``configs/pqn.toml``), then apply ``overrides``."""
+    path = Path(path)
+    try:
+        return pqn_config_from_dict(read_toml(path, "pqn config")).replace(**overrides)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
