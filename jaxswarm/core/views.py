@@ -56,6 +56,9 @@ def field_maps(
 
     ``visitable``/``visited`` (rows, cols) bool; ``positions`` (k, 2) int32; ``active`` (k,) bool.
     """
+    visitable, visited, positions, active = map(
+        jnp.asarray, (visitable, visited, positions, active)
+    )
     rows, cols = visitable.shape
     unvisited = visitable & ~visited
     weight = active.astype(jnp.float32)
@@ -118,7 +121,7 @@ def observe(
 ) -> jax.Array:
     """``(obs_size(spec, rows, cols),)`` float32 observation of UAV ``uav`` (unbatched)."""
     maps = field_maps(visitable, visited, positions, active, uav)
-    position = positions[uav]
+    position = jnp.asarray(positions)[uav]
     if spec.mode == "full":
         parts = [full_view(maps, position)]
     else:

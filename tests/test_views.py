@@ -1,0 +1,132 @@
+"""UAV-centred views by hand on a 3x4 map with a hole and two UAVs."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm.core import views
+from jaxswarm.core.views import BLOCKED, OTHERS, UNVISITED, ViewSpec
+
+# 3x4 map, hole at (1, 2); UAV 0 at (0, 0), UAV 1 at (2, 3); visited: (0, 0), (0, 1), (2, 3)
+VISITABLE = np.ones((3, 4), bool)
+VISITABLE[1, 2] = False
+VISITED = np.zeros((3, 4), bool)
+VISITED[0, 0] = VISITED[0, 1] = VISITED[2, 3] = True
+POSITIONS = np.array([[0, 0], [2, 3]], np.int32)
+ACTIVE = np.array([True, True])
+
+
+def full(uav, positions=POSITIONS, active=ACTIVE):
+    maps = views.field_maps(
+        jnp.asarray(VISITABLE), jnp.asarray(VISITED), jnp.asarray(positions), active, uav
+    )
+    return np.asarray(views.full_view(maps, jnp.asarray(positions)[uav]))
+
+
+def test_full_view_of_the_uav_in_the_corner_by_hand():
+    view = full(0)
+    assert view.shape == (5, 7, 3)  # (2R - 1, 2C - 1, channels)
+    # canvas (u, v) shows grid (u - 2, v - 3): the grid fills rows 2..4, cols 3..6
+    unvisited = [
+        [0, 0, 0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 1, 1],
+        [0, 0, 0, 1, 1, 0, 1],
+        [0, 0, 0, 1, 1, 1, 0],
+    ]
+    blocked = [
+        [1, 1, 1, 1, 1, 1, 1],
+        [1, 1, 1, 1, 1, 1, 1],
+        [1, 1, 1, 0, 0, 0, 0],
+        [1, 1, 1, 0, 0, 1, 0],
+        [1, 1, 1, 0, 0, 0, 0],
+    ]
+    others = np.zeros((5, 7))
+    others[4, 6] = 1  # UAV 1 at grid (2, 3)
+    np.testing.assert_array_equal(view[..., UNVISITED], unvisited)
+    np.testing.assert_array_equal(view[..., BLOCKED], blocked)
+    np.testing.assert_array_equal(view[..., OTHERS], others)
+
+
+def test_full_view_of_the_uav_in_the_far_corner_by_hand():
+    view = full(1)
+    # UAV 1 at (2, 3) sits at the centre (2, 3): canvas (u, v) shows grid (u, v)
+    unvisited = [
+        [0, 0, 1, 1, 0, 0, 0],
+        [1, 1, 0, 1, 0, 0, 0],
+        [1, 1, 1, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 0, 0],
+    ]
+    blocked = [
+        [0, 0, 0, 0, 1, 1, 1],
+        [0, 0, 1, 0, 1, 1, 1],
+        [0, 0, 0, 0, 1, 1, 1],
+        [1, 1, 1, 1, 1, 1, 1],
+        [1, 1, 1, 1, 1, 1, 1],
+    ]
+    others = np.zeros((5, 7))
+    others[0, 0] = 1
+    np.testing.assert_array_equal(view[..., UNVISITED], unvisited)
+    np.testing.assert_array_equal(view[..., BLOCKED], blocked)
+    np.testing.assert_array_equal(view[..., OTHERS], others)
+
+
+def test_others_channel_counts_other_active_uavs_only():
+    positions = np.array([[1, 1], [1, 1], [1, 1]], np.int32)
+    active = np.array([True, True, False])
+    view = full(0, positions, active)
+    # UAV 0 itself is not shown; UAV 1 on the same cell is; inactive UAV 2 is not
+    assert view[2, 3, OTHERS] == 1 and view[..., OTHERS].sum() == 1
+
+
+class ObserveVariants(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_observe_is_the_flat_view_plus_the_uav_one_hot(self):
+        spec = ViewSpec(mode="full", max_uavs=3)
+        fn = self.variant(
+            lambda uav: views.observe(spec, VISITABLE, VISITED, POSITIONS, ACTIVE, uav)
+        )
+        for uav in (0, 1):
+            obs = np.asarray(fn(uav))
+            assert obs.shape == (views.obs_size(spec, 3, 4),) == (5 * 7 * 3 + 3,)
+            np.testing.assert_array_equal(obs[:-3], full(uav).reshape(-1))
+            np.testing.assert_array_equal(obs[-3:], np.eye(3)[uav])
+
+
+def test_crop_and_pooled_map_by_hand():
+    spec = ViewSpec(mode="crop+pooled", view_radius=1, pooled_size=3, max_uavs=2)
+    obs = np.asarray(views.observe(spec, VISITABLE, VISITED, POSITIONS, ACTIVE, 0))
+    assert obs.shape == (views.obs_size(spec, 3, 4),) == (9 * 3 + 9 * 3 + 2,)
+    crop = obs[:27].reshape(3, 3, 3)
+    np.testing.assert_array_equal(crop[..., UNVISITED], [[0, 0, 0], [0, 0, 0], [0, 1, 1]])
+    np.testing.assert_array_equal(crop[..., BLOCKED], [[1, 1, 1], [1, 0, 0], [1, 0, 0]])
+    pooled = obs[27:54].reshape(3, 3, 3)
+    # canvas 5x7 -> odd blocks of 3x3 (9x9 window): block (1, 1) covers grid rows/cols -1..1,
+    # where (1, 0) and (1, 1) are unvisited and 5 of 9 cells lie off the grid
+    assert views.pool_blocks(3, 4, 3) == (3, 3)
+    np.testing.assert_allclose(pooled[1, 1, UNVISITED], 2 / 9)
+    np.testing.assert_allclose(pooled[1, 1, BLOCKED], 5 / 9)
+    np.testing.assert_allclose(pooled[..., UNVISITED].sum() * 9, 8)  # all 8 unvisited cells
+    np.testing.assert_allclose(pooled[..., OTHERS].sum() * 9, 1)
+    np.testing.assert_array_equal(obs[-2:], [1, 0])
+
+
+@pytest.mark.parametrize("rows,cols", [(3, 4), (5, 2), (1, 6)])
+def test_views_vmap_over_uavs_and_the_centre_cell_is_the_uav(rows, cols):
+    spec = ViewSpec(mode="full", max_uavs=3)
+    visitable = jnp.ones((rows, cols), bool)
+    visited = jnp.zeros((rows, cols), bool)
+    positions = jnp.array([[0, 0], [rows - 1, cols - 1], [rows // 2, cols // 2]], jnp.int32)
+    obs = jax.vmap(views.observe, in_axes=(None, None, None, None, None, 0))(
+        spec, visitable, visited, positions, jnp.ones(3, bool), jnp.arange(3)
+    )
+    assert obs.shape == (3, views.obs_size(spec, rows, cols))
+    canvas = np.asarray(obs[:, :-3]).reshape(3, 2 * rows - 1, 2 * cols - 1, 3)
+    # every UAV sees exactly the R x C grid as not blocked, whatever its cell
+    assert np.all((1 - canvas[..., BLOCKED]).sum(axis=(1, 2)) == rows * cols)
+    assert np.all(canvas[:, rows - 1, cols - 1, BLOCKED] == 0)
