@@ -30,7 +30,7 @@ class TaskSpec:
     rows: int = 9  # canvas rows; "fixed": the map's rows
     cols: int = 9  # canvas cols; "fixed": the map's cols
     max_uavs: int = 3  # UAV slots
-    num_uavs: int = 3  # "fixed": UAVs flying (<= max_uavs)
+    num_uavs: int = 1  # "fixed": UAVs flying (<= max_uavs)
     start: tuple[int, int] = (0, 0)  # "fixed": start cell of every UAV
     min_rows: int = 2  # "sampled": smallest map
     min_cols: int = 2
