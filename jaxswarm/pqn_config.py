@@ -74,6 +74,9 @@ class PQNConfig:
     mask_invalid: bool = True  # mask invalid moves when acting and in the targets' max
     # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
     reward: Literal["shaped", "paper"] = "shaped"
+    credit: Literal["every", "once"] = (
+        "once"  # a new cell entered by several UAVs: paid to all / one
+    )
     new_cell_reward: float = 1.0
     step_cost: float = 0.1
     invalid_penalty: float = 0.0

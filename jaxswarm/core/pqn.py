@@ -12,7 +12,8 @@ purejaxql's ``pqn_gymnax.py``, with the hyperparameters as a pytree of leaves li
             3. ``epochs`` x ``minibatches`` gradient steps on the rollout's transitions;
         then a greedy evaluation (epsilon 0, no learning) on fixed eval tasks.
 
-Each UAV slot of each env is its own TD stream with its own reward (+new cell / -step cost):
+Each UAV slot of each env is its own TD stream with its own reward (+new cell / -step cost;
+with ``credit = "once"`` a cell entered by several UAVs at once pays only one of them):
 a k-UAV env yields k transitions per step. Inactive slots (sampled tasks with fewer UAVs) carry
 zero weight in the loss and are not counted as agent-steps. The step budget ends an episode like
 coverage does (``done``), without a bootstrap: the view has no clock, so the budget is part of
@@ -254,6 +255,8 @@ def greedy_episode(
 
 # --------------------------------------------------------------------------- eval tasks
 
+_sample_batch = jax.jit(jax.vmap(sample_task, in_axes=(0, None)), static_argnums=1)
+
 
 def eval_tasks(cfg: PQNConfig) -> tuple[list[str], Task]:
     """Host-side: names and stacked tasks for the greedy evaluations during training.
@@ -263,12 +266,12 @@ def eval_tasks(cfg: PQNConfig) -> tuple[list[str], Task]:
     """
     spec = cfg.task_spec
     if spec.mode == "fixed":
-        task = sample_task(jax.random.key(0), spec)  # the key is unused in fixed mode
+        task = jax.jit(sample_task, static_argnums=1)(jax.random.key(0), spec)  # key unused
         name = f"{spec.rows}x{spec.cols}/{spec.num_uavs}"
         return [name], jax.tree.map(lambda x: x[None], task)
     named = table2_tasks(spec)
     keys = jax.random.split(jax.random.key(EVAL_SEED), NUM_SAMPLED_EVAL_TASKS)
-    sampled = jax.vmap(sample_task, in_axes=(0, None))(keys, spec)
+    sampled = _sample_batch(keys, spec)
     names = [n for n, _ in named] + [f"sampled{i}" for i in range(NUM_SAMPLED_EVAL_TASKS)]
     tasks = jax.tree.map(lambda *xs: jnp.stack(xs), *[t for _, t in named]) if named else None
     if tasks is None:
@@ -292,7 +295,7 @@ def make_train(cfg: PQNConfig) -> Callable[..., tuple[TrainState, Metrics]]:
 
     observe_envs = jax.vmap(lambda s, t: observe_team(view_spec, s, t))
     allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, cfg.mask_invalid))
-    step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None))
+    step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None, None))
     sample_envs = jax.vmap(sample_task, in_axes=(0, None))
 
     def train(key: jax.Array, hparams: HParams | None = None) -> tuple[TrainState, Metrics]:
@@ -339,7 +342,7 @@ def make_train(cfg: PQNConfig) -> Callable[..., tuple[TrainState, Metrics]]:
                 allowed = allowed_envs(env_state, task)  # (E, K, 4)
                 q = network.apply(params, obs)  # (E, K, 4)
                 actions = epsilon_greedy(step_key, q, allowed, epsilon)
-                out = step_envs(env_state, actions, task, hp.reward, cfg.reward)
+                out = step_envs(env_state, actions, task, hp.reward, cfg.reward, cfg.credit)
                 ep_return = ep_return + out.reward.sum(-1)
                 stats = (
                     out.done.sum(dtype=jnp.int32),

@@ -3,7 +3,10 @@ count, and the reward is the learner's (shaped, or the paper's rescaled). Pure j
 
 Moves are judged exactly as ``env.step`` judges them (all UAVs at once against the start-of-step
 state); only the reward differs. Rewards are individual: each UAV is paid for the new cell it
-entered itself (two UAVs entering one new cell are both paid, as in ``env.step``).
+entered itself. ``credit = "every"`` pays every UAV that enters a new cell (as ``env.step``
+does, so two UAVs flying together are both paid); ``"once"`` pays a new cell once, to the
+lowest-indexed UAV entering it, and charges the others the step cost: only then does flying
+apart pay more than flying together.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from jaxswarm.core import env
 from jaxswarm.core.tasks import Task
 
 RewardMode = Literal["shaped", "paper"]
+Credit = Literal["every", "once"]
 
 
 @struct.dataclass
@@ -63,6 +67,7 @@ def step(
     task: Task,
     rewards: RewardParams,
     mode: RewardMode = "shaped",
+    credit: Credit = "every",
 ) -> StepOut:
     """Move the active UAVs at once; ``actions`` (k,) int32 (inactive slots' actions ignored)."""
     params, active = task.env, task.active
@@ -84,11 +89,17 @@ def step(
     )
     covered = env.num_unvisited(visited, params) == 0
     done = covered | (state.step_count >= params.max_steps)
+    paid = new_cell
+    if credit == "once":
+        k = positions.shape[0]
+        same = jnp.all(positions[:, None] == positions[None, :], axis=-1)  # (k, k)
+        earlier = jnp.arange(k)[None, :] < jnp.arange(k)[:, None]  # j < i
+        paid = new_cell & ~jnp.any(same & earlier & new_cell[None, :], axis=1)
     if mode == "shaped":
-        reward = jnp.where(new_cell, rewards.new_cell, -rewards.step_cost)
+        reward = jnp.where(paid, rewards.new_cell, -rewards.step_cost)
         reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
     else:
-        reward = move.reward * rewards.paper_scale
+        reward = jnp.where(paid | ~new_cell, move.reward, env.REVISIT_REWARD) * rewards.paper_scale
     reward += jnp.where(covered, rewards.completion_bonus, 0.0)
     reward = jnp.where(active, reward, 0.0).astype(jnp.float32)
     return StepOut(state, reward, done, covered, new_cell, invalid)

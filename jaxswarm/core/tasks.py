@@ -91,6 +91,9 @@ def reachable(visitable: jax.Array, start: jax.Array) -> jax.Array:
     return mask
 
 
+_reachable = jax.jit(reachable)
+
+
 def counting_bound(task: Task) -> jax.Array:
     """``ceil((N - 1) / k)``: each step adds at most ``k`` cells to the one start cell (int32)."""
     cells = jnp.sum(task.env.visitable, axis=(-2, -1), dtype=jnp.int32)
@@ -166,7 +169,7 @@ def task_from_params(params: env.EnvParams, spec: TaskSpec) -> Task:
     # cells unreachable from every start never count; the flood fill runs on the host here
     reach = np.zeros_like(visitable)
     for s in start:
-        reach |= np.asarray(reachable(jnp.asarray(visitable), jnp.asarray(s)))
+        reach |= np.asarray(_reachable(jnp.asarray(visitable), jnp.asarray(s)))
     return Task(
         env=params.replace(
             visitable=jnp.asarray(reach),

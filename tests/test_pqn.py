@@ -1,0 +1,206 @@
+"""The PQN learner: lambda-returns by hand, config errors, determinism, vmaps, a learning probe."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm.config import ConfigError
+from jaxswarm.core import env, pqn
+from jaxswarm.core.pqn import HParams, lambda_returns
+from jaxswarm.pqn_config import PQNConfig, load_pqn_config, pqn_config_from_dict
+
+# tiny but complete: non-square map, 2 UAVs from one cell, 4 updates, 2 evaluations
+TINY = PQNConfig(
+    rows=3,
+    cols=4,
+    num_uavs=2,
+    max_uavs=2,
+    num_envs=8,
+    rollout_length=4,
+    epochs=1,
+    minibatches=2,
+    width=32,
+    depth=1,
+    total_agent_steps=8 * 4 * 2 * 4,
+    eval_every=2,
+)
+TINY_SAMPLED = TINY.replace(task="sampled", rows=4, cols=5, max_uavs=3, view="crop+pooled")
+
+
+def leaves_equal(a, b) -> bool:
+    return all(
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
+
+
+# --------------------------------------------------------------------------- lambda returns
+
+
+class LambdaReturns(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_by_hand_with_an_episode_boundary_and_the_last_step(self):
+        rewards = jnp.array([1.0, 2.0, 3.0, 4.0])
+        dones = jnp.array([False, True, False, False])  # step 1 ends an episode
+        next_q = jnp.array([10.0, 20.0, 30.0, 40.0])  # max Q(s_{t+1}); s_4 = the last next-obs
+        got = self.variant(lambda_returns)(rewards, dones, next_q, 0.5, 0.5)
+        g3 = 4 + 0.5 * 40  # last step: bootstrap from max Q(s_T) only
+        g2 = 3 + 0.5 * (0.5 * 30 + 0.5 * g3)  # second-to-last: Q(s_3), not Q(s_4)
+        g1 = 2.0  # the episode ended: no bootstrap across the boundary
+        g0 = 1 + 0.5 * (0.5 * 10 + 0.5 * g1)
+        np.testing.assert_allclose(got, [g0, g1, g2, g3])
+        assert (g0, g1, g2, g3) == (4.0, 2.0, 16.5, 24.0)
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_lambda_zero_is_one_step_and_lambda_one_is_the_bootstrapped_return(self):
+        rewards = jnp.array([1.0, -1.0, 0.5])
+        dones = jnp.zeros(3, bool)
+        next_q = jnp.array([2.0, 3.0, 5.0])
+        fn = self.variant(lambda_returns)
+        np.testing.assert_allclose(fn(rewards, dones, next_q, 0.9, 0.0), rewards + 0.9 * next_q)
+        mc = [1 - 0.9 + 0.81 * 0.5 + 0.729 * 5, -1 + 0.9 * 0.5 + 0.81 * 5, 0.5 + 0.9 * 5]
+        np.testing.assert_allclose(fn(rewards, dones, next_q, 0.9, 1.0), mc, rtol=1e-6)
+
+
+def test_masked_max_and_greedy_ties_are_deterministic():
+    q = jnp.array([[1.0, 3.0, 3.0, 9.0], [0.0, 0.0, 0.0, 0.0]])
+    allowed = jnp.array([[True, True, True, False], [False, False, False, False]])
+    np.testing.assert_array_equal(pqn.masked_max(q, allowed), [3.0, 0.0])
+    np.testing.assert_array_equal(pqn.greedy_actions(q[:1], allowed[:1]), [1])  # first of ties
+    some = jnp.broadcast_to(allowed[0], (500, 4))
+    picks = pqn.epsilon_greedy(jax.random.key(0), jnp.zeros((500, 4)), some, 1.0)
+    assert set(np.asarray(picks).tolist()) == {0, 1, 2}  # random moves stay allowed
+
+
+# --------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize(
+    "change,key",
+    [
+        ({"num_envs": 0}, "num_envs"),
+        ({"num_envs": 2048}, "num_envs"),
+        ({"gamma": 1.5}, "gamma"),
+        ({"lam": -0.1}, "lam"),
+        ({"learning_rate": 0.0}, "learning_rate"),
+        ({"reward": "dense"}, "reward"),
+        ({"view": "crop"}, "view"),
+        ({"mask_invalid": 1}, "mask_invalid"),
+        ({"width": 2.5}, "width"),
+        ({"num_uavs": 4}, "num_uavs"),
+        ({"minibatches": 3}, "minibatches"),
+        ({"pooled_size": 4}, "pooled_size"),
+        ({"start_row": 5}, "start"),
+        ({"step_cost": -1.0}, "step_cost"),
+    ],
+)
+def test_bad_values_give_one_line_errors(change, key):
+    with pytest.raises(ConfigError) as info:
+        PQNConfig(**change)
+    message = str(info.value)
+    assert key in message and "\n" not in message
+
+
+def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
+    cfg = load_pqn_config()
+    assert cfg.reward == "shaped" and cfg.mask_invalid and cfg.num_envs == 128
+    assert cfg.replace(num_uavs=3).slots == 3
+    with pytest.raises(ConfigError, match="unknown pqn config key"):
+        pqn_config_from_dict({"learner": {"gama": 0.9}})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run]\nnum_envs = 0\n")
+    with pytest.raises(ConfigError, match="bad.toml: num_envs"):
+        load_pqn_config(bad)
+
+
+# --------------------------------------------------------------------------- training
+
+
+@pytest.fixture(scope="module")
+def tiny_runs():
+    """One compilation, four runs: seed 0 twice, seed 1, and seed 0 with another learning rate."""
+    train = jax.jit(jax.vmap(pqn.make_train(TINY)))
+    base = HParams.from_config(TINY)
+    hparams = jax.tree.map(lambda x: jnp.stack([x] * 4), base)
+    hparams = hparams.replace(learning_rate=jnp.array([5e-4, 5e-4, 5e-4, 1e-2]))
+    keys = jax.random.split(jax.random.key(0), 2)[jnp.array([0, 0, 1, 0])]
+    return train(keys, hparams), train(keys, hparams)
+
+
+def lane(tree, i):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def test_training_is_finite_with_the_documented_shapes(tiny_runs):
+    (state, metrics), _ = tiny_runs
+    chex.assert_tree_all_finite(state.params)
+    assert TINY.num_updates == 4 and TINY.num_evals == 2
+    assert metrics.train.loss.shape == (4, 2, 2)  # (runs, evals, updates per eval)
+    assert metrics.eval.makespan.shape == (4, 2, 1)  # (runs, evals, eval tasks)
+    np.testing.assert_array_equal(state.agent_steps, [8 * 4 * 2 * 4] * 4)
+    np.testing.assert_array_equal(metrics.eval.agent_steps[0], [128, 256])
+    assert np.all(np.asarray(metrics.train.episodes) >= 0)
+    assert np.all(np.asarray(metrics.eval.coverage) > 0)
+
+
+def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
+    first, again = tiny_runs
+    assert leaves_equal(first, again)  # the same call twice
+    assert leaves_equal(lane(first, 0), lane(first, 1))  # the same seed in two vmap lanes
+    params = first[0].params
+    assert not leaves_equal(lane(params, 0), lane(params, 2))  # another seed
+    assert not leaves_equal(lane(params, 0), lane(params, 3))  # another learning rate (a leaf)
+
+
+def test_sampled_tasks_with_crop_and_pooled_views_train():
+    state, metrics = jax.jit(pqn.make_train(TINY_SAMPLED))(jax.random.key(0))
+    chex.assert_tree_all_finite(state.params)
+    names, tasks = pqn.eval_tasks(TINY_SAMPLED)
+    assert len(names) == pqn.NUM_SAMPLED_EVAL_TASKS  # no Table 2 map fits a 4x5 canvas
+    assert metrics.eval.makespan.shape == (TINY_SAMPLED.num_evals, len(names))
+    # only active UAVs count: fewer agent-steps than envs x steps x slots
+    assert 0 < int(state.agent_steps) < TINY_SAMPLED.num_evals * 2 * 8 * 4 * 3
+
+
+def test_greedy_plan_flies_a_map_and_returns_the_positions(tiny_runs):
+    (state, _), _ = tiny_runs
+    params = lane(state.params, 0)
+    mask = np.ones((3, 4), bool)
+    mask[1, 2] = False
+    plan = pqn.greedy_plan(TINY, params, env.make_params(mask, (2, 0), 2, max_steps=30))
+    positions = plan["positions"]
+    assert positions.shape == (plan["steps"] + 1, 2, 2) and plan["bound"] == 5
+    np.testing.assert_array_equal(positions[0], [[2, 0], [2, 0]])
+    moves = np.abs(np.diff(positions, axis=0)).sum(axis=-1)
+    assert np.all(moves <= 1)  # one cell per step at most (a masked policy never stays...
+    assert np.all(mask[positions[..., 0], positions[..., 1]])  # ...and never enters the hole)
+    visited = np.zeros_like(mask)
+    visited[positions[..., 0], positions[..., 1]] = True
+    assert plan["finished"] == bool(visited[mask].all())
+    assert plan["steps"] == 30 or plan["finished"]
+
+
+@pytest.mark.slow
+def test_learning_probe_reaches_the_optimal_makespan():
+    # 3x4 map, 1 UAV from (0, 0): the optimum is the bound ceil((N - 1) / k) = 11 (a snake)
+    cfg = PQNConfig(
+        rows=3,
+        cols=4,
+        num_uavs=1,
+        num_envs=64,
+        rollout_length=16,
+        epochs=2,
+        minibatches=4,
+        width=128,
+        total_agent_steps=64 * 16 * 100,
+        eval_every=20,
+        epsilon_decay_fraction=0.3,
+    )
+    _, metrics = jax.jit(pqn.make_train(cfg))(jax.random.key(0))
+    makespan = np.asarray(metrics.eval.makespan[:, 0])
+    assert bool(metrics.eval.finished[-1, 0])
+    assert makespan[-1] == 11, makespan
