@@ -155,3 +155,21 @@ def test_paper_reward_mode_is_the_env_reward_rescaled():
     )
     np.testing.assert_allclose(out.reward, np.asarray(env_reward) / env.NEW_CELL_REWARD, 1e-6)
     assert 1.0 < float(out.reward[0]) < 2.0  # new cell: 1 + max(rows, cols) / U
+
+
+def test_a_new_cell_entered_together_pays_every_uav_or_only_the_first():
+    task = task_from_params(env.square_params(2, 3, 3), TaskSpec(rows=2, cols=3, max_uavs=3))
+    state = swarm.reset(task)
+    actions = jnp.array([2, 2, 3])  # slots 0 and 1 both right onto (0, 1); slot 2 down
+    every = swarm.step(state, actions, task, RewardParams(), credit="every")
+    once = swarm.step(state, actions, task, RewardParams(), credit="once")
+    np.testing.assert_allclose(every.reward, [1.0, 1.0, 1.0])
+    np.testing.assert_allclose(once.reward, [1.0, -0.1, 1.0])
+    assert leaves_equal(every.state, once.state)
+
+
+def leaves_equal(a, b) -> bool:
+    return all(
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
