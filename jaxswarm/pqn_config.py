@@ -57,7 +57,7 @@ class PQNConfig:
     num_envs: int = 128
     rollout_length: int = 32  # env steps per env per update
     epochs: int = 2
-    minibatches: int = 4
+    minibatches: int = 16
     total_agent_steps: int = 1_000_000
     eval_every: int = 50  # updates between greedy evaluations
     seed: int = 0

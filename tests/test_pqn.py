@@ -194,7 +194,7 @@ def test_learning_probe_reaches_the_optimal_makespan():
         num_envs=64,
         rollout_length=16,
         epochs=2,
-        minibatches=4,
+        minibatches=16,
         width=128,
         total_agent_steps=64 * 16 * 100,
         eval_every=20,
