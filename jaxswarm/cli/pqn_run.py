@@ -75,6 +75,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     names, tasks = pqn.eval_tasks(cfg)
     ev = jax.tree.map(np.asarray, metrics.eval)  # (S, num_evals, n)
+    if args.json:
+        np.savez(
+            args.json + ".npz",
+            names=np.array(names),
+            **{f: getattr(ev, f) for f in ev.__dataclass_fields__},
+        )
     print("greedy median makespan per eval (agent-steps per seed):")
     for i in range(ev.makespan.shape[1]):
         med = np.median(ev.makespan[:, i], axis=0)
@@ -87,11 +93,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         k = int(tasks.active[j].sum())
         mask = np.asarray(tasks.env.visitable[j])
         start = np.asarray(tasks.env.start[j, :k])
-        bound = lower_bound(mask, start)
-        classic = plan_classic(mask, start).makespan
-        walk_params = env.make_params(mask, start, max_steps=WALK_BUDGET_FACTOR * max(bound, 1))
-        walk = jax.jit(make_random_walk(walk_params, WALK_EPISODES))(jax.random.key(1))
-        walk_steps = np.where(np.asarray(walk.solved), np.asarray(walk.steps), np.inf)
+        try:
+            bound = lower_bound(mask, start)
+            classic = plan_classic(mask, start).makespan
+            budget = WALK_BUDGET_FACTOR * max(bound, 1)
+            walk_params = env.make_params(mask, start, max_steps=budget)
+            walk = jax.jit(make_random_walk(walk_params, WALK_EPISODES))(jax.random.key(1))
+            walk_steps = np.where(np.asarray(walk.solved), np.asarray(walk.steps), np.inf)
+        except ValueError as error:  # a degenerate sampled task: report the learner alone
+            print(f"{name}: no baselines ({error})")
+            bound, classic, walk_steps = -1, -1, np.array([np.nan])
         makespans = ev.makespan[:, -1, j]
         finished = ev.finished[:, -1, j]
         rows.append(
