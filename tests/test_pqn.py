@@ -164,6 +164,10 @@ def test_sampled_tasks_with_crop_and_pooled_views_train():
     assert metrics.eval.makespan.shape == (TINY_SAMPLED.num_evals, len(names))
     # only active UAVs count: fewer agent-steps than envs x steps x slots
     assert 0 < int(state.agent_steps) < TINY_SAMPLED.num_evals * 2 * 8 * 4 * 3
+    # crop+pooled views have one size on any grid: fly a map larger than the training canvas
+    plan = pqn.greedy_plan(TINY_SAMPLED, state.params, env.square_params(6, 8, 3, max_steps=40))
+    assert plan["positions"].shape == (plan["steps"] + 1, 3, 2) and plan["bound"] == 16
+    assert 0 < plan["coverage"] <= 1
 
 
 def test_greedy_plan_flies_a_map_and_returns_the_positions(tiny_runs):
