@@ -18,7 +18,8 @@ HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse"
 # module prefix -> jaxswarm modules it may import (prefix match); None: anything in jaxswarm
 MAY_IMPORT = {
     "jaxswarm.config": (),
-    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.config"),
+    "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.core"),
+    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.config", "jaxswarm.pqn_config"),
     "jaxswarm.geo": ("jaxswarm.geo",),
     "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.env"),
     "jaxswarm.analysis.metrics": ("jaxswarm.classic.bounds",),
@@ -29,6 +30,7 @@ MAY_IMPORT = {
         "jaxswarm.geo",
         "jaxswarm.classic",
         "jaxswarm.config",
+        "jaxswarm.pqn_config",
         "jaxswarm.analysis.metrics",
         "jaxswarm.analysis.stats",
         "jaxswarm.__init__",
@@ -40,6 +42,7 @@ MAY_IMPORT = {
         "jaxswarm.geo",
         "jaxswarm.classic",
         "jaxswarm.config",
+        "jaxswarm.pqn_config",
     ),
     "jaxswarm.bench": ("jaxswarm.bench", "jaxswarm.core", "jaxswarm.config", "jaxswarm.runtime"),
     "jaxswarm.cli": None,

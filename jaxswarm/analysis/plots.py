@@ -8,6 +8,8 @@ vs. number of cells (Fig. 9) and solutions per seed vs. the paper's counts.
 
 from __future__ import annotations
 
+import csv
+import json
 import math
 from pathlib import Path
 
@@ -33,6 +35,7 @@ SIZES = {  # inches (width, height); the PNG is SIZE x DPI pixels
     "pa": (8.0, 5.0),
     "time_vs_cells": (15.0, 8.5),
     "solutions": (15.0, 6.0),
+    "learning_curve": (12.0, 7.0),
 }
 STYLE = {
     "font.size": 11,
@@ -331,6 +334,84 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> list[Path]:
     run = load_run(run_dir)
     out = Path(out) if out is not None else Path(run_dir) / "figures"
     return [PLOTTERS[name](run, out / f"{name}.png") for name in RUN_FIGURES]
+
+
+# ------------------------------------------------------------------ a learned-coverage run ---
+
+LEARNING_CURVE = "learning_curve.csv"
+
+
+def read_learning_curve(run_dir: Path) -> dict[str, dict[str, np.ndarray]]:
+    """``learning_curve.csv`` of a pqn run folder -> per task: ``agent_steps`` (E,) and
+    ``makespan`` (S, E) with +inf where the greedy episode did not finish."""
+    by: dict[str, dict[tuple[int, int], tuple[int, float]]] = {}
+    with open(run_dir / LEARNING_CURVE, newline="") as f:
+        for r in csv.DictReader(f):
+            span = float(r["makespan"]) if r["finished"] == "1" else math.inf
+            by.setdefault(r["task"], {})[(int(r["seed"]), int(r["eval"]))] = (
+                int(r["agent_steps"]),
+                span,
+            )
+    curves = {}
+    for task, cells in by.items():
+        seeds = 1 + max(s for s, _ in cells)
+        evals = 1 + max(e for _, e in cells)
+        spans = np.full((seeds, evals), math.inf)
+        steps = np.zeros(evals)
+        for (s, e), (n, span) in cells.items():
+            spans[s, e], steps[e] = span, max(steps[e], n)
+        curves[task] = {"agent_steps": steps, "makespan": spans}
+    return curves
+
+
+def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
+    """Greedy makespan (median over seeds, interquartile band; unfinished episodes at the top
+    edge) against agent-steps per seed, per eval task, with the lower bound, the classic planner
+    and the random walk as lines."""
+    run_dir = Path(run_dir)
+    curves = read_learning_curve(run_dir)
+    rows = {r["task"]: r for r in json.loads((run_dir / "summary.json").read_text())["rows"]}
+    names = list(curves)[:12]
+    cols = min(3, len(names))
+    grid_rows = math.ceil(len(names) / cols)
+    with matplotlib.rc_context(STYLE):
+        fig = _figure("learning_curve")
+        axes = np.atleast_1d(fig.subplots(grid_rows, cols, squeeze=False)).ravel()
+        for ax, name in zip(axes, names, strict=False):
+            c, r = curves[name], rows.get(name, {})
+            top = r.get("budget") or np.nanmax(
+                np.where(np.isfinite(c["makespan"]), c["makespan"], 0)
+            )
+            shown = np.minimum(c["makespan"], top)  # unfinished at the budget
+            q1, med, q3 = np.percentile(shown, [25, 50, 75], axis=0)
+            x = c["agent_steps"]
+            ax.fill_between(x, q1, q3, color="tab:blue", alpha=0.25, linewidth=0)
+            ax.plot(x, med, color="tab:blue", label="greedy (median, IQR)")
+            for key, style, label in (
+                ("bound", dict(color="black", linestyle="--"), "lower bound"),
+                ("classic", dict(color="tab:green", linestyle=":"), "classic planner"),
+                ("walk_median", dict(color="grey", linestyle="-."), "random walk (median)"),
+            ):
+                if r.get(key) is not None and math.isfinite(r[key]):
+                    ax.axhline(r[key], label=label, linewidth=1.2, **style)
+            ax.axhline(top, color="tab:red", linewidth=0.8, alpha=0.5, label="budget (unfinished)")
+            finished = np.mean(np.isfinite(c["makespan"][:, -1]))
+            ax.set_title(f"{name}: {finished:.0%} of seeds finish at the end", fontsize=10)
+            ax.set_xlabel("agent-steps per seed")
+            ax.set_ylabel("makespan (steps)")
+            walk = r.get("walk_median")
+            ceiling = max(top, walk) if walk is not None and math.isfinite(walk) else top
+            ax.set_ylim(0, ceiling * 1.05)
+        for ax in axes[len(names) :]:
+            ax.set_visible(False)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=5)
+        fig.suptitle(f"Greedy makespan while training ({_seeds_of(curves)} seeds)")
+        return _save(fig, path)
+
+
+def _seeds_of(curves: dict[str, dict[str, np.ndarray]]) -> int:
+    return next(iter(curves.values()))["makespan"].shape[0] if curves else 0
 
 
 # -------------------------------------------------------------------------- sweep figures ---

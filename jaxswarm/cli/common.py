@@ -7,9 +7,11 @@ import argparse
 import math
 import sys
 import tempfile
+import tomllib
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +20,7 @@ from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
 from jaxswarm.geo.export import export_plans
 from jaxswarm.runtime.tasks import FieldOptions
 
-PRESETS = ("paper", "original-code", "improved")
+PRESETS = ("paper", "original-code", "improved", "pqn")
 
 
 class UserError(ValueError):
@@ -114,6 +116,19 @@ non_negative_int = number(int, 0, True, name="non-negative int")
 positive_float = number(float, 0, False, name="positive number")
 non_negative_float = number(float, 0, True, name="non-negative number")
 fraction = number(float, 0, True, 1, name="fraction")
+
+
+def key_value(text: str) -> tuple[str, Any]:
+    """An argparse type for ``--set KEY=VALUE``: the value as TOML would read it (a number,
+    true/false, else the text)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.strip().replace("-", "_"), value
 
 
 def add_field_flags(p: argparse.ArgumentParser) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from jaxswarm.analysis.plots import plot_run, plot_sweep
+from jaxswarm.analysis.plots import LEARNING_CURVE, plot_learning_curve, plot_run, plot_sweep
 from jaxswarm.cli.common import Parser, UserError, guarded
 from jaxswarm.runtime.runs import finished_experiments
 
@@ -30,7 +30,10 @@ def plot_main(argv: Sequence[str] | None = None) -> int:
     folder = Path(args.folder)
     if not folder.is_dir():
         raise UserError(f"{folder} is not a folder")
-    if (folder / "metrics.csv").is_file():
+    if (folder / LEARNING_CURVE).is_file():
+        figures = Path(args.out) if args.out else folder / "figures"
+        written = [plot_learning_curve(folder, figures / "learning_curve.png")]
+    elif (folder / "metrics.csv").is_file():
         written = plot_run(folder, args.out)
     elif finished_experiments(folder) or (folder / "plan.json").is_file():
         written = plot_sweep(folder, args.out, experiments=not args.sweep_only)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,10 +25,12 @@ from jaxswarm.cli.common import (
     export_run,
     field_options,
     guarded,
+    key_value,
     non_negative_int,
     positive_int,
 )
-from jaxswarm.config import TrainConfig, load_config
+from jaxswarm.cli.pqn import learner_of, pqn_main
+from jaxswarm.config import TrainConfig, config_from_dict, load_config
 from jaxswarm.geo.field import parse_map
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime import guards
@@ -57,7 +60,9 @@ def train_parser() -> argparse.ArgumentParser:
         "With no arguments: the paper's 5x5 map, 2 UAVs, global network, 8 seeds, 30 episodes.",
     )
     p.add_argument(
-        "--config", help="TOML config file, or a preset: paper | original-code | improved"
+        "--config",
+        help="TOML config file, or a preset: paper | original-code | improved (the paper's "
+        "learner) | pqn (vectorised Q(lambda) on UAV-centred views)",
     )
     p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
     add_field_flags(p)
@@ -74,6 +79,16 @@ def train_parser() -> argparse.ArgumentParser:
         "--seed-block",
         type=positive_int,
         help="seeds vmapped together (default: 1 on CPU, all on an accelerator)",
+    )
+    p.add_argument(
+        "--set",
+        type=key_value,
+        action="append",
+        metavar="KEY=VALUE",
+        help="override one config key (repeatable), e.g. --set gamma=0.95",
+    )
+    p.add_argument(
+        "--agent-steps", type=positive_int, help="pqn: agent-steps per seed (total_agent_steps)"
     )
     p.add_argument("--out", help="run folder (default results/runs/<time>-<task>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -100,6 +115,8 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
     cfg = TrainConfig(**DEFAULT_RUN)
     if args.config is not None:
         cfg = load_config(config_path(args.config), base=cfg)
+    if args.set:
+        cfg = config_from_dict(dict(args.set), base=cfg)
     overrides: dict[str, Any] = {}
     if args.map is not None:
         overrides["rows"], overrides["cols"] = parse_map(args.map)
@@ -115,6 +132,11 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
 def train_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-train"""
     args = train_parser().parse_args(argv)
+    args.set = dict(args.set or [])
+    if learner_of(args.config) == "pqn":
+        return _train_pqn(args)
+    if args.agent_steps is not None:
+        raise UserError("--agent-steps is a pqn flag: the paper's learner counts --episodes")
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
             raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")
@@ -199,6 +221,19 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         write_summary(out, summary)
     print(f"run folder: {out}")
     return 0
+
+
+def _train_pqn(args) -> int:
+    cfg_name = Path(args.config).stem if Path(args.config).suffix else args.config
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    where = args.map or ("field" if args.field else "tasks")
+    out = Path(args.out) if args.out else Path("results") / "runs" / f"{stamp}-{cfg_name}-{where}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
+    RUN_FOLDER["train"] = out
+    return pqn_main(args, out)
 
 
 def _progress(bar: tqdm | None, cfg: TrainConfig):

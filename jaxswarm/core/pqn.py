@@ -282,8 +282,15 @@ def eval_tasks(cfg: PQNConfig) -> tuple[list[str], Task]:
 # --------------------------------------------------------------------------- the learner
 
 
-def make_train(cfg: PQNConfig) -> Callable[..., tuple[TrainState, Metrics]]:
-    """``train(key, hparams=None) -> (TrainState, Metrics)``, pure; jit and vmap it."""
+def make_train(
+    cfg: PQNConfig, on_eval: Callable[..., None] | None = None
+) -> Callable[..., tuple[TrainState, Metrics]]:
+    """``train(key, hparams=None) -> (TrainState, Metrics)``, pure; jit and vmap it.
+
+    ``on_eval(index, agent_steps, makespan (n,), finished (n,))``, if given, receives every greedy
+    evaluation on the host as it happens (``jax.debug.callback``: optional live progress only;
+    under ``vmap`` once per seed, in any order). The metrics pytree holds them all either way.
+    """
     task_spec: TaskSpec = cfg.task_spec
     view_spec = cfg.view_spec
     network = QMLP(cfg.width, cfg.depth)
@@ -446,13 +453,16 @@ def make_train(cfg: PQNConfig) -> Callable[..., tuple[TrainState, Metrics]]:
             ep = play(eval_set)
             return ep.steps, ep.finished, ep.coverage
 
-        def block(runner: Runner, _):
+        def block(runner: Runner, index):
             runner, train_metrics = jax.lax.scan(update, runner, None, cfg.updates_per_eval)
             makespan, finished, cov = evaluate(runner.train.params)
             ev = EvalMetrics(runner.train.agent_steps, makespan, finished, cov)
+            if on_eval is not None:
+                jax.debug.callback(on_eval, index, ev.agent_steps, makespan, finished)
             return runner, (train_metrics, ev)
 
-        runner, (train_metrics, eval_metrics) = jax.lax.scan(block, runner, None, cfg.num_evals)
+        evals = jnp.arange(cfg.num_evals)
+        runner, (train_metrics, eval_metrics) = jax.lax.scan(block, runner, evals)
         return runner.train, Metrics(train=train_metrics, eval=eval_metrics)
 
     return train

@@ -1,0 +1,248 @@
+"""``jaxswarm-train --config pqn``: the vectorised Q(lambda) learner on UAV-centred views.
+
+Trains S seeds at once with a progress bar of the greedy makespan, prints the greedy summary
+beside the lower bound, the classic planner and the random walk, writes a run folder, and with
+``--field`` flies the field with every seed's network and writes the best flight's plans.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from jaxswarm.analysis.coverage import baselines, format_table, judge, judge_run
+from jaxswarm.cli.common import UserError, config_path, export_run, field_options
+from jaxswarm.config import ConfigError, read_toml
+from jaxswarm.core import env, pqn
+from jaxswarm.geo import drone
+from jaxswarm.geo.field import parse_map
+from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
+from jaxswarm.runtime.pqn_training import (
+    LEARNER_KEY,
+    best_flight,
+    finite_or_none,
+    fly,
+    run_pqn,
+    write_pqn_run,
+)
+from jaxswarm.runtime.tasks import FieldOptions, field_grid
+
+# flags of jaxswarm-train that mean nothing to this learner: refused with one line
+PAPER_ONLY = (
+    "controller",
+    "episodes",
+    "max_steps",
+    "chunk",
+    "seed_block",
+    "devices",
+    "seed_chunk",
+    "coordinator",
+    "num_processes",
+    "process_id",
+    "checkpoint_every",
+    "resume",
+)
+
+
+def learner_of(config: str | None) -> str:
+    """Which learner family a ``--config`` names: its ``algorithm`` key (default paper)."""
+    if config is None:
+        return "paper"
+    data = read_toml(config_path(config), "config", UserError)
+    learner = data.get(LEARNER_KEY, "paper")
+    if learner not in ("paper", "pqn"):
+        raise UserError(f"--config {config}: algorithm must be paper or pqn, got {learner!r}")
+    return learner
+
+
+def resolve_pqn_config(args: argparse.Namespace) -> PQNConfig:
+    """The PQN config file, then ``--map``/``--uavs``/``--seeds``/``--seed``/``--agent-steps``
+    and ``--set KEY=VALUE`` overrides."""
+    for flag in PAPER_ONLY:
+        value = getattr(args, flag, None)
+        if value not in (None, False):
+            raise UserError(
+                f"--{flag.replace('_', '-')} is a paper-learner flag: not for --config pqn"
+            )
+    data = read_toml(config_path(args.config), "config", UserError)
+    data.pop(LEARNER_KEY, None)
+    overrides: dict[str, Any] = dict(args.set or {})  # --set first, then the named flags
+    if args.map is not None:
+        if args.field is not None:
+            raise UserError("--map and --field: give one (a pqn run flies a field after training)")
+        overrides["rows"], overrides["cols"] = parse_map(args.map)
+        overrides.setdefault("task", "fixed")
+    for flag, key in (
+        ("uavs", "num_uavs"),
+        ("seeds", "seeds"),
+        ("seed", "seed"),
+        ("agent_steps", "total_agent_steps"),
+    ):
+        if getattr(args, flag) is not None:
+            overrides[key] = getattr(args, flag)
+    if overrides.get("num_uavs", 0) > data.get("max_uavs", PQNConfig.max_uavs):
+        overrides.setdefault("max_uavs", overrides["num_uavs"])
+    try:
+        return pqn_config_from_dict({**_flat(data), **overrides})
+    except ConfigError as error:
+        raise UserError(f"--config {args.config}: {error}") from None
+    except TypeError as error:  # dataclasses.replace on a bad key type
+        raise UserError(f"--config {args.config}: {error}") from None
+
+
+def _flat(data: dict[str, Any]) -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        flat.update(value if isinstance(value, dict) else {key: value})
+    return flat
+
+
+def pqn_main(args: argparse.Namespace, out: Path) -> int:
+    cfg = resolve_pqn_config(args)
+    fld = field_options(args, None)
+    field_task = None if fld is None else _field_task(cfg, fld, args.uavs)
+    names, _ = pqn.eval_tasks(cfg)
+    what = (
+        f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s)"
+        if cfg.task == "fixed"
+        else f"maps sampled on a {cfg.rows}x{cfg.cols} canvas, 1-{cfg.max_uavs} UAVs"
+    )
+    print(
+        f"jaxswarm-train (pqn): {what}; {cfg.seeds} seeds x {cfg.num_updates} updates of "
+        f"{cfg.num_envs} envs x {cfg.rollout_length} steps (~{cfg.total_agent_steps:,} "
+        f"agent-steps per seed); greedy evaluation every {cfg.updates_per_eval} updates on "
+        f"{len(names)} task(s)"
+    )
+    bar = (
+        None
+        if args.quiet
+        else tqdm(total=cfg.num_evals, unit="eval", desc="training", file=sys.stderr)
+    )
+    bounds = None
+
+    def on_eval(index: int, makespan: np.ndarray, finished: np.ndarray, steps: int) -> None:
+        if bar is None:
+            return
+        spans = np.where(finished, makespan, np.inf)[:, 0]  # the first eval task
+        median = np.median(spans)
+        shown = "unfinished" if math.isinf(median) else f"{median:.0f}"
+        bound = "" if bounds is None else f" (bound {bounds[0]})"
+        bar.set_postfix_str(
+            f"{names[0]} greedy makespan {shown}{bound}, finished {np.mean(finished[:, 0]):.0%},"
+            f" {steps:,} agent-steps/seed"
+        )
+        bar.update(index + 1 - bar.n)
+
+    _, tasks = pqn.eval_tasks(cfg)
+    bounds = [int(b) for b in np.asarray(_counting_bounds(tasks))]
+    t0 = time.perf_counter()
+    try:
+        result = run_pqn(cfg, on_eval=on_eval)
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = judge_run(cfg, result)
+    summary: dict[str, Any] = {
+        "learner": "pqn",
+        "task": what,
+        "seeds": cfg.seeds,
+        "agent_steps_per_seed": int(np.asarray(result.state.agent_steps)[0]),
+        "compile_s": result.compile_s,
+        "run_s": result.run_s,
+        "wall_s": time.perf_counter() - t0,
+        "agent_steps_per_s": result.agent_steps / result.run_s,
+        "rows": rows,
+    }
+    title = f"greedy evaluation after training ({cfg.seeds} seeds)"
+    print(format_table(rows, title))
+    print(
+        f"compile {result.compile_s:.1f} s, run {result.run_s:.1f} s, "
+        f"{summary['agent_steps_per_s']:,.0f} agent-steps/s (all seeds)"
+    )
+    recipe: dict[str, Any] = {"kind": "pqn", "tasks": names}
+    if field_task is not None:
+        summary["field"], recipe = _fly_field(cfg, result, field_task, out)
+    write_pqn_run(out, cfg, result, finite_or_none(summary), recipe)
+    print(f"run folder: {out}")
+    return 0
+
+
+def _counting_bounds(tasks) -> np.ndarray:
+    import jax
+
+    from jaxswarm.core.tasks import counting_bound
+
+    return jax.vmap(counting_bound)(tasks)
+
+
+def _field_task(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[str, Any]:
+    """The field's grid, drones and battery budget (rasterised before any training starts)."""
+    grid, drones = field_grid(fld)
+    k = uavs or (len(drones) if len(drones) > 1 else cfg.num_uavs)
+    if len(drones) not in (1, k):
+        raise UserError(f"{len(drones)} drones given for {k} UAVs: give one spec or one per UAV")
+    if k > cfg.max_uavs:
+        raise UserError(
+            f"{k} UAVs: the pqn network was built for at most max_uavs = {cfg.max_uavs}"
+        )
+    if cfg.view == "full" and (grid.rows > cfg.rows or grid.cols > cfg.cols):
+        raise UserError(
+            f"the field's {grid.rows}x{grid.cols} grid exceeds the {cfg.rows}x{cfg.cols} training "
+            'canvas of view = "full": train with view = "crop+pooled" (e.g. --set '
+            "view=crop+pooled) or on a larger canvas"
+        )
+    stop = drone.DEFAULT_PHOTO_STOP_S if fld.photo_stop_s is None else fld.photo_stop_s
+    budget = drone.step_budget(drones, grid.cell_size_m, photo_stop_s=stop)
+    params = env.make_params(grid.visitable, grid.start, k, budget.max_steps)
+    return {
+        "options": fld,
+        "grid": grid,
+        "drones": drones,
+        "params": params,
+        "budget": budget,
+        "photo_stop_s": stop,
+    }
+
+
+def _fly_field(cfg: PQNConfig, result, task: dict[str, Any], out: Path):
+    grid, params = task["grid"], task["params"]
+    flights = fly(cfg, result, params)
+    seed = best_flight(flights)
+    spans = np.array([f["steps"] for f in flights])
+    done = np.array([f["finished"] for f in flights])
+    base = baselines(grid.visitable, np.asarray(params.start), int(params.max_steps))
+    row = {"task": "field", **judge(spans, done, base)}
+    row["coverage_mean"] = float(np.mean([f["coverage"] for f in flights]))
+    print(
+        format_table(
+            [row],
+            f"the field, flown greedily by each seed's network "
+            f"(battery budget {int(params.max_steps)} steps)",
+        )
+    )
+    best = flights[seed]
+    print(
+        f"best flight: seed {seed}, {best['steps']} steps, coverage {best['coverage']:.1%}"
+        f"{'' if best['finished'] else ' (did not finish within the battery budget)'}"
+    )
+    paths = np.swapaxes(best["positions"], 0, 1)  # (k, steps + 1, 2)
+    stats = export_run(out, grid, paths, tuple(task["drones"]), task["photo_stop_s"])
+    fld = task["options"]
+    recipe = {
+        "kind": "field",
+        "field": str(Path(fld.path).resolve()),
+        "drones": str(Path(fld.drones).resolve()) if fld.drones else None,
+        "shape": None,
+        "cell_size": fld.cell_size,
+        "rotated": bool(fld.rotated),
+        "overlap": list(fld.overlap),
+        "photo_stop_s": task["photo_stop_s"],
+    }
+    return {**row, "seed": seed, "flight_plans": stats}, recipe

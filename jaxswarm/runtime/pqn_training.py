@@ -1,0 +1,167 @@
+"""The PQN learner's run path (host only): train S seeds, judge them greedily beside the
+baselines, write the run folder, fly a field.
+
+``run_pqn`` jits ``vmap(core.pqn.make_train(cfg))`` over the seeds; the greedy evaluations that
+the training makes between blocks of updates reach the host live (``on_eval``) for the progress
+bar and leave the jitted call as a metrics pytree. ``judge_run`` sets the last evaluation of every
+eval task beside the lower bound, the classic planner and the random walk on the same task.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+from flax import serialization
+
+from jaxswarm.core import env, pqn
+from jaxswarm.pqn_config import PQNConfig
+from jaxswarm.runtime.files import atomic_write_bytes, atomic_write_text
+
+LEARNING_CURVE = "learning_curve.csv"
+LEARNER_KEY = "algorithm"  # the first key of a config file: which learner family reads it
+
+
+@dataclass(frozen=True)
+class PQNResult:
+    """All seeds' final state and metrics (host arrays with a leading (seeds,) axis)."""
+
+    state: pqn.TrainState
+    metrics: pqn.Metrics  # eval leaves (S, num_evals, tasks); train leaves (S, evals, updates)
+    names: list[str]  # the eval tasks
+    compile_s: float
+    run_s: float
+
+    @property
+    def agent_steps(self) -> int:
+        return int(np.asarray(self.state.agent_steps).sum())
+
+
+class EvalCollector:
+    """Gathers the per-seed greedy evaluations that ``jax.debug.callback`` reports one seed at a
+    time (in any order) and calls ``on_complete(index, makespans (S, n), finished (S, n),
+    agent_steps)`` once every seed has reported evaluation ``index``."""
+
+    def __init__(self, seeds: int, on_complete: Callable[..., None]):
+        self.seeds, self.on_complete = seeds, on_complete
+        self.parts: dict[int, list[tuple]] = {}
+        self.lock = threading.Lock()
+
+    def __call__(self, index, agent_steps, makespan, finished) -> None:
+        with self.lock:
+            got = self.parts.setdefault(int(index), [])
+            got.append((int(agent_steps), np.asarray(makespan), np.asarray(finished)))
+            if len(got) < self.seeds:
+                return
+            del self.parts[int(index)]
+        steps = max(g[0] for g in got)
+        self.on_complete(
+            int(index), np.stack([g[1] for g in got]), np.stack([g[2] for g in got]), steps
+        )
+
+
+def run_pqn(cfg: PQNConfig, on_eval: Callable[..., None] | None = None) -> PQNResult:
+    """Train ``cfg.seeds`` seeds at once (keys ``split(key(cfg.seed), seeds)``)."""
+    names, _ = pqn.eval_tasks(cfg)
+    hook = None if on_eval is None else EvalCollector(cfg.seeds, on_eval)
+    keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
+    train = jax.jit(jax.vmap(pqn.make_train(cfg, on_eval=hook)))
+    t0 = time.perf_counter()
+    compiled = train.lower(keys).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, metrics = jax.block_until_ready(compiled(keys))
+    run_s = time.perf_counter() - t0
+    jax.effects_barrier()  # every live evaluation has reached the host
+    return PQNResult(jax.device_get(state), jax.device_get(metrics), names, compile_s, run_s)
+
+
+def curve_csv(result: PQNResult) -> str:
+    """``learning_curve.csv``: one row per seed x evaluation x eval task."""
+    ev = result.metrics.eval
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["seed", "eval", "agent_steps", "task", "makespan", "finished", "coverage"])
+    seeds, evals, tasks = ev.makespan.shape
+    for s in range(seeds):
+        for e in range(evals):
+            for j in range(tasks):
+                writer.writerow(
+                    [
+                        s,
+                        e,
+                        int(ev.agent_steps[s, e]),
+                        result.names[j],
+                        int(ev.makespan[s, e, j]),
+                        int(bool(ev.finished[s, e, j])),
+                        f"{float(ev.coverage[s, e, j]):.6g}",
+                    ]
+                )
+    return buffer.getvalue()
+
+
+def config_toml(cfg: PQNConfig) -> str:
+    lines = ["# jaxswarm resolved PQN config (reuse with --config)", f'{LEARNER_KEY} = "pqn"']
+    for key, value in cfg.to_dict().items():
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, str):
+            text = json.dumps(value)
+        else:
+            text = repr(value)
+        lines.append(f"{key} = {text}")
+    return "\n".join(lines) + "\n"
+
+
+def write_pqn_run(
+    out: Path, cfg: PQNConfig, result: PQNResult, summary: dict[str, Any], recipe: dict
+) -> None:
+    """The PQN run folder: config.toml, task.json, learning_curve.csv, summary.json and
+    params.msgpack (every seed's network, stacked on a leading axis)."""
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.toml", config_toml(cfg))
+    atomic_write_text(out / "task.json", json.dumps(recipe, indent=2) + "\n")
+    atomic_write_text(out / LEARNING_CURVE, curve_csv(result))
+    text = json.dumps(finite_or_none(summary), indent=2, allow_nan=False)
+    atomic_write_text(out / "summary.json", text + "\n")
+    atomic_write_bytes(out / "params.msgpack", serialization.to_bytes(result.state.params))
+
+
+def fly(cfg: PQNConfig, result: PQNResult, env_params: env.EnvParams) -> list[dict[str, Any]]:
+    """Every seed's trained network flies ``env_params`` greedily (a field's grid, a map);
+    returns per seed ``pqn.greedy_plan``'s record (positions (steps + 1, k, 2), steps, ...)."""
+    flights = []
+    for s in range(cfg.seeds):
+        params = jax.tree.map(lambda leaf, s=s: leaf[s], result.state.params)
+        flights.append(pqn.greedy_plan(cfg, params, env_params))
+    return flights
+
+
+def best_flight(flights: list[dict[str, Any]]) -> int:
+    """The seed whose flight finished soonest, else covered most."""
+    return min(
+        range(len(flights)),
+        key=lambda s: (not flights[s]["finished"], flights[s]["steps"], -flights[s]["coverage"]),
+    )
+
+
+def finite_or_none(value: Any) -> Any:
+    """JSON-ready: numpy scalars as Python numbers, inf / NaN as null (an unfinished makespan)."""
+    if isinstance(value, dict):
+        return {k: finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_none(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
