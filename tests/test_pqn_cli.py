@@ -1,0 +1,148 @@
+"""``jaxswarm-train --config pqn``: flags, errors, the run folder, determinism, the learning curve,
+and the statistics it reports beside the baselines (median CI, unfinished episodes, walk)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from jaxswarm.analysis import coverage
+from jaxswarm.cli import pqn as pqn_cli
+from jaxswarm.cli import train as train_cli
+from jaxswarm.cli.plot import plot_main
+from jaxswarm.runtime.pqn_training import EvalCollector, finite_or_none
+from tests.conftest import REPO
+
+NL_FIELD = REPO / "tests" / "data" / "nl_field_188.wkt"
+TINY = ["--config", "pqn", "--map", "3x3", "--uavs", "1", "--seeds", "2", "--quiet"]
+TINY += ["--agent-steps", "8192", "--set", "num_envs=16", "--set", "rollout_length=8"]
+TINY += ["--set", "width=32", "--set", "minibatches=4", "--set", "eval_every=16"]
+
+
+def test_learner_of_presets():
+    assert pqn_cli.learner_of("pqn") == "pqn"
+    assert pqn_cli.learner_of(None) == "paper"
+    for preset in ("paper", "original-code", "improved"):
+        assert pqn_cli.learner_of(preset) == "paper"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--episodes", "3"], "--episodes is a paper-learner flag"),
+        (["--controller", "per-uav"], "--controller is a paper-learner flag"),
+        (["--resume", "x"], "--resume is a paper-learner flag"),
+        (["--set", "nonsense=1"], "unknown pqn config key(s): nonsense"),
+        (["--set", "gamma=2"], "gamma must be in [0, 1]"),
+        (["--set", "num_envs=0"], "num_envs must be at least 1"),
+        (["--set", "gamma"], "expected KEY=VALUE"),
+        (["--map", "3x3", "--field", str(NL_FIELD)], "--map and --field: give one"),
+    ],
+)
+def test_bad_pqn_input_is_one_line_exit_2(argv, message, capsys, tmp_path):
+    code = train_cli.train_main(["--config", "pqn", "--out", str(tmp_path / "r"), *argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+def test_paper_learner_takes_set_and_refuses_pqn_flags(capsys, tmp_path):
+    args = train_cli.train_parser().parse_args(["--set", "gamma=0.5", "--set", "hidden=8"])
+    cfg = train_cli.resolve_config(args)
+    assert cfg.gamma == 0.5 and cfg.hidden == 8
+    bad = train_cli.train_parser().parse_args(["--set", "nonsense=1"])
+    with pytest.raises(ValueError, match="unknown config key"):
+        train_cli.resolve_config(bad)
+    assert train_cli.train_main(["--agent-steps", "100", "--out", str(tmp_path / "r")]) == 2
+    assert "--agent-steps is a pqn flag" in capsys.readouterr().err
+
+
+def test_median_ci_is_the_binomial_order_statistic_interval():
+    x = np.arange(16.0)
+    median, low, high = coverage.median_ci(x)
+    assert median == 7.5 and (low, high) == (3.0, 12.0)  # ranks 4 and 13 of 16
+    # its coverage is at least 95%, and the next narrower interval's is not
+    assert 1 - 2 * stats.binom.cdf(3 - 1 + 0, 16, 0.5) >= 0.95
+    assert 1 - 2 * stats.binom.cdf(4, 16, 0.5) < 0.95
+    assert coverage.median_ci(np.arange(5.0))[1:] == (0.0, 4.0)  # too few: the range
+    spans = coverage.finish_makespans([10, 12, 30], [True, True, False])
+    assert spans[-1] == math.inf
+    assert coverage.median_ci(spans)[0] == 12.0
+
+
+def test_judge_counts_unfinished_as_infinite():
+    base = coverage.Baselines(8, 8, "sweep", 0.25, 45.0)
+    row = coverage.judge(np.array([8, 9, 40, 40]), np.array([True, True, False, False]), base)
+    assert row["finished_share"] == 0.5 and row["greedy_best"] == 8.0
+    assert row["greedy_median"] == math.inf  # half the seeds never finish: so does the median
+    mostly = coverage.judge(np.array([8, 9, 10]), np.array([True, True, False]), base)
+    assert mostly["greedy_median"] == 9.0 and mostly["ratio_to_bound"] == 9.0 / 8
+    all_bad = coverage.judge(np.array([40, 40]), np.array([False, False]), base)
+    assert all_bad["greedy_median"] == math.inf and finite_or_none(all_bad)["greedy_median"] is None
+
+
+def test_baselines_on_a_row_by_hand():
+    base = coverage.baselines(np.ones((1, 4), bool), np.array([[0, 0]]), budget=3)
+    assert base.bound == 3 and base.classic == 3
+    # the walk finishes a 1x4 row within 3 steps only by going right three times: (1/4)^3
+    assert 0.0 <= base.walk_finished <= 0.2
+    assert base.walk_median > 3
+
+
+def test_eval_collector_waits_for_every_seed_in_any_order():
+    seen = []
+    collect = EvalCollector(3, lambda i, m, f, n: seen.append((i, m.tolist(), n)))
+    collect(1, 100, np.array([5]), np.array([True]))
+    collect(0, 50, np.array([9]), np.array([False]))
+    assert seen == []
+    collect(1, 100, np.array([6]), np.array([True]))
+    collect(1, 100, np.array([7]), np.array([True]))
+    assert seen == [(1, [[5], [6], [7]], 100)]
+
+
+@pytest.mark.slow
+def test_tiny_pqn_run_folder_is_deterministic_and_plots(tmp_path, capsys):
+    runs = []
+    for name in ("a", "b"):
+        assert train_cli.train_main([*TINY, "--out", str(tmp_path / name)]) == 0
+        runs.append(tmp_path / name)
+    out = capsys.readouterr().out
+    assert "greedy median [95% CI]" in out and "3x3/1" in out
+    a, b = runs
+    for file in ("learning_curve.csv", "params.msgpack", "config.toml"):
+        assert (a / file).read_bytes() == (b / file).read_bytes(), file
+    summary = json.loads((a / "summary.json").read_text())
+    (row,) = summary["rows"]
+    assert row["bound"] == 8 and row["classic"] == 8 and row["seeds"] == 2
+    with open(a / "learning_curve.csv", newline="") as f:
+        records = list(csv.DictReader(f))
+    assert {r["seed"] for r in records} == {"0", "1"} and {r["task"] for r in records} == {"3x3/1"}
+    # another seed gives another network
+    assert train_cli.train_main([*TINY, "--seed", "1", "--out", str(tmp_path / "c")]) == 0
+    assert (tmp_path / "c" / "params.msgpack").read_bytes() != (a / "params.msgpack").read_bytes()
+    # the run folder's config reproduces the run
+    again = ["--config", str(a / "config.toml"), "--quiet", "--out", str(tmp_path / "d")]
+    assert train_cli.train_main(again) == 0
+    assert (tmp_path / "d" / "params.msgpack").read_bytes() == (a / "params.msgpack").read_bytes()
+    assert plot_main([str(a)]) == 0 and (a / "figures" / "learning_curve.png").is_file()
+
+
+@pytest.mark.slow
+def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
+    argv = ["--config", "pqn", "--field", str(NL_FIELD), "--cell-size", "20", "--uavs", "2"]
+    argv += ["--seeds", "2", "--quiet", "--agent-steps", "4096", "--set", "task=sampled"]
+    argv += ["--set", "view=crop+pooled", "--set", "num_envs=16", "--set", "rollout_length=8"]
+    argv += ["--set", "width=32", "--set", "minibatches=4", "--set", "eval_every=16"]
+    assert train_cli.train_main([*argv, "--out", str(tmp_path / "f")]) == 0
+    out = capsys.readouterr().out
+    assert "the field, flown greedily" in out and "flight plans:" in out
+    summary = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert summary["field"]["bound"] >= 1 and (tmp_path / "f" / "plans" / "uav0.plan").is_file()
+    # a "full" view cannot fly a field larger than its training canvas (the preset's 5x5)
+    small = ["--config", "pqn", "--field", str(NL_FIELD), "--cell-size", "20", "--quiet"]
+    assert train_cli.train_main([*small, "--out", str(tmp_path / "g")]) == 2
+    assert "exceeds the 5x5 training canvas" in capsys.readouterr().err
