@@ -134,6 +134,9 @@ def config_from_dict(values: dict[str, Any], base: TrainConfig | None = None) ->
         else:
             flat[key] = value
     flat = {key.replace("-", "_"): value for key, value in flat.items()}
+    algorithm = flat.pop("algorithm", "paper")  # which learner family reads the file
+    if algorithm != "paper":
+        raise ConfigError(f"algorithm {algorithm!r}: this is not a config of the paper's learner")
     unknown = sorted(set(flat) - KEYS)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")

@@ -24,6 +24,12 @@ MAY_IMPORT = {
     "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.env"),
     "jaxswarm.analysis.metrics": ("jaxswarm.classic.bounds",),
     "jaxswarm.analysis.stats": (),
+    "jaxswarm.analysis.coverage": (
+        "jaxswarm.analysis.stats",
+        "jaxswarm.classic",
+        "jaxswarm.core",
+        "jaxswarm.pqn_config",
+    ),
     "jaxswarm.runtime": (
         "jaxswarm.runtime",
         "jaxswarm.core",
@@ -33,6 +39,7 @@ MAY_IMPORT = {
         "jaxswarm.pqn_config",
         "jaxswarm.analysis.metrics",
         "jaxswarm.analysis.stats",
+        "jaxswarm.analysis.coverage",
         "jaxswarm.__init__",
     ),
     "jaxswarm.analysis": (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import math
@@ -552,3 +553,58 @@ def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
         switched.append(diff[0])
     defects = {f for f in vars(paper) if getattr(paper, f) != getattr(coded, f)}
     assert set(switched) == defects  # every defect, each alone (one also with a global net)
+
+
+PQN_SWEEP = """
+name = "tiny_pqn"
+seeds = 2
+presets = ["pqn"]
+[[group]]
+map = ["3x3"]
+num_uavs = [1, 2]
+[overrides]
+total_agent_steps = 4096
+num_envs = 16
+rollout_length = 8
+width = 16
+minibatches = 4
+eval_every = 16
+"""
+
+
+def test_pqn_sweep_file_resolves_fixed_maps(tmp_path):
+    path = tmp_path / "pqn.toml"
+    path.write_text(PQN_SWEEP)
+    s = sw.load_sweep(path)
+    assert [e.id for e in s.experiments] == ["pqn-3x3-1uav-shared", "pqn-3x3-2uav-shared"]
+    cfg = s.experiments[1].cfg
+    assert (cfg.task, cfg.rows, cfg.cols, cfg.num_uavs, cfg.seeds) == ("fixed", 3, 3, 2, 2)
+    assert s.experiments[0].meta()["controller"] == "shared"
+    path.write_text(PQN_SWEEP.replace("num_uavs = [1, 2]", "num_uavs = [1]\nepisodes = [3]"))
+    with pytest.raises(sw.SweepError, match="episodes: the pqn learner counts"):
+        sw.load_sweep(path)
+
+
+@pytest.mark.slow
+def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
+    path = tmp_path / "pqn.toml"
+    path.write_text(PQN_SWEEP)
+    out = tmp_path / "out"
+    assert sweep_cli.main([str(path), "--out", str(out), "--quiet"]) == 0
+    assert sweep_cli.main([str(path), "--out", str(out), "--quiet"]) == 0  # all skipped
+    for eid in ("pqn-3x3-1uav-shared", "pqn-3x3-2uav-shared"):
+        assert (out / eid / "learning_curve.csv").is_file()
+        assert not (out / eid / "params.msgpack").exists()  # only with --keep-params
+    with open(out / "coverage.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["map"], r["uavs"], r["counting_bound"]) for r in rows] == [
+        ("3x3", "1", "8"),
+        ("3x3", "2", "4"),
+    ]
+    assert "L1 (median greedy makespan" in (out / "coverage.md").read_text()
+    # Table 3 skips the pqn experiments instead of failing on them
+    assert "No finished experiments" in table3.write_table3(out)[0].read_text()
+    dest = tmp_path / "dest"
+    assert sweep_cli.main(["--coverage", str(out), "--table-out", str(dest)]) == 0
+    assert (dest / "coverage.csv").read_text() == (out / "coverage.csv").read_text()
+    assert sweep_cli.main(["--coverage", str(out), "--table", str(out)]) == 2

@@ -16,13 +16,12 @@ import jax
 import numpy as np
 from scipy import stats
 
-from jaxswarm.analysis.stats import mann_whitney
+from jaxswarm.analysis.stats import holm, mann_whitney
 from jaxswarm.classic.bounds import lower_bound
 from jaxswarm.classic.planner import plan_classic
 from jaxswarm.core import env, pqn
 from jaxswarm.core.rollout import make_random_walk
 from jaxswarm.pqn_config import PQNConfig
-from jaxswarm.runtime.pqn_training import PQNResult
 
 WALK_EPISODES = 64  # random-walk episodes per task
 WALK_LONG_FACTOR = 15  # the walk's makespan is measured with 15 x the bound (it needs ~7-12 x)
@@ -38,6 +37,7 @@ class Baselines:
     walk_finished: float  # share of random-walk episodes that finish within the learner's budget
     walk_median: float  # median makespan of the walk given WALK_LONG_FACTOR x the bound (inf: >half
     # unfinished)
+    walk_makespans: tuple[float, ...] = ()  # those episodes' makespans (inf: not finished)
 
 
 def baselines(visitable: np.ndarray, start: np.ndarray, budget: int, seed: int = 1) -> Baselines:
@@ -53,7 +53,8 @@ def baselines(visitable: np.ndarray, start: np.ndarray, budget: int, seed: int =
     finished = float(np.mean(np.asarray(jax.jit(short)(key_short).solved)))
     walk = jax.device_get(jax.jit(long)(key_long))
     steps = np.where(walk.solved, walk.steps, np.inf)
-    return Baselines(bound, plan.makespan, plan.method, finished, float(np.median(steps)))
+    median = float(np.median(steps))
+    return Baselines(bound, plan.makespan, plan.method, finished, median, tuple(steps.tolist()))
 
 
 def median_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
@@ -96,7 +97,17 @@ def judge(makespan: np.ndarray, finished: np.ndarray, base: Baselines) -> dict:
         "classic_method": base.classic_method,
         "walk_finished_share": base.walk_finished,
         "walk_median": base.walk_median,
+        # two-sided Mann-Whitney of the seeds' greedy makespans against the walk's episodes, and
+        # its direction: P(greedy < walk) + P(tie) / 2
+        **_against_walk(spans, base),
     }
+
+
+def _against_walk(spans: np.ndarray, base: Baselines) -> dict:
+    if not base.walk_makespans:
+        return {"p_vs_walk": None, "p_shorter_than_walk": None}
+    test = mann_whitney(spans, np.asarray(base.walk_makespans))
+    return {"p_vs_walk": test.p, "p_shorter_than_walk": 1.0 - test.effect}
 
 
 def versus(a: np.ndarray, b: np.ndarray) -> dict:
@@ -128,6 +139,15 @@ def format_table(rows: list[dict], title: str) -> str:
     return "\n".join(lines)
 
 
+def _versus_walk(row: dict) -> str:
+    """ "shorter" / "longer" where Holm's p < 0.05, else "no difference", with p."""
+    p, shorter = row["p_vs_walk_holm"], row.get("p_shorter_than_walk")
+    if p is None or shorter is None:
+        return "-"
+    word = "no difference" if p >= 0.05 else ("shorter" if shorter > 0.5 else "longer")
+    return f"{word} ({p:.1e})"
+
+
 def _steps(value: float) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
@@ -138,12 +158,12 @@ def _ratio(value: float) -> str:
     return "-" if not math.isfinite(value) else f"{value:.2f}"
 
 
-def judge_run(cfg: PQNConfig, result: PQNResult) -> list[dict[str, Any]]:
-    """One row per eval task: the last greedy evaluation across seeds beside the baselines."""
+def judge_run(cfg: PQNConfig, ev: pqn.EvalMetrics, names: list[str]) -> list[dict[str, Any]]:
+    """One row per eval task: the last greedy evaluation (``ev`` leaves (S, evals, tasks))
+    across seeds beside the baselines on the same task."""
     _, tasks = pqn.eval_tasks(cfg)
-    ev = result.metrics.eval
     rows = []
-    for j, name in enumerate(result.names):
+    for j, name in enumerate(names):
         k = int(np.asarray(tasks.active[j]).sum())
         mask = np.asarray(tasks.env.visitable[j])
         start = np.asarray(tasks.env.start[j, :k])
@@ -154,3 +174,100 @@ def judge_run(cfg: PQNConfig, result: PQNResult) -> list[dict[str, Any]]:
         row["coverage_mean"] = float(np.mean(ev.coverage[:, -1, j]))
         rows.append(row)
     return rows
+
+
+# ------------------------------------------------------------------- a pqn sweep's table ---
+
+TABLE_COLUMNS = (
+    "map",
+    "uavs",
+    "seeds",
+    "agent_steps",
+    "greedy_median",
+    "greedy_ci_low",
+    "greedy_ci_high",
+    "finished_share",
+    "counting_bound",
+    "bound",
+    "ratio_to_counting_bound",
+    "classic",
+    "walk_median",
+    "walk_finished_share",
+    "p_vs_walk_holm",
+    "l1_met",
+    "paper_preset",
+)
+
+
+def coverage_rows(experiments: list[dict[str, Any]], paper: dict | None = None) -> list[dict]:
+    """One row per (map, UAVs) from pqn experiment summaries (``experiment.json`` meta plus
+    ``summary.json``), with Holm over the rows' tests against the walk and the L1 target:
+    median greedy makespan <= 1.25 x ceil((N - 1) / k) with >= 95% of episodes finished.
+    ``paper``: (map, uavs) -> the paper preset's figure to show beside it (a text)."""
+    rows = []
+    for e in experiments:
+        r = e["summary"]["rows"][0]
+        counting = math.ceil((r["cells"] - 1) / r["uavs"])
+        median = math.inf if r["greedy_median"] is None else r["greedy_median"]
+        rows.append(
+            {
+                "map": e["meta"]["map"],
+                "uavs": r["uavs"],
+                "seeds": r["seeds"],
+                "agent_steps": e["summary"]["agent_steps_per_seed"],
+                "greedy_median": median,
+                "greedy_ci_low": math.inf if r["greedy_ci_low"] is None else r["greedy_ci_low"],
+                "greedy_ci_high": math.inf if r["greedy_ci_high"] is None else r["greedy_ci_high"],
+                "finished_share": r["finished_share"],
+                "counting_bound": counting,
+                "bound": r["bound"],
+                "ratio_to_counting_bound": median / counting,
+                "classic": r["classic"],
+                "walk_median": math.inf if r["walk_median"] is None else r["walk_median"],
+                "walk_finished_share": r["walk_finished_share"],
+                "p_vs_walk": r.get("p_vs_walk"),
+                "p_shorter_than_walk": r.get("p_shorter_than_walk"),
+                "l1_met": bool(median <= 1.25 * counting and r["finished_share"] >= 0.95),
+                "paper_preset": (paper or {}).get((e["meta"]["map"], r["uavs"]), "not measured"),
+            }
+        )
+    tested = [i for i, row in enumerate(rows) if row["p_vs_walk"] is not None]
+    adjusted = holm([rows[i]["p_vs_walk"] for i in tested])
+    for i, p in zip(tested, adjusted, strict=True):
+        rows[i]["p_vs_walk_holm"] = p
+    for row in rows:
+        row.setdefault("p_vs_walk_holm", None)
+    return sorted(rows, key=lambda row: (*map(int, row["map"].split("x")), row["uavs"]))
+
+
+def coverage_markdown(rows: list[dict], title: str) -> str:
+    """The table of ``results/learned_coverage``."""
+    lines = [
+        f"# {title}",
+        "",
+        "| map | UAVs | seeds | agent-steps/seed | greedy median [95% CI] | finished | "
+        "ceil((N-1)/k) | x | tight bound | classic | walk median | walk finished | "
+        "vs walk (Holm p) | L1 | paper preset |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ci = f"{_steps(r['greedy_median'])} [{_steps(r['greedy_ci_low'])}, "
+        ci += f"{_steps(r['greedy_ci_high'])}]"
+        p = _versus_walk(r)
+        lines.append(
+            f"| {r['map']} | {r['uavs']} | {r['seeds']} | {r['agent_steps']:,} | {ci} | "
+            f"{r['finished_share']:.0%} | {r['counting_bound']} | "
+            f"{_ratio(r['ratio_to_counting_bound'])} | {r['bound']} | {r['classic']} | "
+            f"{_steps(r['walk_median'])} | {r['walk_finished_share']:.0%} | {p} | "
+            f"{'met' if r['l1_met'] else 'not met'} | {r['paper_preset']} |"
+        )
+    met = sum(r["l1_met"] for r in rows)
+    lines += [
+        "",
+        f"L1 (median greedy makespan <= 1.25 x ceil((N-1)/k), >= 95% finished): met on {met} of "
+        f"{len(rows)} rows. Greedy: epsilon 0, one episode per seed; an unfinished episode counts "
+        "as an infinite makespan. Walk: uniform random moves, 64 episodes, median makespan with "
+        f"{WALK_LONG_FACTOR} x the bound, finished share within the learner's budget; p: two-sided "
+        "Mann-Whitney of the seeds' greedy makespans against the walk's, Holm over the rows.",
+    ]
+    return "\n".join(lines) + "\n"

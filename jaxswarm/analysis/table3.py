@@ -119,9 +119,15 @@ def _table_runs(out: Path) -> tuple[list[str], dict[tuple[str, int, int, int, st
     presets: list[str] = []
     plan = out / "plan.json"
     if plan.is_file():
-        presets = list(json.loads(plan.read_text()).get("presets", []))
+        content = json.loads(plan.read_text())
+        shared = {
+            e["preset"] for e in content.get("experiments", []) if e["controller"] == "shared"
+        }
+        presets = [p for p in content.get("presets", []) if p not in shared]  # pqn: coverage.md
     runs: dict[tuple[str, int, int, int, str], RunData] = {}
     for folder in finished_experiments(out):
+        if not (folder / "metrics.csv").is_file():  # another learner's experiment (pqn)
+            continue
         run = load_run(folder)
         preset = run.experiment.get("preset", "?")
         c = run.cfg

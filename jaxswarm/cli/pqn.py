@@ -29,6 +29,7 @@ from jaxswarm.runtime.pqn_training import (
     best_flight,
     finite_or_none,
     fly,
+    pqn_summary,
     run_pqn,
     write_pqn_run,
 )
@@ -148,18 +149,9 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     finally:
         if bar is not None:
             bar.close()
-    rows = judge_run(cfg, result)
-    summary: dict[str, Any] = {
-        "learner": "pqn",
-        "task": what,
-        "seeds": cfg.seeds,
-        "agent_steps_per_seed": int(np.asarray(result.state.agent_steps)[0]),
-        "compile_s": result.compile_s,
-        "run_s": result.run_s,
-        "wall_s": time.perf_counter() - t0,
-        "agent_steps_per_s": result.agent_steps / result.run_s,
-        "rows": rows,
-    }
+    rows = judge_run(cfg, result.metrics.eval, result.names)
+    summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
+    summary["task"] = what
     title = f"greedy evaluation after training ({cfg.seeds} seeds)"
     print(format_table(rows, title))
     print(

@@ -6,8 +6,10 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
+from jaxswarm.analysis.learned import write_coverage_table
 from jaxswarm.analysis.table3 import write_table3
 from jaxswarm.cli.common import Parser, UserError, guarded, non_negative_float, positive_int
+from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime.devices import claim_cpu_cores, cpu_cores
 from jaxswarm.runtime.sweep import (
     DEFAULT_CHECKPOINT_S,
@@ -49,7 +51,14 @@ def sweep_parser() -> argparse.ArgumentParser:
         "--table", metavar="SWEEP_DIR", help="write table3.md/csv/_tests.csv for a sweep folder"
     )
     p.add_argument(
-        "--table-out", metavar="DIR", help="with --table: write the tables here (default SWEEP_DIR)"
+        "--coverage",
+        metavar="SWEEP_DIR",
+        help="write coverage.md/csv (the pqn learner's greedy table) for a sweep folder",
+    )
+    p.add_argument(
+        "--table-out",
+        metavar="DIR",
+        help="with --table or --coverage: write the tables here (default SWEEP_DIR)",
     )
     return p
 
@@ -58,14 +67,18 @@ def sweep_parser() -> argparse.ArgumentParser:
 def sweep_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-sweep"""
     args = sweep_parser().parse_args(argv)
-    if args.table is not None:
-        if args.sweep is not None:
-            raise UserError("--table SWEEP_DIR takes no sweep file")
-        md, table = write_table3(args.table, args.table_out)
-        print(f"wrote {md} and {table}")
-        return 0
+    if args.table is not None and args.coverage is not None:
+        raise UserError("give one of --table SWEEP_DIR and --coverage SWEEP_DIR")
+    for flag, write in (("table", write_table3), ("coverage", write_coverage_table)):
+        folder = getattr(args, flag)
+        if folder is not None:
+            if args.sweep is not None:
+                raise UserError(f"--{flag} SWEEP_DIR takes no sweep file")
+            md, table = write(folder, args.table_out)
+            print(f"wrote {md} and {table}")
+            return 0
     if args.table_out is not None:
-        raise UserError("--table-out DIR needs --table SWEEP_DIR")
+        raise UserError("--table-out DIR needs --table SWEEP_DIR or --coverage SWEEP_DIR")
     if args.sweep is None:
         raise UserError("give a sweep file (e.g. sweeps/paper_table2.toml) or --table SWEEP_DIR")
     for flag in ("seeds", "episodes"):
@@ -93,6 +106,8 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         checkpoint_s=args.checkpoint_s,
         devices=args.devices,
     )
+    if any(isinstance(e.cfg, PQNConfig) for e in sweep.experiments):
+        write_coverage_table(out)
     md, _ = write_table3(out)
     print(
         f"done: {counts['ran']} run ({counts['compilations']} compilation(s)), "

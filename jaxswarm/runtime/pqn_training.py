@@ -85,6 +85,24 @@ def run_pqn(cfg: PQNConfig, on_eval: Callable[..., None] | None = None) -> PQNRe
     return PQNResult(jax.device_get(state), jax.device_get(metrics), names, compile_s, run_s)
 
 
+def pqn_summary(
+    cfg: PQNConfig, result: PQNResult, rows: list[dict[str, Any]], wall_s: float
+) -> dict[str, Any]:
+    """``summary.json`` of a pqn run: the judged rows, the training's size and its speed."""
+    return finite_or_none(
+        {
+            "learner": "pqn",
+            "seeds": cfg.seeds,
+            "agent_steps_per_seed": int(np.asarray(result.state.agent_steps)[0]),
+            "compile_s": result.compile_s,
+            "run_s": result.run_s,
+            "wall_s": wall_s,
+            "agent_steps_per_s": result.agent_steps / result.run_s,
+            "rows": rows,
+        }
+    )
+
+
 def curve_csv(result: PQNResult) -> str:
     """``learning_curve.csv``: one row per seed x evaluation x eval task."""
     ev = result.metrics.eval

@@ -27,6 +27,7 @@ from typing import Any
 from tqdm import tqdm
 
 from jaxswarm import __version__
+from jaxswarm.analysis.coverage import judge_run
 from jaxswarm.config import (
     CONFIGS_DIR,
     KEYS,
@@ -37,7 +38,10 @@ from jaxswarm.config import (
     read_toml,
 )
 from jaxswarm.geo.field import parse_map
+from jaxswarm.pqn_config import KEYS as PQN_KEYS
+from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime.files import atomic_write_text
+from jaxswarm.runtime.pqn_training import LEARNER_KEY, pqn_summary, run_pqn, write_pqn_run
 from jaxswarm.runtime.runs import EXPERIMENT_FILE, summarise_run, write_run
 from jaxswarm.runtime.tasks import square_task
 from jaxswarm.runtime.training import Checkpointing, RunnerCache, run_training
@@ -71,7 +75,12 @@ class Experiment:
     preset_file: str
     label: str
     group: int  # index of its [[group]] in the sweep file
-    cfg: TrainConfig
+    cfg: TrainConfig | PQNConfig
+
+    @property
+    def controller(self) -> str:
+        """The paper's global / per-uav; ``shared`` for the pqn learner (one network, own views)."""
+        return getattr(self.cfg, "controller", "shared")
 
     @property
     def map(self) -> str:
@@ -93,9 +102,10 @@ class Experiment:
             "rows": c.rows,
             "cols": c.cols,
             "num_uavs": c.num_uavs,
-            "controller": c.controller,
+            "controller": self.controller,
             "seeds": c.seeds,
-            "episodes": c.episodes,
+            "episodes": getattr(c, "episodes", None),
+            "agent_steps": getattr(c, "total_agent_steps", None),
             "hash": self.hash,
         }
 
@@ -108,7 +118,7 @@ class Sweep:
     experiments: tuple[Experiment, ...]
 
 
-def config_hash(cfg: TrainConfig) -> str:
+def config_hash(cfg: TrainConfig | PQNConfig) -> str:
     """sha256 of the canonical JSON of the resolved config, its seeds and the jaxswarm version."""
     payload = {
         "config": cfg.to_dict(),
@@ -203,7 +213,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise SweepError(f"{path}: overrides must be a table of config keys")
-    bad = sorted(set(overrides) - KEYS - _AXIS_EXTRA)
+    bad = sorted(set(overrides) - KEYS - PQN_KEYS - _AXIS_EXTRA)
     if bad or set(overrides) & {"seeds"}:
         extra = "; seeds is a top-level key" if "seeds" in overrides else ""
         names = ", ".join(bad or ["seeds"])
@@ -213,26 +223,26 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
         fixed.update(_map_values(f"{path}: overrides", fixed.pop("map")))
     fixed_last = {} if episodes is None else {"episodes": episodes}
 
-    preset_cfgs: OrderedDict[str, tuple[Path, TrainConfig]] = OrderedDict()
+    preset_cfgs: OrderedDict[str, tuple[Path, TrainConfig | PQNConfig]] = OrderedDict()
     for preset in presets:
         file = resolve_preset(preset, path)
         short = Path(preset).stem if file.name != f"{preset}.toml" else preset
         if short in preset_cfgs:
             raise SweepError(f"{path}: presets: {short!r} is named twice")
         try:
-            preset_cfgs[short] = (file, load_config(file))
+            preset_cfgs[short] = (file, load_preset(file))
         except ConfigError as error:
             raise SweepError(f"{path}: preset {preset!r}: {error}") from None
 
     experiments: list[Experiment] = []
-    seen: dict[TrainConfig, str] = {}
+    seen: dict[TrainConfig | PQNConfig, str] = {}
     ids: set[str] = set()
     for index, group in enumerate(groups):
         label = group.get("label")
         where = f"{path}: group {index + 1}" + (f" ({label})" if label else "")
         if label is not None and (not isinstance(label, str) or not label.strip()):
             raise SweepError(f"{where}: label must be a non-empty string, got {label!r}")
-        bad = sorted(set(group) - KEYS - _AXIS_EXTRA - {"label"})
+        bad = sorted(set(group) - KEYS - PQN_KEYS - _AXIS_EXTRA - {"label"})
         if bad:
             raise SweepError(f"{where}: unknown key(s) {', '.join(bad)}")
         misplaced = sorted(set(group) & _NOT_AXES)
@@ -245,12 +255,12 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
         for values, parts in _points(where, group):
             for preset, (file, base) in preset_cfgs.items():
                 try:
-                    cfg = config_from_dict({**fixed, **values, **fixed_last}, base)
-                    cfg = cfg.replace(seeds=count)
+                    cfg = _resolve(base, {**fixed, **values, **fixed_last}).replace(seeds=count)
                 except ConfigError as error:
                     raise SweepError(f"{where}: {error}") from None
+                controller = getattr(cfg, "controller", "shared")
                 eid = "-".join(
-                    [preset, f"{cfg.rows}x{cfg.cols}", f"{cfg.num_uavs}uav", cfg.controller] + parts
+                    [preset, f"{cfg.rows}x{cfg.cols}", f"{cfg.num_uavs}uav", controller] + parts
                 )
                 eid = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in eid)
                 if cfg in seen:
@@ -263,9 +273,29 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
                 seen[cfg] = eid
                 ids.add(eid)
                 experiments.append(
-                    Experiment(eid, preset, _shown(file), label or cfg.controller, index, cfg)
+                    Experiment(eid, preset, _shown(file), label or controller, index, cfg)
                 )
     return Sweep(name, path, tuple(preset_cfgs), tuple(experiments))
+
+
+def load_preset(file: Path) -> TrainConfig | PQNConfig:
+    """A preset file of either learner family (its ``algorithm`` key: paper, the default, or
+    pqn)."""
+    data = read_toml(file, "config")
+    if data.get(LEARNER_KEY) == "pqn":
+        return pqn_config_from_dict({k: v for k, v in data.items() if k != LEARNER_KEY})
+    return load_config(file)
+
+
+def _resolve(base: TrainConfig | PQNConfig, values: dict[str, Any]) -> TrainConfig | PQNConfig:
+    """A preset with an experiment's values; a key of the other learner family is an error."""
+    if isinstance(base, PQNConfig):
+        values = {"task": "fixed", **values} if "rows" in values else values
+        episodes = values.pop("episodes", None)
+        if episodes is not None:
+            raise ConfigError("episodes: the pqn learner counts total_agent_steps")
+        return pqn_config_from_dict(values, base)
+    return config_from_dict(values, base)
 
 
 def select(experiments: Sequence[Experiment], only: str | None) -> list[Experiment]:
@@ -331,9 +361,11 @@ PARTIAL_PREFIX = ".partial-"  # an experiment's checkpoints while it runs (never
 DEFAULT_CHECKPOINT_S = 60.0
 
 
-def work_bound(cfg: TrainConfig) -> float:
+def work_bound(cfg: TrainConfig | PQNConfig) -> float:
     """Relative cost bound of an experiment, for the ETA: seeds x episodes x budgeted agent-steps
-    x cells (an update's cost grows with the input size)."""
+    x cells (an update's cost grows with the input size); pqn: seeds x agent-steps x cells."""
+    if isinstance(cfg, PQNConfig):
+        return float(cfg.seeds * cfg.total_agent_steps * cfg.rows * cfg.cols)
     return float(cfg.seeds * cfg.episodes * cfg.step_budget * cfg.num_uavs * cfg.rows * cfg.cols)
 
 
@@ -373,8 +405,12 @@ def run_sweep(
     cache = RunnerCache()
     say = log if bar is None else (lambda line: bar.write(line, file=sys.stdout))
     for number, experiment in enumerate(todo, 1):
-        doing = f"{number - 1}/{len(todo)} done; {experiment.id}: seed-episodes"
-        total = experiment.cfg.seeds * experiment.cfg.episodes
+        c = experiment.cfg
+        pqn = isinstance(c, PQNConfig)
+        unit, total = (
+            ("evaluations", c.num_evals) if pqn else ("seed-episodes", c.seeds * c.episodes)
+        )
+        doing = f"{number - 1}/{len(todo)} done; {experiment.id}: {unit}"
 
         def show(done: int, doing: str = doing, total: int = total) -> None:
             if bar is not None:
@@ -384,13 +420,22 @@ def run_sweep(
         summary, meta = run_experiment(
             experiment, sweep.name, out, cache, devices, checkpoint_s, keep_params, show, say
         )
-        best = summary["best_makespan"]
+        if pqn:
+            row = summary["rows"][0]
+            median = "unfinished" if row["greedy_median"] is None else f"{row['greedy_median']:.0f}"
+            result = (
+                f"{c.total_agent_steps:,} agent-steps, greedy median makespan {median} (bound "
+                f"{row['bound']}), {row['finished_share']:.0%} finished"
+            )
+        else:
+            best = summary["best_makespan"]
+            result = (
+                f"{c.episodes} episodes, solutions/seed {summary['solutions_per_seed_mean']:.2f}, "
+                f"best makespan {'-' if best is None else best}"
+            )
         line = (
-            f"[{number}/{len(todo)}] {experiment.id}: {experiment.cfg.seeds} seeds x "
-            f"{experiment.cfg.episodes} episodes, solutions/seed "
-            f"{summary['solutions_per_seed_mean']:.2f}, best makespan "
-            f"{'-' if best is None else best}, {meta['wall_s']:.1f} s "
-            f"(compile {meta['compile_s']:.1f} s)"
+            f"[{number}/{len(todo)}] {experiment.id}: {c.seeds} seeds x {result}, "
+            f"{meta['wall_s']:.1f} s (compile {meta['compile_s']:.1f} s)"
         )
         if bar is not None:
             bar.update(work_bound(experiment.cfg))
@@ -416,6 +461,9 @@ def run_experiment(
     """Train one experiment (resuming its scratch checkpoints in ``out/.partial-<id>``) and move
     its run folder into ``out/<id>`` atomically. Returns its summary and ``experiment.json``."""
     cfg = experiment.cfg
+    if isinstance(cfg, PQNConfig):
+        cache.compilations += 1  # one jitted call per pqn experiment
+        return _run_pqn_experiment(experiment, sweep_name, out, keep_params, show)
     t0 = time.perf_counter()
     task = square_task(cfg)
     partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
@@ -449,9 +497,47 @@ def run_experiment(
         "resumed_from_chunk": result.resumed_from_chunk,
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+    _commit(tmp, out, experiment, meta)
+    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
+    return summary, meta
+
+
+def _commit(tmp: Path, out: Path, experiment: Experiment, meta: dict[str, Any]) -> None:
     atomic_write_text(tmp / EXPERIMENT_FILE, json.dumps(meta, indent=2) + "\n")
     os.replace(tmp, out / experiment.id)  # atomic: the folder is whole or absent
-    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
+
+
+def _run_pqn_experiment(
+    experiment: Experiment,
+    sweep_name: str,
+    out: Path,
+    keep_params: bool,
+    show: Callable[[int], None],
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A pqn experiment: one jitted call for all its seeds (no checkpoints inside it: a killed
+    sweep reruns the experiment), judged greedily beside the baselines."""
+    cfg = experiment.cfg
+    t0 = time.perf_counter()
+    result = run_pqn(cfg, on_eval=lambda index, *_: show(index + 1))
+    rows = judge_run(cfg, result.metrics.eval, result.names)
+    summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
+    tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    write_pqn_run(tmp, cfg, result, summary, {"kind": "pqn", "tasks": result.names})
+    if not keep_params:
+        (tmp / "params.msgpack").unlink(missing_ok=True)
+    meta = {
+        **experiment.meta(),
+        "hash_of": HASH_OF,
+        "jaxswarm_version": __version__,
+        "sweep": sweep_name,
+        "wall_s": time.perf_counter() - t0,
+        "compile_s": result.compile_s,
+        "run_s": result.run_s,
+        "resumed_from_chunk": None,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    _commit(tmp, out, experiment, meta)
     return summary, meta
 
 
@@ -468,6 +554,8 @@ def write_plan(sweep: Sweep, out: Path) -> None:
 
 def _flat(summary: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {}
+    if summary.get("learner") == "pqn" and summary.get("rows"):
+        summary = {**summary, **summary["rows"][0]}  # a fixed map: its one eval task
     for key, value in summary.items():
         if isinstance(value, list) and len(value) == 2:
             row[f"{key}_low"], row[f"{key}_high"] = value
@@ -487,7 +575,7 @@ def write_sweep_table(sweep: Sweep, out: Path) -> list[dict[str, Any]]:
             meta = json.loads((folder / EXPERIMENT_FILE).read_text())
             if meta.get("hash") == e.hash:
                 summary = json.loads((folder / "summary.json").read_text())
-                row.update(status="done", wall_s=meta.get("wall_s"), **_flat(summary))
+                row.update({"status": "done", **_flat(summary), "wall_s": meta.get("wall_s")})
         except (OSError, ValueError):
             pass
         rows.append(row)

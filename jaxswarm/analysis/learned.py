@@ -1,0 +1,79 @@
+"""The learned-coverage table of a pqn sweep folder (host only): one row per Table 2 map and UAV
+count, the greedy makespan beside the bound, the classic planner, the walk and the paper preset.
+
+The paper preset's column comes from the committed Table 3 sweep (``results/paper_table3``): the
+median makespan of its *solved training* episodes (with exploration), for its global network.
+Its greedy policy was measured on 5x5/6x6 only (``results/greedy_eval``: it almost never
+finishes), so the column says what it is and is not a greedy figure.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from jaxswarm.analysis.coverage import TABLE_COLUMNS, coverage_markdown, coverage_rows
+from jaxswarm.runtime.files import atomic_write_text
+from jaxswarm.runtime.runs import EXPERIMENT_FILE, finished_experiments
+
+PAPER_TABLE3 = Path("results") / "paper_table3" / "table3.csv"
+
+
+def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], str]:
+    """(map, uavs) -> the paper preset's median solved training makespan (global network)."""
+    if not table3.is_file():
+        return {}
+    column = {}
+    with open(table3, newline="") as f:
+        for r in csv.DictReader(f):
+            if r["preset"] != "paper" or r["controller"] not in ("baseline", "global"):
+                continue
+            if r["median_makespan"]:
+                text = f"{float(r['median_makespan']):.0f} (training, solved only)"
+                column[(r["map"], int(r["uavs"]))] = text
+    return column
+
+
+def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
+    """The finished pqn experiments of a sweep folder: their ``experiment.json`` and summary."""
+    found = []
+    for folder in finished_experiments(sweep_dir):
+        summary = json.loads((folder / "summary.json").read_text())
+        if summary.get("learner") != "pqn":
+            continue
+        meta = json.loads((folder / EXPERIMENT_FILE).read_text())
+        found.append({"meta": meta, "summary": summary, "folder": folder})
+    return found
+
+
+def write_coverage_table(
+    sweep_dir: str | Path, dest: str | Path | None = None, table3: Path = PAPER_TABLE3
+) -> tuple[Path, Path]:
+    """``coverage.md`` and ``coverage.csv`` of a pqn sweep folder into ``dest`` (default: it)."""
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise ValueError(f"sweep folder {sweep_dir} does not exist")
+    dest = Path(dest) if dest is not None else sweep_dir
+    dest.mkdir(parents=True, exist_ok=True)
+    rows = coverage_rows(pqn_experiments(sweep_dir), paper_preset_column(table3))
+    md = atomic_write_text(
+        dest / "coverage.md",
+        coverage_markdown(rows, f"Learned coverage, greedy ({sweep_dir.name})"),
+    )
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=TABLE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _cell(row[k]) for k in TABLE_COLUMNS})
+    table = atomic_write_text(dest / "coverage.csv", buffer.getvalue())
+    return md, table
+
+
+def _cell(value: Any) -> Any:
+    if isinstance(value, float) and math.isinf(value):
+        return "inf"
+    return "" if value is None else value
