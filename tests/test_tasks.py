@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.classic.planner import lower_bounds, reachable_mask
+from jaxswarm.classic.bounds import lower_bounds, reachable_mask
 from jaxswarm.core import env, swarm
 from jaxswarm.core.swarm import RewardParams
 from jaxswarm.core.tasks import (

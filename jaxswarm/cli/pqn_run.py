@@ -17,7 +17,8 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
-from jaxswarm.classic.planner import lower_bound, plan_classic
+from jaxswarm.classic.bounds import lower_bound
+from jaxswarm.classic.planner import plan_classic
 from jaxswarm.config import CONFIGS_DIR
 from jaxswarm.core import env, pqn
 from jaxswarm.core.rollout import make_random_walk
