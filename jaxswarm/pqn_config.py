@@ -198,6 +198,9 @@ def pqn_config_from_dict(values: dict[str, Any], base: PQNConfig | None = None) 
     for key, value in values.items():
         flat.update(value if isinstance(value, dict) else {key: value})
     flat = {key.replace("-", "_"): value for key, value in flat.items()}
+    algorithm = flat.pop("algorithm", "pqn")  # which learner family reads the file
+    if algorithm != "pqn":
+        raise ConfigError(f"algorithm {algorithm!r}: this is not a config of the pqn learner")
     unknown = sorted(set(flat) - KEYS)
     if unknown:
         raise ConfigError(f"unknown pqn config key(s): {', '.join(unknown)}")
