@@ -33,6 +33,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import jaxlib
+from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from jaxswarm.bench import env as bench_env
 from jaxswarm.config import TrainConfig
@@ -328,8 +331,6 @@ def machine_info() -> dict:
         slug = "gpu-" + _slug(kind, 1)
     else:
         slug = f"{device.platform}-{cores}core-{_slug(cpu)}"
-    import jaxlib
-
     return {
         "slug": slug,
         "cpu": cpu,
@@ -773,12 +774,8 @@ def plot_scaling(path: Path, records: list[dict]) -> bool:
     by_seed = [r for r in learners if r["map"] == "9x9" and r["uavs"] == 3]
     if len(by_map) < 2 and len(by_seed) < 2:
         return False
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    fig = Figure(figsize=(10, 4.2), layout="constrained")
+    left, right = fig.subplots(1, 2)
     for uavs, marker in ((1, "o"), (3, "s")):
         pts = sorted(
             (int(r["map"].split("x")[0]) ** 2, r["agent_steps_per_s"])
@@ -804,8 +801,6 @@ def plot_scaling(path: Path, records: list[dict]) -> bool:
     right.set_xlabel("seeds")
     right.set_ylabel("agent-steps/s (all seeds together)")
     right.set_title("9x9, 3 UAVs, global: cost vs seeds")
-    from matplotlib.ticker import NullLocator
-
     ticks = [t * 10**e for e in range(1, 7) for t in (1, 2, 5)]
     for ax in (left, right):
         ax.xaxis.set_minor_locator(NullLocator())
@@ -817,7 +812,6 @@ def plot_scaling(path: Path, records: list[dict]) -> bool:
         ax.legend()
     fig.suptitle(f"jaxswarm learner throughput ({jax.devices()[0].platform})")
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return True
 
 

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 from tqdm import tqdm
 
@@ -21,6 +22,7 @@ from jaxswarm.analysis.coverage import baselines, format_table, judge, judge_run
 from jaxswarm.cli.common import UserError, config_path, export_run, field_options
 from jaxswarm.config import ConfigError, read_toml
 from jaxswarm.core import env, pqn
+from jaxswarm.core.tasks import counting_bound
 from jaxswarm.geo import drone
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
@@ -167,11 +169,7 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
 
 
 def _counting_bounds(tasks) -> np.ndarray:
-    import jax
-
-    from jaxswarm.core.tasks import counting_bound
-
-    return jax.vmap(counting_bound)(tasks)
+    return np.asarray(jax.vmap(counting_bound)(tasks))
 
 
 def _field_task(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[str, Any]:
