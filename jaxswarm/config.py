@@ -125,15 +125,17 @@ def _names(types: tuple[type, ...]) -> str:
 KEYS = frozenset(f.name for f in fields(TrainConfig))
 
 
-def config_from_dict(values: dict[str, Any], base: TrainConfig | None = None) -> TrainConfig:
-    """A config from (possibly nested-by-section) key/values; unknown keys are an error."""
+def flatten_sections(values: dict[str, Any]) -> dict[str, Any]:
+    """TOML sections are only for readability: one flat dict, ``-`` in keys read as ``_``."""
     flat: dict[str, Any] = {}
     for key, value in values.items():
-        if isinstance(value, dict):  # TOML sections are only for readability
-            flat.update(value)
-        else:
-            flat[key] = value
-    flat = {key.replace("-", "_"): value for key, value in flat.items()}
+        flat.update(value if isinstance(value, dict) else {key: value})
+    return {key.replace("-", "_"): value for key, value in flat.items()}
+
+
+def config_from_dict(values: dict[str, Any], base: TrainConfig | None = None) -> TrainConfig:
+    """A config from (possibly nested-by-section) key/values; unknown keys are an error."""
+    flat = flatten_sections(values)
     algorithm = flat.pop("algorithm", "paper")  # which learner family reads the file
     if algorithm != "paper":
         raise ConfigError(f"algorithm {algorithm!r}: this is not a config of the paper's learner")

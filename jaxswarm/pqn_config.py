@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
-from jaxswarm.config import CONFIGS_DIR, ConfigError, read_toml
+from jaxswarm.config import CONFIGS_DIR, ConfigError, flatten_sections, read_toml
 from jaxswarm.core.env import NEW_CELL_REWARD
 from jaxswarm.core.tasks import TaskSpec
 from jaxswarm.core.views import ViewSpec
@@ -194,10 +194,7 @@ KEYS = frozenset(f.name for f in fields(PQNConfig))
 
 def pqn_config_from_dict(values: dict[str, Any], base: PQNConfig | None = None) -> PQNConfig:
     """A config from key/values (TOML sections are for readability only); unknown keys fail."""
-    flat: dict[str, Any] = {}
-    for key, value in values.items():
-        flat.update(value if isinstance(value, dict) else {key: value})
-    flat = {key.replace("-", "_"): value for key, value in flat.items()}
+    flat = flatten_sections(values)
     algorithm = flat.pop("algorithm", "pqn")  # which learner family reads the file
     if algorithm != "pqn":
         raise ConfigError(f"algorithm {algorithm!r}: this is not a config of the pqn learner")

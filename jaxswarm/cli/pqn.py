@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from jaxswarm.analysis.coverage import baselines, format_table, judge, judge_run
 from jaxswarm.cli.common import UserError, config_path, export_run, field_options
-from jaxswarm.config import ConfigError, read_toml
+from jaxswarm.config import ConfigError, flatten_sections, read_toml
 from jaxswarm.core import env, pqn
 from jaxswarm.core.tasks import counting_bound
 from jaxswarm.geo import drone
@@ -93,18 +93,11 @@ def resolve_pqn_config(args: argparse.Namespace) -> PQNConfig:
     if overrides.get("num_uavs", 0) > data.get("max_uavs", PQNConfig.max_uavs):
         overrides.setdefault("max_uavs", overrides["num_uavs"])
     try:
-        return pqn_config_from_dict({**_flat(data), **overrides})
+        return pqn_config_from_dict({**flatten_sections(data), **overrides})
     except ConfigError as error:
         raise UserError(f"--config {args.config}: {error}") from None
     except TypeError as error:  # dataclasses.replace on a bad key type
         raise UserError(f"--config {args.config}: {error}") from None
-
-
-def _flat(data: dict[str, Any]) -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in data.items():
-        flat.update(value if isinstance(value, dict) else {key: value})
-    return flat
 
 
 def pqn_main(args: argparse.Namespace, out: Path) -> int:

@@ -26,6 +26,7 @@ from flax import serialization
 from jaxswarm.core import env, pqn
 from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime.files import atomic_write_bytes, atomic_write_text
+from jaxswarm.runtime.runs import config_to_toml
 
 LEARNING_CURVE = "learning_curve.csv"
 LEARNER_KEY = "algorithm"  # the first key of a config file: which learner family reads it
@@ -127,26 +128,13 @@ def curve_csv(result: PQNResult) -> str:
     return buffer.getvalue()
 
 
-def config_toml(cfg: PQNConfig) -> str:
-    lines = ["# jaxswarm resolved PQN config (reuse with --config)", f'{LEARNER_KEY} = "pqn"']
-    for key, value in cfg.to_dict().items():
-        if isinstance(value, bool):
-            text = "true" if value else "false"
-        elif isinstance(value, str):
-            text = json.dumps(value)
-        else:
-            text = repr(value)
-        lines.append(f"{key} = {text}")
-    return "\n".join(lines) + "\n"
-
-
 def write_pqn_run(
     out: Path, cfg: PQNConfig, result: PQNResult, summary: dict[str, Any], recipe: dict
 ) -> None:
     """The PQN run folder: config.toml, task.json, learning_curve.csv, summary.json and
     params.msgpack (every seed's network, stacked on a leading axis)."""
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.toml", config_toml(cfg))
+    atomic_write_text(out / "config.toml", config_to_toml(cfg, {LEARNER_KEY: "pqn"}))
     atomic_write_text(out / "task.json", json.dumps(recipe, indent=2) + "\n")
     atomic_write_text(out / LEARNING_CURVE, curve_csv(result))
     text = json.dumps(finite_or_none(summary), indent=2, allow_nan=False)

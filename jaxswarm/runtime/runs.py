@@ -80,9 +80,11 @@ def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
     }
 
 
-def config_to_toml(cfg: TrainConfig) -> str:
+def config_to_toml(cfg: Any, first: dict[str, str] | None = None) -> str:
+    """A resolved config (any dataclass with ``to_dict``) as flat TOML, ``first`` keys on top
+    (e.g. the pqn learner's ``algorithm``); None values are left out (their default)."""
     lines = ["# jaxswarm resolved config (reuse with --config)"]
-    for key, value in cfg.to_dict().items():
+    for key, value in {**(first or {}), **cfg.to_dict()}.items():
         if value is None:
             continue
         if isinstance(value, bool):

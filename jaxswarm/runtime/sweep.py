@@ -484,6 +484,22 @@ def run_experiment(
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     write_run(tmp, cfg, task, state, summary)
+    meta = _commit(tmp, out, experiment, sweep_name, keep_params, t0, result)
+    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
+    return summary, meta
+
+
+def _commit(
+    tmp: Path,
+    out: Path,
+    experiment: Experiment,
+    sweep_name: str,
+    keep_params: bool,
+    t0: float,
+    result: Any,
+) -> dict[str, Any]:
+    """Write ``experiment.json`` into the finished run folder ``tmp`` and move it to
+    ``out/<id>`` (atomic: the folder is whole or absent). Returns the meta."""
     if not keep_params:
         (tmp / "params.msgpack").unlink(missing_ok=True)
     meta = {
@@ -494,17 +510,12 @@ def run_experiment(
         "wall_s": time.perf_counter() - t0,
         "compile_s": result.compile_s,
         "run_s": result.run_s,
-        "resumed_from_chunk": result.resumed_from_chunk,
+        "resumed_from_chunk": getattr(result, "resumed_from_chunk", None),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    _commit(tmp, out, experiment, meta)
-    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
-    return summary, meta
-
-
-def _commit(tmp: Path, out: Path, experiment: Experiment, meta: dict[str, Any]) -> None:
     atomic_write_text(tmp / EXPERIMENT_FILE, json.dumps(meta, indent=2) + "\n")
-    os.replace(tmp, out / experiment.id)  # atomic: the folder is whole or absent
+    os.replace(tmp, out / experiment.id)
+    return meta
 
 
 def _run_pqn_experiment(
@@ -524,20 +535,7 @@ def _run_pqn_experiment(
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     write_pqn_run(tmp, cfg, result, summary, {"kind": "pqn", "tasks": result.names})
-    if not keep_params:
-        (tmp / "params.msgpack").unlink(missing_ok=True)
-    meta = {
-        **experiment.meta(),
-        "hash_of": HASH_OF,
-        "jaxswarm_version": __version__,
-        "sweep": sweep_name,
-        "wall_s": time.perf_counter() - t0,
-        "compile_s": result.compile_s,
-        "run_s": result.run_s,
-        "resumed_from_chunk": None,
-        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    _commit(tmp, out, experiment, meta)
+    meta = _commit(tmp, out, experiment, sweep_name, keep_params, t0, result)
     return summary, meta
 
 
