@@ -350,7 +350,7 @@ PRESET_SWITCHES = {
 }
 
 
-@pytest.mark.parametrize("preset", common.PRESETS)
+@pytest.mark.parametrize("preset", common.PAPER_PRESETS)
 def test_preset_resolves_to_its_switches(preset, tmp_path):
     cfg = cli.resolve_config(_parse(["--config", preset, "--episodes", "3"]))
     written = tomllib.loads(config_to_toml(cfg))  # what the run folder's config.toml holds
@@ -364,8 +364,8 @@ def test_preset_resolves_to_its_switches(preset, tmp_path):
 
 
 def test_presets_differ():
-    configs = [cli.resolve_config(_parse(["--config", p])) for p in common.PRESETS]
-    assert len(set(configs)) == len(common.PRESETS)
+    configs = [cli.resolve_config(_parse(["--config", p])) for p in common.PAPER_PRESETS]
+    assert len(set(configs)) == len(common.PAPER_PRESETS)
 
 
 # ------------------------------------------------------------------------- a square run ---

@@ -20,7 +20,8 @@ from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
 from jaxswarm.geo.export import export_plans
 from jaxswarm.runtime.tasks import FieldOptions
 
-PRESETS = ("paper", "original-code", "improved", "pqn")
+PAPER_PRESETS = ("paper", "original-code", "improved")  # the paper's learner: TrainConfig
+PRESETS = (*PAPER_PRESETS, "pqn")  # pqn: the vectorised Q(lambda) learner, PQNConfig
 
 
 class UserError(ValueError):
