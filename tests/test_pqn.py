@@ -28,7 +28,18 @@ TINY = PQNConfig(
     total_agent_steps=8 * 4 * 2 * 4,
     eval_every=2,
 )
-TINY_SAMPLED = TINY.replace(task="sampled", rows=4, cols=5, max_uavs=3, view="crop+pooled")
+# the other side of every switch: sampled maps, crop+pooled views, paper rewards, no masking
+TINY_SAMPLED = TINY.replace(
+    task="sampled",
+    rows=4,
+    cols=5,
+    max_uavs=3,
+    view="crop+pooled",
+    reward="paper",
+    credit="every",
+    mask_invalid=False,
+    optimizer="adam",
+)
 
 
 def leaves_equal(a, b) -> bool:
@@ -156,7 +167,7 @@ def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
     assert not leaves_equal(lane(params, 0), lane(params, 3))  # another learning rate (a leaf)
 
 
-def test_sampled_tasks_with_crop_and_pooled_views_train():
+def test_sampled_tasks_crop_pooled_views_paper_rewards_unmasked_moves_train():
     state, metrics = jax.jit(pqn.make_train(TINY_SAMPLED))(jax.random.key(0))
     chex.assert_tree_all_finite(state.params)
     names, tasks = pqn.eval_tasks(TINY_SAMPLED)
