@@ -133,8 +133,9 @@ def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_runs():
-    """One compilation, four runs: seed 0 twice, seed 1, and seed 0 with another learning rate."""
-    train = jax.jit(jax.vmap(pqn.make_train(TINY)))
+    """One compilation, four runs: seed 0 twice, seed 1, and seed 0 with another learning rate.
+    Called twice; ``assert_max_traces`` proves the second call (and the sweep) never retraces."""
+    train = jax.jit(jax.vmap(chex.assert_max_traces(pqn.make_train(TINY), n=1)))
     base = HParams.from_config(TINY)
     hparams = jax.tree.map(lambda x: jnp.stack([x] * 4), base)
     hparams = hparams.replace(learning_rate=jnp.array([5e-4, 5e-4, 5e-4, 1e-2]))
