@@ -220,3 +220,21 @@ def test_learning_probe_reaches_the_optimal_makespan():
     makespan = np.asarray(metrics.eval.makespan[:, 0])
     assert bool(metrics.eval.finished[-1, 0])
     assert makespan[-1] == 11, makespan
+
+
+def test_greedy_episode_by_hand_a_looping_policy_is_not_finished():
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.core.views import ViewSpec
+
+    spec, view = TaskSpec(rows=1, cols=3, max_uavs=1), ViewSpec(max_uavs=1)
+    prefer = jnp.array([[3.0, 0.0, 2.0, 1.0]])  # left, else right (up/down are masked on 1x3)
+    looping = task_from_params(env.make_params(np.ones((1, 3)), (0, 1), 1, max_steps=7), spec)
+    ep = pqn.greedy_episode(lambda obs: prefer, view, True, looping, 9)
+    assert not bool(ep.finished) and int(ep.steps) == 7  # the budget, not a makespan
+    np.testing.assert_array_equal(ep.positions[:4, 0, 1], [1, 0, 1, 0])  # left, right, left
+    np.testing.assert_allclose(ep.coverage, 2 / 3)
+    direct = task_from_params(env.make_params(np.ones((1, 3)), (0, 0), 1, max_steps=7), spec)
+    rightwards = jnp.array([[1.0, 0.0, 3.0, 2.0]])  # right, else down (masked), else left
+    ep = pqn.greedy_episode(lambda obs: rightwards, view, True, direct, 9)
+    assert bool(ep.finished) and int(ep.steps) == 2
+    np.testing.assert_array_equal(ep.positions[:, 0, 1], [0, 1, 2] + [2] * 7)  # frozen after

@@ -48,7 +48,8 @@ class TaskSpec:
             raise ValueError(f"num_uavs {self.num_uavs} exceeds max_uavs {self.max_uavs}")
         if not (0 <= self.start[0] < self.rows and 0 <= self.start[1] < self.cols):
             raise ValueError(f"start {self.start} is outside the {self.rows}x{self.cols} map")
-        if not (1 <= self.min_rows <= self.rows and 1 <= self.min_cols <= self.cols):
+        fits = 1 <= self.min_rows <= self.rows and 1 <= self.min_cols <= self.cols
+        if self.mode == "sampled" and not fits:
             raise ValueError("min_rows/min_cols must be in 1..rows/cols")
         if not 0.0 <= self.max_hole_fraction < 1.0 or self.budget_factor < 1.0:
             raise ValueError("max_hole_fraction must be in [0, 1) and budget_factor >= 1")
