@@ -157,6 +157,9 @@ def test_training_is_finite_with_the_documented_shapes(tiny_runs):
     np.testing.assert_array_equal(metrics.eval.agent_steps[0], [128, 256])
     assert np.all(np.asarray(metrics.train.episodes) >= 0)
     assert np.all(np.asarray(metrics.eval.coverage) > 0)
+    summary = pqn.summarize(TINY, metrics)
+    assert summary["names"].tolist() == ["3x4/2"] and summary["bound"].tolist() == [6]
+    assert summary["makespan"].shape == (4, 1) and summary["agent_steps"].tolist() == [256] * 4
 
 
 def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
