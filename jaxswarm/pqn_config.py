@@ -65,6 +65,7 @@ class PQNConfig:
     # learner
     optimizer: Literal["radam", "adam"] = "radam"
     learning_rate: float = 5e-4
+    lr_decay: bool = False  # linear decay of the learning rate to 0 over the run's gradient steps
     max_grad_norm: float = 10.0
     gamma: float = 0.99
     lam: float = 0.65

@@ -39,6 +39,7 @@ TINY_SAMPLED = TINY.replace(
     credit="every",
     mask_invalid=False,
     optimizer="adam",
+    lr_decay=True,
 )
 
 

@@ -302,12 +302,12 @@ def make_train(cfg: PQNConfig) -> Callable[..., tuple[TrainState, Metrics]]:
         hp = HParams.from_config(cfg) if hparams is None else hparams
         k_net, k_tasks, k_run = jax.random.split(key, 3)
         params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
-        tx = optax.chain(
-            optax.clip_by_global_norm(hp.max_grad_norm),
-            optax.radam(hp.learning_rate)
-            if cfg.optimizer == "radam"
-            else optax.adam(hp.learning_rate),
-        )
+        lr = hp.learning_rate
+        if cfg.lr_decay:
+            grad_steps = cfg.num_evals * cfg.updates_per_eval * cfg.epochs * cfg.minibatches
+            lr = optax.linear_schedule(hp.learning_rate, 0.0, grad_steps)
+        adaptive = optax.radam(lr) if cfg.optimizer == "radam" else optax.adam(lr)
+        tx = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), adaptive)
         tasks = sample_envs(jax.random.split(k_tasks, num_envs), task_spec)
         runner = Runner(
             train=TrainState(
