@@ -28,7 +28,19 @@ TINY = PQNConfig(
     total_agent_steps=8 * 4 * 2 * 4,
     eval_every=2,
 )
-TINY_SAMPLED = TINY.replace(task="sampled", rows=4, cols=5, max_uavs=3, view="crop+pooled")
+# the other side of every switch: sampled maps, crop+pooled views, paper rewards, no masking
+TINY_SAMPLED = TINY.replace(
+    task="sampled",
+    rows=4,
+    cols=5,
+    max_uavs=3,
+    view="crop+pooled",
+    reward="paper",
+    credit="every",
+    mask_invalid=False,
+    optimizer="adam",
+    lr_decay=True,
+)
 
 
 def leaves_equal(a, b) -> bool:
@@ -122,8 +134,9 @@ def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_runs():
-    """One compilation, four runs: seed 0 twice, seed 1, and seed 0 with another learning rate."""
-    train = jax.jit(jax.vmap(pqn.make_train(TINY)))
+    """One compilation, four runs: seed 0 twice, seed 1, and seed 0 with another learning rate.
+    Called twice; ``assert_max_traces`` proves the second call (and the sweep) never retraces."""
+    train = jax.jit(jax.vmap(chex.assert_max_traces(pqn.make_train(TINY), n=1)))
     base = HParams.from_config(TINY)
     hparams = jax.tree.map(lambda x: jnp.stack([x] * 4), base)
     hparams = hparams.replace(learning_rate=jnp.array([5e-4, 5e-4, 5e-4, 1e-2]))
@@ -145,6 +158,9 @@ def test_training_is_finite_with_the_documented_shapes(tiny_runs):
     np.testing.assert_array_equal(metrics.eval.agent_steps[0], [128, 256])
     assert np.all(np.asarray(metrics.train.episodes) >= 0)
     assert np.all(np.asarray(metrics.eval.coverage) > 0)
+    summary = pqn.summarize(TINY, metrics)
+    assert summary["names"].tolist() == ["3x4/2"] and summary["bound"].tolist() == [6]
+    assert summary["makespan"].shape == (4, 1) and summary["agent_steps"].tolist() == [256] * 4
 
 
 def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
@@ -156,7 +172,7 @@ def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
     assert not leaves_equal(lane(params, 0), lane(params, 3))  # another learning rate (a leaf)
 
 
-def test_sampled_tasks_with_crop_and_pooled_views_train():
+def test_sampled_tasks_crop_pooled_views_paper_rewards_unmasked_moves_train():
     state, metrics = jax.jit(pqn.make_train(TINY_SAMPLED))(jax.random.key(0))
     chex.assert_tree_all_finite(state.params)
     names, tasks = pqn.eval_tasks(TINY_SAMPLED)
@@ -208,3 +224,21 @@ def test_learning_probe_reaches_the_optimal_makespan():
     makespan = np.asarray(metrics.eval.makespan[:, 0])
     assert bool(metrics.eval.finished[-1, 0])
     assert makespan[-1] == 11, makespan
+
+
+def test_greedy_episode_by_hand_a_looping_policy_is_not_finished():
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.core.views import ViewSpec
+
+    spec, view = TaskSpec(rows=1, cols=3, max_uavs=1), ViewSpec(max_uavs=1)
+    prefer = jnp.array([[3.0, 0.0, 2.0, 1.0]])  # left, else right (up/down are masked on 1x3)
+    looping = task_from_params(env.make_params(np.ones((1, 3)), (0, 1), 1, max_steps=7), spec)
+    ep = pqn.greedy_episode(lambda obs: prefer, view, True, looping, 9)
+    assert not bool(ep.finished) and int(ep.steps) == 7  # the budget, not a makespan
+    np.testing.assert_array_equal(ep.positions[:4, 0, 1], [1, 0, 1, 0])  # left, right, left
+    np.testing.assert_allclose(ep.coverage, 2 / 3)
+    direct = task_from_params(env.make_params(np.ones((1, 3)), (0, 0), 1, max_steps=7), spec)
+    rightwards = jnp.array([[1.0, 0.0, 3.0, 2.0]])  # right, else down (masked), else left
+    ep = pqn.greedy_episode(lambda obs: rightwards, view, True, direct, 9)
+    assert bool(ep.finished) and int(ep.steps) == 2
+    np.testing.assert_array_equal(ep.positions[:, 0, 1], [0, 1, 2] + [2] * 7)  # frozen after
