@@ -249,7 +249,9 @@ def test_the_task_is_the_one_source_of_the_step_budget():
 
 def test_init_stores_the_given_hparams_and_defaults_to_the_config():
     init, _ = make_stages(CFG, TASK)
-    chex.assert_trees_all_equal(init(jax.random.key(0)).hparams, HP)
+    default = init(jax.random.key(0))
+    assert default.hparams is None  # the config's values, compiled in as constants
+    assert float(default.epsilon) == float(HP.epsilon_start)
     hp = HP.replace(epsilon_start=jnp.float32(0.25))
     ts = init(jax.random.key(0), hp)
     assert float(ts.epsilon) == 0.25 and float(ts.hparams.epsilon_start) == 0.25

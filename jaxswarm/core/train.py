@@ -81,7 +81,11 @@ class TrainState:
     opt_state: optax.OptState
     memory: rb.Replay  # leaves with a leading (num_uavs,) axis
     env_state: env.EnvState
-    hparams: PaperHParams  # () float32 leaves: gamma, learning rate, epsilon schedule, rewards
+    # () float32 leaves: gamma, learning rate, epsilon schedule, rewards. None: the config's
+    # values, compiled in as constants; a sweep passes them as leaves. (As leaves under a vmap
+    # over seeds they are batched per seed: jaxswarm-bench --quick's 64-seed vmap case ran at
+    # 0.84-0.93x the constants' speed in 3 interleaved pairs on a 2-core CPU.)
+    hparams: PaperHParams | None
     episode: jax.Array  # () int32: the episode being played (== episodes when finished)
     epsilon: jax.Array  # () float32
     key: jax.Array
@@ -151,12 +155,14 @@ def empty_metrics(episodes: int, num_uavs: int, budget: int) -> EpisodeMetrics:
 
 def init_state(
     key: jax.Array,
-    hparams: PaperHParams,
+    hparams: PaperHParams | None,
     task: env.EnvParams,
     cfg: TrainConfig,
     budget: int,
 ) -> TrainState:
-    """The state before the first step: ``budget`` (static) sizes the paths and curves."""
+    """The state before the first step: ``budget`` (static) sizes the paths and curves;
+    ``hparams`` None: the config's, as compile-time constants."""
+    start = hparams_from_config(cfg, task) if hparams is None else hparams
     k = task.num_uavs
     net_key, loop_key = jax.random.split(key)
     net, opt_state = init_nets(net_key, task, cfg)
@@ -172,7 +178,7 @@ def init_state(
         env_state=env_state,
         hparams=hparams,
         episode=jnp.zeros((), jnp.int32),
-        epsilon=jnp.asarray(hparams.epsilon_start, jnp.float32),
+        epsilon=jnp.asarray(start.epsilon_start, jnp.float32),
         key=loop_key,
         ep_reward=jnp.zeros((k,), jnp.float32),
         ep_loss=jnp.zeros((), jnp.float32),
@@ -225,8 +231,16 @@ def uav_turn(
     return Turn(net, opt_state, memory, action, loss, bad)
 
 
-def all_turns(ts: TrainState, key: jax.Array, task: env.EnvParams, cfg: TrainConfig) -> Turn:
-    """Every UAV's turn from the same start-of-step state; ``key`` splits into one per UAV."""
+def all_turns(
+    ts: TrainState,
+    key: jax.Array,
+    task: env.EnvParams,
+    cfg: TrainConfig,
+    hp: PaperHParams | None = None,
+) -> Turn:
+    """Every UAV's turn from the same start-of-step state; ``key`` splits into one per UAV.
+    ``hp``: the hyperparameters (default: ``hparams_of(ts, cfg, task)``)."""
+    hp = hparams_of(ts, cfg, task) if hp is None else hp
     frozen = ts.env_state
     unvisited = env.num_unvisited(frozen.visited, task)
     k = task.num_uavs
@@ -244,7 +258,7 @@ def all_turns(ts: TrainState, key: jax.Array, task: env.EnvParams, cfg: TrainCon
             frozen,
             unvisited,
             ts.epsilon,
-            ts.hparams,
+            hp,
             task,
         )
 
@@ -252,7 +266,7 @@ def all_turns(ts: TrainState, key: jax.Array, task: env.EnvParams, cfg: TrainCon
         net, opt_state, memory = carry
         uav, key = inputs
         own = jax.tree.map(lambda leaf: leaf[uav], memory)
-        t = turn(net, opt_state, own, uav, key, frozen, unvisited, ts.epsilon, ts.hparams, task)
+        t = turn(net, opt_state, own, uav, key, frozen, unvisited, ts.epsilon, hp, task)
         memory = jax.tree.map(lambda all_, one_: all_.at[uav].set(one_), memory, t.memory)
         return (t.net, t.opt_state, memory), (t.action, t.loss, t.bad)
 
@@ -269,6 +283,7 @@ def end_episode(
     key: jax.Array,
     task: env.EnvParams,
     cfg: TrainConfig,
+    hp: PaperHParams | None = None,
 ) -> TrainState:
     """Book-keeping where an episode ended (``done``), a no-op elsewhere.
 
@@ -311,7 +326,7 @@ def end_episode(
     if cfg.reset_global_net_each_episode and cfg.controller != "per-uav":
         new = init_nets(jax.random.fold_in(key, NET_STREAM), task, cfg)
         net, opt_state = if_done(new, (net, opt_state))
-    hp = ts.hparams
+    hp = hparams_of(ts, cfg, task) if hp is None else hp
     return ts.replace(
         net=net,
         opt_state=opt_state,
@@ -329,11 +344,18 @@ def end_episode(
     )
 
 
+def hparams_of(ts: TrainState, cfg: TrainConfig, task: env.EnvParams) -> PaperHParams:
+    """The state's hyperparameters, or (``ts.hparams`` None) the config's and the task's as
+    constants of the compiled program."""
+    return hparams_from_config(cfg, task) if ts.hparams is None else ts.hparams
+
+
 def train_step(ts: TrainState, task: env.EnvParams, cfg: TrainConfig) -> TrainState:
     """One simultaneous step: every UAV's turn, the environment's step, the episode's end."""
-    task = ts.hparams.with_rewards(task)
+    hp = hparams_of(ts, cfg, task)
+    task = hp.with_rewards(task)
     key, turn_key, reset_key = jax.random.split(ts.key, 3)
-    turn = all_turns(ts, turn_key, task, cfg)
+    turn = all_turns(ts, turn_key, task, cfg, hp)
     t = ts.env_state.step_count
     env_key = jax.random.fold_in(turn_key, ENV_STREAM)
     _, env_state, rewards, done, info = env.step(env_key, ts.env_state, turn.action, task)
@@ -351,7 +373,7 @@ def train_step(ts: TrainState, task: env.EnvParams, cfg: TrainConfig) -> TrainSt
         steps_played=ts.steps_played + 1,
         metrics=ts.metrics.replace(curve=ts.metrics.curve.at[ts.episode, t].set(visited)),
     )
-    return end_episode(ts, done, info["covered"], reset_key, task, cfg)
+    return end_episode(ts, done, info["covered"], reset_key, task, cfg, hp)
 
 
 def run_until(
@@ -375,13 +397,12 @@ def make_stages(
 ) -> tuple[Callable[..., TrainState], Callable[..., TrainState]]:
     """``init(key, hparams=None) -> state`` and ``run(state, until_episode, max_steps=None) ->
     state``; both pure and jittable (the limits are traced ints: chunks of any length share one
-    compilation). ``hparams`` defaults to ``hparams_from_config(cfg, env_params)``; ``run`` reads
-    them from the state. The step budget is ``env_params.max_steps`` (see ``task_step_budget``)."""
+    compilation). ``hparams`` default (None) to ``hparams_from_config(cfg, env_params)`` compiled
+    in as constants; given, they are leaves of the state that ``run`` reads (a sweep). The step
+    budget is ``env_params.max_steps`` (see ``task_step_budget``)."""
     budget = task_step_budget(cfg, env_params)
 
     def init(key: jax.Array, hparams: PaperHParams | None = None) -> TrainState:
-        if hparams is None:
-            hparams = hparams_from_config(cfg, env_params)
         return init_state(key, hparams, env_params, cfg, budget)
 
     def run(ts: TrainState, until_episode, max_steps=None) -> TrainState:
