@@ -74,7 +74,7 @@ def resolve_pqn_config(args: argparse.Namespace) -> PQNConfig:
             raise UserError(
                 f"--{flag.replace('_', '-')} is a paper-learner flag: not for --config pqn"
             )
-    data = read_toml(config_path(args.config), "config", UserError)
+    data = flatten_sections(read_toml(config_path(args.config), "config", UserError))
     data.pop(LEARNER_KEY, None)
     overrides: dict[str, Any] = dict(args.set or {})  # --set first, then the named flags
     if args.map is not None:
@@ -93,7 +93,7 @@ def resolve_pqn_config(args: argparse.Namespace) -> PQNConfig:
     if overrides.get("num_uavs", 0) > data.get("max_uavs", PQNConfig.max_uavs):
         overrides.setdefault("max_uavs", overrides["num_uavs"])
     try:
-        return pqn_config_from_dict({**flatten_sections(data), **overrides})
+        return pqn_config_from_dict({**data, **overrides})
     except ConfigError as error:
         raise UserError(f"--config {args.config}: {error}") from None
     except TypeError as error:  # dataclasses.replace on a bad key type
