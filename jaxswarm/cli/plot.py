@@ -35,6 +35,13 @@ def plot_main(argv: Sequence[str] | None = None) -> int:
         written = [plot_learning_curve(folder, figures / "learning_curve.png")]
     elif (folder / "metrics.csv").is_file():
         written = plot_run(folder, args.out)
+    elif any((f / LEARNING_CURVE).is_file() for f in finished_experiments(folder)):
+        figures = Path(args.out) if args.out else folder / "figures"
+        written = [  # a pqn sweep: each experiment's learning curve
+            plot_learning_curve(f, figures / f"{f.name}.png")
+            for f in finished_experiments(folder)
+            if (f / LEARNING_CURVE).is_file()
+        ]
     elif finished_experiments(folder) or (folder / "plan.json").is_file():
         written = plot_sweep(folder, args.out, experiments=not args.sweep_only)
     else:
