@@ -22,6 +22,7 @@ from scipy import stats
 from jaxswarm.analysis import stats as sweep_stats
 from jaxswarm.analysis import table3
 from jaxswarm.classic.bounds import makespan_lower_bound
+from jaxswarm.cli import plot as plot_cli
 from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
@@ -608,3 +609,6 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
     assert sweep_cli.main(["--coverage", str(out), "--table-out", str(dest)]) == 0
     assert (dest / "coverage.csv").read_text() == (out / "coverage.csv").read_text()
     assert sweep_cli.main(["--coverage", str(out), "--table", str(out)]) == 2
+    # jaxswarm-plot draws each experiment's learning curve
+    assert plot_cli.main([str(out)]) == 0
+    assert (out / "figures" / "pqn-3x3-2uav-shared.png").is_file()
