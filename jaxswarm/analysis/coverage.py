@@ -110,12 +110,6 @@ def _against_walk(spans: np.ndarray, base: Baselines) -> dict:
     return {"p_vs_walk": test.p, "p_shorter_than_walk": 1.0 - test.effect}
 
 
-def versus(a: np.ndarray, b: np.ndarray) -> dict:
-    """Mann-Whitney of makespans ``a`` against ``b`` (+inf: not finished); effect = P(a < b)."""
-    test = mann_whitney(a, b)
-    return {"p": test.p, "p_a_shorter": 1.0 - test.effect}
-
-
 def format_table(rows: list[dict], title: str) -> str:
     """The summary table of ``jaxswarm-train --config pqn``."""
     head = (
