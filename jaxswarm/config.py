@@ -41,7 +41,7 @@ class TrainConfig:
     episodes: int = 30
     seeds: int = 16
     seed: int = 0
-    # learner (the published code's values; the paper rounds them)
+    # learner: the published code's values (configs/paper.toml sets the paper's printed ones)
     hidden: int = 167
     learning_rate: float = 1e-3
     rms_decay: float = 0.9
@@ -53,11 +53,17 @@ class TrainConfig:
     memory_size: int = 60
     batch_size: int = 63
     epochs: int = 2
+    # rewards (Table 1): None -> the task's (env.EnvParams: the published code's constants)
+    new_cell_reward: float | None = None
+    revisit_reward: float | None = None
+    invalid_reward: float | None = None
     # variants: paper as written / as coded / improved
     target: Literal["max", "argmax"] = "max"
     terminal_targets: bool = True
     train_third_channel: Literal["mask", "zeros"] = "mask"
     positions_channel: Literal["current", "trail"] = "current"
+    holes_as_visited: bool = False  # the code's visited channel marks holes from step 2 on
+    stop_at_coverage: bool = False  # the step ends when the map is covered: later UAVs sit out
     reset_global_net_each_episode: bool = False
     persist_revisit_counter: bool = False
     head: Literal["softmax", "linear"] = "softmax"

@@ -1,11 +1,14 @@
 """Golden runs: a refactor of the learner or the loop must not change a single bit.
 
 The pins are the sha256 of every ``EpisodeMetrics`` leaf (field order, raw bytes) and of the
-final networks (``flax.serialization.to_bytes``) of tiny vmapped runs, recorded from the code
-before the hyperparameters became leaves (commit 46c0786, ``jaxswarm.train.make_train``, same
-configs, keys and XLA options) with jax 0.10.2 on x86-64. XLA's CPU code generation may differ
-with another jaxlib or CPU: re-record the pins there from that commit, never from the code
-under test.
+final networks (``flax.serialization.to_bytes``) of tiny vmapped runs with jax 0.10.2 on x86-64.
+They were first recorded from the code before the hyperparameters became leaves (commit 46c0786)
+and re-recorded once, on purpose, when the presets' behaviour changed (the as-coded position
+and third channels, the early end of a covering step, terminal flags of a step that covers the
+map, the paper's printed constants). The refactor of that change was checked against the old
+pins first: with the old terminal rule put back, the paper pin was unchanged. XLA's CPU code
+generation may differ with another jaxlib or CPU: re-record the pins there from the commit that
+recorded them, never from the code under test.
 """
 
 from __future__ import annotations
@@ -24,9 +27,9 @@ from tests.xla_options import FAST_COMPILE
 # 4x5, 2 UAVs, 2 seeds of 2 episodes of at most 40 steps
 BASE = TrainConfig(rows=4, cols=5, num_uavs=2, episodes=2, seeds=2, max_steps=40)
 PINS = {  # (preset, controller): (metrics sha256[:16], networks sha256[:16])
-    ("paper", "global"): ("3658f99386c9e6a3", "684a07bb49f6e392"),
-    ("original-code", "per-uav"): ("4a511224211f0c1f", "3faa79683d7b7292"),
-    ("original-code", "global"): ("7ad9157a032da212", "8a8cb4fb61bd1f91"),  # a new net each episode
+    ("paper", "global"): ("3fae0097af7fb65e", "116b46a84c78a279"),
+    ("original-code", "per-uav"): ("e81d55c110008ae6", "aa7c0486f2f7e8c0"),
+    ("original-code", "global"): ("b4aaf646e8612274", "8a8cb4fb61bd1f91"),  # a new net each episode
 }
 
 

@@ -25,10 +25,13 @@ from jaxswarm.core.paper import (
     fit,
     hparams_from_config,
     make_optimizer,
+    next_drone_map,
     observe,
+    own_drone_map,
     select_action,
     td_targets,
     training_input,
+    visited_channel,
 )
 from tests.xla_options import FAST_COMPILE
 
@@ -93,15 +96,17 @@ def np_targets(p, obs, action, reward, next_obs, terminal, cfg):
     return y
 
 
-def np_fit(p, v, samples, cfg, orders):
-    """Targets once from ``p``, then per epoch the minibatches of ``orders[epoch]``."""
+def np_fit(p, v, samples, cfg, orders, fit_obs=None):
+    """Targets once from ``p``, then per epoch the minibatches of ``orders[epoch]``, fitted on
+    ``fit_obs`` (default: the inputs the targets were predicted from)."""
     obs, action, reward, next_obs, terminal = samples
     y = np_targets(p, obs, action, reward, next_obs, terminal, cfg)
+    x = obs if fit_obs is None else fit_obs
     loss = None
     for order in orders:
         for start in range(0, len(order), cfg.batch_size):
             rows = order[start : start + cfg.batch_size]
-            loss, g = np_loss_grad(p, obs[rows], y[rows], cfg.head)
+            loss, g = np_loss_grad(p, x[rows], y[rows], cfg.head)
             p, v = np_rmsprop(p, v, g, cfg)
     return p, v, loss
 
@@ -358,6 +363,31 @@ def test_fit_full_batch_matches_numpy(variant, pushes):
         np.testing.assert_allclose(got_velocity[name], velocity[name], rtol=1e-4, atol=1e-9)
     np.testing.assert_allclose(loss, expected_loss, rtol=1e-5)
     assert not np.allclose(to_np(new_params)["W2"], p0["W2"])  # it did learn something
+
+
+def test_fit_zeros_predicts_targets_from_the_visitable_map_and_fits_on_zeros():
+    """Defect 3 as coded: both target predictions see the stored inputs (visitable channel
+    set); only the inputs given to the fit carry zeros in channel 2."""
+    obs_dim, capacity, pushes = OBS_DIM, 10, 7
+    cfg = TrainConfig(memory_size=capacity, train_third_channel="zeros", target="argmax")
+    params = random_params(jax.random.key(5), obs_dim, cfg.hidden, cfg.head)
+    memory = random_memory(205, capacity, pushes, obs_dim)
+    third = np.arange(obs_dim) % 3 == 2
+    memory = memory.replace(  # a visitable channel that is set, as the env's mask is
+        obs=memory.obs | jnp.asarray(third), next_obs=memory.next_obs | jnp.asarray(third)
+    )
+    opt_state = make_optimizer(cfg).init(params)
+    new_params, _, _ = fit_jit(params, opt_state, memory, jax.random.key(1), cfg)
+    slots = np.arange(pushes)
+    samples = np_samples(memory, slots)
+    p0 = to_np(params)
+    zeroed = samples[0] * ~third
+    expected, _, _ = np_fit(p0, zero_state(p0), samples, cfg, [slots, slots], fit_obs=zeroed)
+    assert_params_close(new_params, expected)
+    # targets from the zeroed inputs (the old model of the defect) give other weights
+    old = (zeroed, *samples[1:3], samples[3] * ~third, samples[4])
+    other, _, _ = np_fit(p0, zero_state(p0), old, cfg, [slots, slots])
+    assert not np.allclose(other["W1"], expected["W1"], rtol=1e-5, atol=1e-6)
 
 
 def with_garbage(memory: rb.Replay) -> rb.Replay:
@@ -637,10 +667,16 @@ def one_hot_map(cells, shape=(3, 5)) -> np.ndarray:
     return out
 
 
+def observe_uav(visited, positions, uav, params, cfg):
+    """The input of UAV ``uav`` with the current-positions channel."""
+    here = env.occupancy(positions, visited)
+    return observe(visited, here, positions[uav], params, cfg)
+
+
 def test_observe_channels_non_square():
     visited, positions, params = scene()
     cfg = TrainConfig(rows=3, cols=5, num_uavs=2)
-    obs = jax.jit(observe, static_argnames="cfg")(visited, positions, 0, params, cfg)
+    obs = jax.jit(observe_uav, static_argnames="cfg")(visited, positions, 0, params, cfg)
     assert obs.shape == (3 * 5 * 3,) and obs.dtype == jnp.bool_
     maps = np.asarray(obs).reshape(3, 5, 3)
     np.testing.assert_array_equal(maps[..., 0], visited)
@@ -649,32 +685,39 @@ def test_observe_channels_non_square():
     # channels last, row-major: cell (row, col), channel ch is at (row * cols + col) * 3 + ch
     assert bool(obs[(2 * 5 + 4) * 3 + 1]) and not bool(obs[(1 * 5 + 3) * 3 + 2])
     # same input for every UAV without the ego channel (defect 5)
-    np.testing.assert_array_equal(observe(visited, positions, 1, params, cfg), obs)
+    np.testing.assert_array_equal(observe_uav(visited, positions, 1, params, cfg), obs)
 
 
-def test_observe_trail_with_two_uavs_is_the_visited_map():
-    visited, positions, params = scene()
-    cfg = TrainConfig(rows=3, cols=5, num_uavs=2, positions_channel="trail")
-    maps = np.asarray(observe(visited, positions, 1, params, cfg)).reshape(3, 5, 3)
-    np.testing.assert_array_equal(maps[..., 1], visited)
-    np.testing.assert_array_equal(maps[..., 0], visited)
+def test_own_drone_map_moves_only_its_own_cell_and_only_when_valid():
+    # the published code's copy: UAV at (0, 1) moves to (1, 1); the other UAV's (2, 4) stays set
+    frozen = jnp.asarray(one_hot_map([(0, 1), (2, 4), (2, 2)]))  # (2, 2): an older cell held
+    moved = own_drone_map(frozen, jnp.asarray([0, 1]), jnp.asarray([1, 1]), jnp.asarray(True))
+    np.testing.assert_array_equal(moved, one_hot_map([(1, 1), (2, 4), (2, 2)]))
+    stayed = own_drone_map(frozen, jnp.asarray([0, 1]), jnp.asarray([0, 1]), jnp.asarray(False))
+    np.testing.assert_array_equal(stayed, frozen)
+    # the next map is the OR of the copies of the UAVs that acted
+    other = jnp.asarray(one_hot_map([(0, 1), (2, 3), (2, 2)]))
+    both = next_drone_map(jnp.stack([moved, other]))
+    np.testing.assert_array_equal(both, one_hot_map([(0, 1), (1, 1), (2, 2), (2, 3), (2, 4)]))
+    first = next_drone_map(jnp.stack([moved, other]), jnp.asarray([True, False]))
+    np.testing.assert_array_equal(first, moved)
 
 
-def test_observe_trail_with_one_uav_is_the_current_cell():
-    visited, _, _ = scene()
-    params = env.make_params(np.ones((3, 5), bool), (0, 0), 1, 20)
-    positions = jnp.asarray([[2, 2]], jnp.int32)
-    for channel in ("trail", "current"):
-        cfg = TrainConfig(rows=3, cols=5, num_uavs=1, positions_channel=channel)
-        maps = np.asarray(observe(visited, positions, 0, params, cfg)).reshape(3, 5, 3)
-        np.testing.assert_array_equal(maps[..., 1], one_hot_map([(2, 2)]))
+def test_visited_channel_marks_holes_from_the_second_step_with_the_switch():
+    visited, _, params = scene()
+    hole = one_hot_map([(1, 3)])
+    cfg = TrainConfig(rows=3, cols=5, num_uavs=2, holes_as_visited=True)
+    np.testing.assert_array_equal(visited_channel(visited, 0, params, cfg), visited)
+    np.testing.assert_array_equal(visited_channel(visited, 1, params, cfg), visited | hole)
+    off = cfg.replace(holes_as_visited=False)
+    np.testing.assert_array_equal(visited_channel(visited, 5, params, off), visited)
 
 
 def test_observe_ego_channel():
     visited, positions, params = scene()
     cfg = TrainConfig(rows=3, cols=5, num_uavs=2, ego_channel=True)
-    obs0 = np.asarray(observe(visited, positions, 0, params, cfg))
-    obs1 = np.asarray(observe(visited, positions, 1, params, cfg))
+    obs0 = np.asarray(observe_uav(visited, positions, 0, params, cfg))
+    obs1 = np.asarray(observe_uav(visited, positions, 1, params, cfg))
     assert obs0.shape == (3 * 5 * 4,)
     maps0, maps1 = obs0.reshape(3, 5, 4), obs1.reshape(3, 5, 4)
     np.testing.assert_array_equal(maps0[..., 3], one_hot_map([(0, 1)]))
@@ -688,7 +731,7 @@ def test_training_input_zeros_exactly_the_visitable_channel(ego):
     visited, positions, params = scene()
     cfg = TrainConfig(rows=3, cols=5, num_uavs=2, ego_channel=ego, train_third_channel="zeros")
     c = cfg.num_channels
-    obs = observe(visited, positions, 1, params, cfg)
+    obs = observe_uav(visited, positions, 1, params, cfg)
     got = np.asarray(training_input(obs, cfg)).reshape(3, 5, c)
     want = np.asarray(obs).reshape(3, 5, c).copy()
     assert want[..., 2].any()

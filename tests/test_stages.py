@@ -61,8 +61,10 @@ class UavTurnTest(chex.TestCase):
         opt_state = make_optimizer(CFG).init(net)
         turn = self.variant(partial(uav_turn, cfg=CFG))
         unvisited = env.num_unvisited(ts.env_state.visited, TASK)  # 5 of 6 (start visited)
-        args = (net, opt_state, own, 0, jax.random.key(1), ts.env_state, unvisited, 0.0)
-        t = turn(*args, HP, TASK)
+        frozen = ts.env_state
+        args = (net, opt_state, own, 0, jax.random.key(1), frozen, None, frozen.visited, unvisited)
+        t, covered = turn(*args, 0.0, HP, TASK)
+        assert bool(covered[0, 1]) and int(covered.sum()) == 2  # the start and its new cell
         assert int(t.action) == env.RIGHT and not bool(t.bad)
         np.testing.assert_array_equal(t.memory.size, 1)
         np.testing.assert_array_equal(t.memory.action[0], env.RIGHT)
@@ -76,7 +78,7 @@ class UavTurnTest(chex.TestCase):
         changed = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), t.net, net)
         assert all(jax.tree.leaves(changed))
         # the learning rate is a traced leaf: at 0 the fit moves nothing (RMSprop still decays nu)
-        still = turn(*args, HP.replace(learning_rate=jnp.float32(0.0)), TASK)
+        still, _ = turn(*args, 0.0, HP.replace(learning_rate=jnp.float32(0.0)), TASK)
         chex.assert_trees_all_equal(still.net, net)
         chex.assert_trees_all_equal(still.memory, t.memory)
 
@@ -88,8 +90,9 @@ class UavTurnTest(chex.TestCase):
         turn = self.variant(partial(uav_turn, cfg=CFG))
         unvisited = env.num_unvisited(ts.env_state.visited, TASK)
         hp = HP.replace(invalid_reward=jnp.float32(-7.0))  # rewards are leaves too
-        args = (net, make_optimizer(CFG).init(net), own, 1, jax.random.key(2), ts.env_state)
-        t = turn(*args, unvisited, 0.0, hp, hp.with_rewards(TASK))
+        frozen = ts.env_state
+        args = (net, make_optimizer(CFG).init(net), own, 1, jax.random.key(2), frozen, None)
+        t, _ = turn(*args, frozen.visited, unvisited, 0.0, hp, hp.with_rewards(TASK))
         assert int(t.action) == env.UP
         np.testing.assert_allclose(t.memory.reward[0], -7.0)
 
@@ -107,13 +110,16 @@ class AllTurnsTest(chex.TestCase):
             def pick(tree, uav=uav):
                 return jax.tree.map(lambda leaf: leaf[uav], tree)
 
-            one = uav_turn(
+            # one step from the start cannot cover the map: the covered cells change nothing
+            one, _ = uav_turn(
                 pick(ts.net),
                 pick(ts.opt_state),
                 pick(ts.memory),
                 uav,
                 uav_key,
                 ts.env_state,
+                None,
+                ts.env_state.visited,
                 unvisited,
                 ts.epsilon,
                 ts.hparams,

@@ -533,10 +533,23 @@ def test_table3_with_partial_results(tmp_path):
 
 
 def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
-    """sweeps/defect_ablation.toml: each experiment is the paper preset with one setting taken
-    from configs/original-code.toml, and that setting is one the two presets disagree on."""
+    """sweeps/defect_ablation.toml: each experiment is the paper preset with one difference
+    taken from configs/original-code.toml (one switch, or the six constants together), and
+    together they cover every difference but ``holes_as_visited`` (no effect on square maps)."""
     from jaxswarm.config import load_config
+    from jaxswarm.core import env as env_module
 
+    rewards = {
+        "new_cell_reward": env_module.NEW_CELL_REWARD,
+        "revisit_reward": env_module.REVISIT_REWARD,
+        "invalid_reward": env_module.INVALID_REWARD,
+    }
+
+    def value(cfg, name):  # a reward left unset is the task's: the published code's constant
+        got = getattr(cfg, name)
+        return rewards[name] if got is None and name in rewards else got
+
+    constants = {"gamma", "epsilon_start", "epsilon_decay", *rewards}
     s = sw.load_sweep(ROOT / "sweeps" / "defect_ablation.toml")
     paper, coded = (
         load_config(ROOT / "configs" / "paper.toml"),
@@ -548,12 +561,13 @@ def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
             rows=e.cfg.rows, cols=e.cfg.cols, num_uavs=e.cfg.num_uavs, seeds=e.cfg.seeds
         )
         base = base.replace(controller=e.cfg.controller, episodes=e.cfg.episodes)
-        diff = [f for f in vars(base) if getattr(base, f) != getattr(e.cfg, f)]
-        assert len(diff) == 1, (e.id, diff)
-        assert getattr(e.cfg, diff[0]) == getattr(coded, diff[0]) != getattr(paper, diff[0])
-        switched.append(diff[0])
-    defects = {f for f in vars(paper) if getattr(paper, f) != getattr(coded, f)}
-    assert set(switched) == defects  # every defect, each alone (one also with a global net)
+        diff = [f for f in vars(base) if value(base, f) != value(e.cfg, f)]
+        assert len(diff) == 1 or set(diff) == constants, (e.id, diff)
+        for name in diff:
+            assert value(e.cfg, name) == value(coded, name) != value(paper, name), name
+        switched += diff
+    differences = {f for f in vars(paper) if value(paper, f) != value(coded, f)}
+    assert set(switched) == differences - {"holes_as_visited"}  # one also with a global net
 
 
 PQN_SWEEP = """

@@ -295,7 +295,7 @@ def greedy_rollout(net, task: env.EnvParams, cfg: TrainConfig, steps: int):
     """Act greedily with a trained network from the start: ``(actions (steps,), covered ())``."""
 
     def one(state, _):
-        obs = observe(state.visited, state.positions, 0, task, cfg)
+        obs = observe(state.visited, env.positions_map(state, task), state.positions[0], task, cfg)
         action = jnp.argmax(apply_collapsed(net, obs.astype(jnp.float32), cfg.head))
         _, state, _, _, info = env.step(None, state, action[None], task)
         return state, (action, info["covered"])
@@ -322,7 +322,8 @@ def test_corridor_greedy_first_move_is_right(corridor_probe):
     cfg, state, _ = corridor_probe
     task = square_task(cfg)
     _, start = env.reset(None, task)
-    obs = observe(start.visited, start.positions, 0, task, cfg).astype(jnp.float32)
+    here = env.positions_map(start, task)
+    obs = observe(start.visited, here, start.positions[0], task, cfg).astype(jnp.float32)
     for seed in range(cfg.seeds):
         net = jax.tree.map(lambda leaf, s=seed: leaf[s], state.net)
         q = np.asarray(apply_collapsed(net, obs, cfg.head))

@@ -113,6 +113,15 @@ def format_summary(summary: dict[str, Any], title: str) -> str:
             ("classic planner makespan", fmt(s["classic_makespan"])),
             ("best RL vs classic", _percent(s["best_gap_to_classic_percent"])),
         ]
+    if "greedy" in s:
+        g = greedy_stats(s["greedy"])
+        rows += [
+            ("greedy (no exploration): finish", f"{g['finished']} of {g['seeds']} seeds"),
+            ("  median coverage", f"{100 * g['coverage_median']:.0f}%"),
+            ("  median makespan", _span(g["makespan_median"])),
+        ]
+        if g["note"]:
+            rows.append(("  note", g["note"]))
     rows += [
         ("PA = VA / TA (mean)", f"{s['pa_mean']:.3f}"),
         ("agent-steps played", fmt(s["agent_steps"])),
@@ -131,3 +140,31 @@ def format_summary(summary: dict[str, Any], title: str) -> str:
     lines = [title, "-" * len(title)]
     lines += [f"{name:<{width}}  {value}" for name, value in rows]
     return "\n".join(lines)
+
+
+LOCKSTEP_NOTE = (
+    "one global network and no own-position channel: UAVs that start together get one input, "
+    "so greedy they move in lockstep forever"
+)
+UNTRAINED_NOTE = "the published code's global network is re-created after the last episode"
+
+
+def greedy_stats(greedy: dict[str, Any]) -> dict[str, Any]:
+    """Across seeds, from ``summary["greedy"]`` (``runtime.training.greedy_outcomes``): seeds
+    that finish, the median coverage, and the median makespan with unfinished seeds as +inf
+    (so the median is +inf when half of them do not finish), and the row's caveat."""
+    finished = np.asarray(greedy["finished"], bool)
+    spans = np.where(finished, np.asarray(greedy["makespan"], np.float64), np.inf)
+    notes = [LOCKSTEP_NOTE] if greedy.get("lockstep") else []
+    notes += [UNTRAINED_NOTE] if greedy.get("untrained") else []
+    return {
+        "seeds": int(finished.size),
+        "finished": int(finished.sum()),
+        "coverage_median": float(np.median(greedy["coverage"])),
+        "makespan_median": float(np.median(spans)),
+        "note": "; ".join(notes),
+    }
+
+
+def _span(value: float) -> str:
+    return "not finished" if not np.isfinite(value) else f"{value:g}"

@@ -15,7 +15,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxswarm.analysis.metrics import mean_ci
+from jaxswarm.analysis.metrics import LOCKSTEP_NOTE, UNTRAINED_NOTE, greedy_stats, mean_ci
 from jaxswarm.analysis.stats import (
     bootstrap_slope,
     holm,
@@ -206,6 +206,14 @@ def table3_rows(out: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                     median_flight_s=None if median is None else median * per_step,
                     median_pa=float(np.median(run.pa)),
                 )
+                if "greedy" in run.summary:  # runs from before the greedy column lack it
+                    g = greedy_stats(run.summary["greedy"])
+                    row.update(
+                        greedy_finished=g["finished"],
+                        greedy_coverage_median=g["coverage_median"],
+                        greedy_makespan_median=g["makespan_median"],
+                        greedy_note=g["note"],
+                    )
                 walk_found, walk_solved = random_walk(run.cfg)
                 walk_mean, walk_low, walk_high = mean_ci(walk_found)
                 vs_walk = mann_whitney(found, walk_found)
@@ -379,20 +387,21 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
     head = (
         "| map | ANN | UAVs | paper solutions | paper min time | solutions/seed [95% CI] "
         "(min-max) | seeds >= paper | random walk [95% CI] | vs walk: P(L>W), p (Holm) | "
-        "best / median makespan | flight time best / median | median PA | bound |"
+        "best / median makespan | flight time best / median | median PA | greedy: seeds "
+        "finished, median coverage, median makespan | bound |"
     )
     for preset in ctx["presets"]:
         block = [r for r in rows if r["preset"] == preset]
         done = [r for r in block if r["status"] == "done"]
         sizes = sorted({(r["seeds"], r["episodes"]) for r in done})
         size = ", ".join(f"{s} seeds x {e} episodes" for s, e in sizes) or "nothing run"
-        lines += [f"## Preset `{preset}` ({size})", "", head, "|" + "---|" * 13]
+        lines += [f"## Preset `{preset}` ({size})", "", head, "|" + "---|" * 14]
         for r in block:
             paper = f"{r['paper_solutions']} / {r['paper_episodes']}"
             start = f"| {r['map']} | {r['controller']} | {r['uavs']} | {paper} | "
             start += f"{r['paper_min_time']} | "
             if r["status"] != "done":
-                lines.append(start + "not run |" + " |" * 6 + f" {r['lower_bound']} |")
+                lines.append(start + "not run |" + " |" * 7 + f" {r['lower_bound']} |")
                 continue
             sol = (
                 f"{r['solutions_mean']:.2f} / {r['episodes']} [{r['solutions_ci_low']:.2f}, "
@@ -408,7 +417,7 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
             vs = f"{_num(r['vs_walk_effect'])}, {_p(r['vs_walk_p_holm'])}"
             lines.append(
                 start + f"{sol} | {share} | {walk} | {vs} | {span} | {flight} | "
-                f"{r['median_pa']:.3f} | {r['lower_bound']} |"
+                f"{r['median_pa']:.3f} | {_greedy_cell(r)} | {r['lower_bound']} |"
             )
         if done:
             sig = [r for r in done if r["vs_walk_p_holm"] < 0.05]
@@ -419,6 +428,20 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
                 f"fewer in {len(sig) - more}, and no significantly different number in "
                 f"{len(done) - len(sig)} of {len(done)} experiments.",
             ]
+        marks = {m for r in done for n, m in GREEDY_MARKS.items() if n in r.get("greedy_note", "")}
+        lines += [
+            "",
+            "Greedy: each seed's final network flies one episode with no exploration and no "
+            "learning (deterministic, so one episode per seed); its makespan median counts an "
+            "unfinished seed as longer than any finished one.",
+        ]
+        if "(L)" in marks:
+            lines.append(
+                f"(L): {LOCKSTEP_NOTE}; the `improved` preset is the same learner with "
+                "an own-position channel."
+            )
+        if "(U)" in marks:
+            lines.append(f"(U): {UNTRAINED_NOTE}, so the network flown is untrained.")
         if any(r["status"] == "done" and r["episodes"] != PAPER_EPISODES for r in block):
             lines += ["", f"Note: episodes differ from the paper's {PAPER_EPISODES}."]
         lines.append("")
@@ -484,6 +507,20 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
             f"{_num(g['paper_time_slope'])} | {_num(g['lower_bound_slope'])} |"
         )
     return "\n".join(lines) + "\n"
+
+
+GREEDY_MARKS = {LOCKSTEP_NOTE: "(L)", UNTRAINED_NOTE: "(U)"}
+
+
+def _greedy_cell(row: dict[str, Any]) -> str:
+    """``finished/seeds, coverage%, makespan`` with (L) lockstep and (U) untrained marks."""
+    if "greedy_finished" not in row:
+        return "not recorded"
+    span = row["greedy_makespan_median"]
+    text = f"{row['greedy_finished']}/{row['seeds']}, {100 * row['greedy_coverage_median']:.0f}%, "
+    text += f"{span:.0f}" if np.isfinite(span) else "not finished"
+    marks = [mark for note, mark in GREEDY_MARKS.items() if note in row["greedy_note"]]
+    return " ".join([text, *marks])
 
 
 def _p(value: float | None) -> str:

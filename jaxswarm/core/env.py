@@ -147,7 +147,11 @@ def reset(key: chex.PRNGKey, params: EnvParams) -> tuple[jax.Array, EnvState]:
 
 
 def step(
-    key: chex.PRNGKey, state: EnvState, actions: jax.Array, params: EnvParams
+    key: chex.PRNGKey,
+    state: EnvState,
+    actions: jax.Array,
+    params: EnvParams,
+    active: jax.Array | None = None,
 ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
     """Move every UAV at once; ``actions`` (num_uavs,) int: 0 left, 1 up, 2 right, 3 down.
 
@@ -158,6 +162,10 @@ def step(
     - new target: ``new_cell_reward * (1 + max(rows, cols) / U)``, ``U`` = visitable cells
       unvisited at the start of the step. Two UAVs entering the same new cell both get it.
 
+    ``active`` (num_uavs,) bool, default all: a UAV that is not active sits the step out. It
+    stays, gets reward 0 and no action is counted for it (the published code ends a step as soon
+    as the map is covered, so the later UAVs of that step do not act).
+
     Returns ``(obs, state, rewards (num_uavs,), done, info)``; ``done`` when every visitable cell
     is visited or the step budget is spent. ``key`` is unused (transitions are deterministic).
     """
@@ -167,24 +175,35 @@ def step(
     move = jax.vmap(judge_move, in_axes=(None, 0, 0, 0, None, None))(
         state.visited, state.positions, actions, state.revisits, unvisited, params
     )
+    if active is not None:
+        chex.assert_shape(active, (params.num_uavs,))
+        sit = ~active
+        move = Move(
+            position=jnp.where(sit[:, None], state.positions, move.position),
+            allowed=move.allowed & active,
+            new_cell=move.new_cell & active,
+            reward=jnp.where(active, move.reward, 0.0),
+            revisits=jnp.where(active, move.revisits, state.revisits),
+        )
     allowed, new_cell, rewards, revisits = move.allowed, move.new_cell, move.reward, move.revisits
     revisit = allowed & ~new_cell
     positions = move.position
     visited = state.visited.at[positions[:, 0], positions[:, 1]].set(True)
+    acted = jnp.ones_like(new_cell) if active is None else active
     state = EnvState(
         visited=visited,
         positions=positions,
         step_count=state.step_count + 1,
         revisits=revisits,
         valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
-        total_actions=state.total_actions + 1,
+        total_actions=state.total_actions + acted.astype(jnp.int32),
     )
     covered = num_unvisited(visited, params) == 0
     done = covered | (state.step_count >= params.max_steps)
     info = {
         "new_cell": new_cell,
         "revisit": revisit,
-        "invalid": ~allowed,
+        "invalid": ~allowed & acted,
         "covered": covered,
         "coverage": coverage(state, params),
     }

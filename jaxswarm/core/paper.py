@@ -49,7 +49,8 @@ class PaperHParams:
 
 
 def hparams_from_config(cfg: TrainConfig, env_params: EnvParams) -> PaperHParams:
-    """The config's learner values and the task's reward constants, as float32 leaves.
+    """The config's learner values and reward constants (the task's where the config sets none),
+    as float32 leaves.
 
     float32 is what the static Python floats became in the float32 arithmetic before: results
     are bit-identical to closing over the config.
@@ -64,10 +65,17 @@ def hparams_from_config(cfg: TrainConfig, env_params: EnvParams) -> PaperHParams
         epsilon_start=f32(cfg.epsilon_start),
         epsilon_decay=f32(cfg.epsilon_decay),
         epsilon_min=f32(cfg.epsilon_min),
-        new_cell_reward=f32(env_params.new_cell_reward),
-        revisit_reward=f32(env_params.revisit_reward),
-        invalid_reward=f32(env_params.invalid_reward),
+        **{name: f32(value) for name, value in rewards_of(cfg, env_params).items()},
     )
+
+
+def rewards_of(cfg: TrainConfig, env_params: EnvParams) -> dict[str, jax.Array | float]:
+    """The three reward constants: the config's where it sets them, else the task's."""
+    names = ("new_cell_reward", "revisit_reward", "invalid_reward")
+    return {
+        name: getattr(env_params, name) if getattr(cfg, name) is None else getattr(cfg, name)
+        for name in names
+    }
 
 
 def task_step_budget(cfg: TrainConfig, env_params: EnvParams) -> int:
@@ -101,30 +109,65 @@ def make_optimizer(
 
 def observe(
     visited: jax.Array,
-    positions: jax.Array,
-    uav: jax.Array,
+    here: jax.Array,
+    own: jax.Array,
     env_params: EnvParams,
     cfg: TrainConfig,
 ) -> jax.Array:
-    """UAV ``uav``'s network input, flattened ``(rows * cols * channels,)`` bool, channels last.
+    """One UAV's network input, flattened ``(rows * cols * channels,)`` bool, channels last.
 
-    Channels: visited, UAV positions, visitable mask (+ own position with ``ego_channel``).
-    ``positions_channel="trail"`` reproduces the published code with 2+ UAVs: its OR-ed position
-    maps never clear a cell another UAV's map still holds, so the channel ends up holding every
-    cell ever occupied, which is exactly the visited map.
+    Channels: ``visited`` (``visited_channel``), the UAV-position map ``here`` (``position_map``
+    or the published code's ``drone_map``), the visitable mask, and with ``ego_channel`` the cell
+    ``own`` (2,) of the UAV itself. The same maps feed acting, the targets and the fit (the
+    published code's fit alone zeroes the third channel: ``training_input``).
     """
-    here = env.occupancy(positions, visited)
-    if cfg.positions_channel == "trail" and positions.shape[0] > 1:
-        here = visited | here
     maps = [visited, here, env_params.visitable]
     if cfg.ego_channel:
-        own = env.occupancy(positions[uav][None], visited)
-        maps.append(own)
+        maps.append(env.occupancy(own[None], visited))
     return jnp.stack(maps, axis=-1).reshape(-1)
 
 
+def visited_channel(
+    visited: jax.Array, step_count: jax.Array, env_params: EnvParams, cfg: TrainConfig
+) -> jax.Array:
+    """The visited map as the network sees it at step ``step_count`` of an episode.
+
+    With ``holes_as_visited`` (the published code) every non-visitable cell is marked visited
+    from the second step on: its next map is ``actual_visited_map + (1 - environment)``. No effect
+    on all-visitable maps; the environment's own ``visited`` (rewards, ``U``, coverage) is never
+    changed by it.
+    """
+    if not cfg.holes_as_visited:
+        return visited
+    return visited | (~env_params.visitable & (step_count >= 1))
+
+
+def own_drone_map(
+    drone_map: jax.Array, position: jax.Array, moved_to: jax.Array, allowed: jax.Array
+) -> jax.Array:
+    """One UAV's copy of the published code's position map after its move (defect 4).
+
+    It copies the frozen start-of-step map ``drone_map`` and, only if its move is valid
+    (``allowed``), clears its old cell ``position`` and sets its new one ``moved_to``. The other
+    UAVs' old cells stay set in the copy, whatever they did this step.
+    """
+    moved = drone_map.at[position[0], position[1]].set(False)
+    moved = moved.at[moved_to[0], moved_to[1]].set(True)
+    return jnp.where(allowed, moved, drone_map)
+
+
+def next_drone_map(copies: jax.Array, acted: jax.Array | None = None) -> jax.Array:
+    """The next step's position map: the OR of the UAVs' own copies ``(k, rows, cols)`` (those of
+    the UAVs that ``acted``, when given). A cell drops out only when no copy holds it."""
+    if acted is not None:
+        copies = copies & acted[:, None, None]
+    return jnp.any(copies, axis=0)
+
+
 def training_input(obs: jax.Array, cfg: TrainConfig) -> jax.Array:
-    """What the fit sees: the published code trains with zeros in the visitable channel."""
+    """What the fit sees. ``train_third_channel="zeros"``: the published code's ``fit`` gets zeros
+    in the visitable channel (defect 3), while acting and both target predictions use the
+    visitable map (``fit`` computes its targets from the stored inputs, then zeroes them)."""
     if cfg.train_third_channel == "mask":
         return obs
     channel = jnp.arange(obs.shape[-1]) % cfg.num_channels
@@ -196,6 +239,8 @@ def fit(
 ) -> tuple[dict, optax.OptState, jax.Array]:
     """The update after one action: targets for the whole memory once, then ``epochs`` epochs of
     minibatch RMSprop on the mean squared error (Keras' ``fit``: mean over outputs and batch).
+    The memory holds the inputs as acted on; targets are predicted from them, and the fit's
+    inputs are ``training_input`` of them (zeros in the visitable channel: the published code).
 
     With ``memory_size <= batch_size`` (the paper: 60 <= 63) each epoch is one full batch, so the
     random order of the samples cannot change the result and is skipped.
@@ -204,13 +249,15 @@ def fit(
     """
     gamma = None if hparams is None else hparams.gamma
     optimizer = make_optimizer(cfg, None if hparams is None else hparams.learning_rate)
-    obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim)
+    obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim): the inputs as acted on
     next_obs = memory.next_obs.astype(jnp.float32)
     both = apply_collapsed(net, jnp.concatenate([obs, next_obs]), cfg.head)
     q_obs, q_next = jnp.split(both, 2)
     targets = jax.lax.stop_gradient(
         td_targets(q_obs, q_next, memory.action, memory.reward, memory.terminal, cfg, gamma)
     )
+    if cfg.train_third_channel == "zeros":  # the fit alone sees zeros there (defect 3)
+        obs = training_input(memory.obs, cfg).astype(jnp.float32)
     capacity = memory.capacity
     slot_valid = rb.valid(memory).astype(jnp.float32)
 

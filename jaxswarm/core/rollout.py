@@ -17,7 +17,15 @@ from flax import struct
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
 from jaxswarm.core.nets import apply_collapsed
-from jaxswarm.core.paper import allowed_actions, observe, select_action, task_step_budget
+from jaxswarm.core.paper import (
+    allowed_actions,
+    next_drone_map,
+    observe,
+    own_drone_map,
+    select_action,
+    task_step_budget,
+    visited_channel,
+)
 
 
 class Outcome(struct.PyTreeNode):
@@ -30,21 +38,33 @@ class Outcome(struct.PyTreeNode):
 
 def play(
     params: env.EnvParams,
-    choose: Callable[[env.EnvState, Any], jax.Array],
+    choose: Callable[..., Any],
     xs: Any = None,
     length: int | None = None,
+    memo: Any = None,
 ) -> Outcome:
     """One episode from ``env.reset``: ``actions = choose(state, x)`` for each ``x`` of ``xs``
-    (or ``length`` times with ``x = None``), the state frozen once the episode is done."""
+    (or ``length`` times with ``x = None``), the state frozen once the episode is done.
+
+    With ``memo`` (a pytree the policy keeps across steps, such as the published code's position
+    map), ``choose(state, x, memo)`` returns ``(actions, next memo)`` instead.
+    """
     _, first = env.reset(jax.random.key(0), params)  # the key is unused: the start is fixed
 
     def body(carry, x):
-        state, done = carry
-        _, moved, _, now_done, _ = env.step(x, state, choose(state, x), params)
-        state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, moved)
-        return (state, done | now_done), None
+        state, done, memo_now = carry
+        if memo is None:
+            actions, memo_next = choose(state, x), None
+        else:
+            actions, memo_next = choose(state, x, memo_now)
+        _, moved, _, now_done, _ = env.step(x, state, actions, params)
+        state, memo_next = jax.tree.map(
+            lambda old, new: jnp.where(done, old, new), (state, memo_now), (moved, memo_next)
+        )
+        return (state, done | now_done, memo_next), None
 
-    (last, _), _ = jax.lax.scan(body, (first, jnp.zeros((), bool)), xs, length=length)
+    carry = (first, jnp.zeros((), bool), memo)
+    (last, _, _), _ = jax.lax.scan(body, carry, xs, length=length)
     return Outcome(
         solved=env.num_unvisited(last.visited, params) == 0,
         steps=last.step_count,
@@ -85,18 +105,37 @@ def make_greedy_episode(cfg: TrainConfig, env_params: env.EnvParams) -> Callable
     """
     budget = task_step_budget(cfg, env_params)
     k = env_params.num_uavs
+    trail = cfg.positions_channel == "trail"
 
-    def act(net, state: env.EnvState, uav):
-        obs = observe(state.visited, state.positions, uav, env_params, cfg)
+    def act(net, state: env.EnvState, drone_map, uav):
+        position = state.positions[uav]
+        seen = visited_channel(state.visited, state.step_count, env_params, cfg)
+        here = drone_map if trail else env.occupancy(state.positions, state.visited)
+        obs = observe(seen, here, position, env_params, cfg)
         q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
-        allowed = allowed_actions(state.positions[uav], env_params) if cfg.mask_invalid else None
+        allowed = allowed_actions(position, env_params) if cfg.mask_invalid else None
         # training's own action choice with epsilon 0: the key's draws are never used
-        return select_action(jax.random.key(0), q, jnp.zeros(()), allowed)
+        action = select_action(jax.random.key(0), q, jnp.zeros(()), allowed)
+        if not trail:
+            return action, None
+        move = env.judge_move(state.visited, position, action, state.revisits[uav], 0, env_params)
+        return action, own_drone_map(drone_map, position, move.position, move.allowed)
 
     net_axis = 0 if cfg.controller == "per-uav" else None
-    actions = jax.vmap(act, in_axes=(net_axis, None, 0))
+    actions = jax.vmap(act, in_axes=(net_axis, None, None, 0))
 
     def play_greedy(net: dict) -> Outcome:
-        return play(env_params, lambda state, _: actions(net, state, jnp.arange(k)), length=budget)
+        def choose(state, _):
+            return actions(net, state, None, jnp.arange(k))[0]
+
+        if not trail:
+            return play(env_params, choose, length=budget)
+
+        def choose_trail(state, _, drone_map):
+            chosen, copies = actions(net, state, drone_map, jnp.arange(k))
+            return chosen, next_drone_map(copies)
+
+        start = env.occupancy(env_params.start, env_params.visitable)
+        return play(env_params, choose_trail, length=budget, memo=start)
 
     return play_greedy

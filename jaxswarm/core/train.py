@@ -42,10 +42,12 @@ from jaxswarm.core.paper import (
     fit,
     hparams_from_config,
     make_optimizer,
+    next_drone_map,
     observe,
+    own_drone_map,
     select_action,
     task_step_budget,
-    training_input,
+    visited_channel,
 )
 
 # ``env.step`` and ``env.reset`` ignore their keys (transitions and starts are deterministic).
@@ -86,6 +88,9 @@ class TrainState:
     # over seeds they are batched per seed: jaxswarm-bench --quick's 64-seed vmap case ran at
     # 0.84-0.93x the constants' speed in 3 interleaved pairs on a 2-core CPU.)
     hparams: PaperHParams | None
+    # (rows, cols) bool: the published code's position map (``positions_channel="trail"``, the
+    # OR of the UAVs' own copies, see ``paper.own_drone_map``); None with current positions
+    drone_map: jax.Array | None
     episode: jax.Array  # () int32: the episode being played (== episodes when finished)
     epsilon: jax.Array  # () float32
     key: jax.Array
@@ -108,8 +113,19 @@ class TrainState:
         return jnp.take_along_axis(self.paths, best[:, None, None, None, None], axis=1)[:, 0]
 
 
+class Decision(struct.PyTreeNode):
+    """One UAV's choice against the start-of-step state (``decide``), before it learns."""
+
+    obs: jax.Array  # (obs_dim,) bool: its input
+    action: jax.Array  # () int32
+    move: env.Move  # the move as env.step judges it
+    next_obs: jax.Array  # (obs_dim,) bool: its own "maps after" (the others not moved yet)
+    drone_map: jax.Array | None  # (rows, cols) its own copy of the position map (trail only)
+    bad: jax.Array  # () bool: a Q-value was NaN/inf
+
+
 class Turn(struct.PyTreeNode):
-    """One UAV's turn (``uav_turn``); ``all_turns`` gives action, loss, bad per UAV ``(k,)``."""
+    """One UAV's turn (``uav_turn``); ``all_turns`` gives the leaves per UAV ``(k, ...)``."""
 
     net: dict
     opt_state: optax.OptState
@@ -117,6 +133,8 @@ class Turn(struct.PyTreeNode):
     action: jax.Array  # () int32
     loss: jax.Array  # () float32: the fit's last batch loss
     bad: jax.Array  # () bool: a Q-value or the loss was NaN/inf
+    acted: jax.Array  # () bool: False where the map was covered before its turn (stop_at_coverage)
+    drone_map: jax.Array | None  # its own copy of the position map after its move (trail only)
 
 
 def agent_steps(metrics: EpisodeMetrics) -> jax.Array:
@@ -177,6 +195,7 @@ def init_state(
         memory=memory,
         env_state=env_state,
         hparams=hparams,
+        drone_map=start_drone_map(task, cfg),
         episode=jnp.zeros((), jnp.int32),
         epsilon=jnp.asarray(start.epsilon_start, jnp.float32),
         key=loop_key,
@@ -192,6 +211,68 @@ def init_state(
     )
 
 
+def start_drone_map(task: env.EnvParams, cfg: TrainConfig) -> jax.Array | None:
+    """The published code's position map at the start of an episode (None unless trail)."""
+    if cfg.positions_channel != "trail":
+        return None
+    return env.occupancy(task.start, task.visitable)
+
+
+def decide(
+    net: dict,
+    uav: jax.Array,
+    key: jax.Array,
+    frozen: env.EnvState,
+    drone_map: jax.Array | None,
+    unvisited: jax.Array,
+    epsilon: jax.Array,
+    task: env.EnvParams,
+    cfg: TrainConfig,
+    scripted: jax.Array | None = None,
+) -> Decision:
+    """UAV ``uav`` builds its input from the start-of-step state ``frozen`` (and the frozen
+    ``drone_map`` with trail positions), acts epsilon-greedily, and judges its move against that
+    same state (``unvisited``: its ``U``). Its "maps after" are its own: the frozen visited map
+    plus its own new cell, and its own position map (the others at their old cells).
+    ``scripted`` () int32: play this action instead of the policy's (a scripted flight)."""
+    position = frozen.positions[uav]
+    seen = visited_channel(frozen.visited, frozen.step_count, task, cfg)
+    here = env.occupancy(frozen.positions, frozen.visited) if drone_map is None else drone_map
+    obs = observe(seen, here, position, task, cfg)
+    q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
+    allowed = allowed_actions(position, task) if cfg.mask_invalid else None
+    action = select_action(key, q, epsilon, allowed)
+    if scripted is not None:
+        action = jnp.asarray(scripted, jnp.int32)
+    move = env.judge_move(frozen.visited, position, action, frozen.revisits[uav], unvisited, task)
+    seen_after = seen.at[move.position[0], move.position[1]].set(True)
+    if drone_map is None:
+        own_map = None
+        here_after = env.occupancy(frozen.positions.at[uav].set(move.position), frozen.visited)
+    else:
+        own_map = own_drone_map(drone_map, position, move.position, move.allowed)
+        here_after = own_map
+    next_obs = observe(seen_after, here_after, move.position, task, cfg)
+    return Decision(obs, action, move, next_obs, own_map, ~jnp.all(jnp.isfinite(q)))
+
+
+def learn(
+    net: dict,
+    opt_state: optax.OptState,
+    memory: rb.Replay,
+    key: jax.Array,
+    decision: Decision,
+    terminal: jax.Array,
+    hparams: PaperHParams,
+    cfg: TrainConfig,
+) -> tuple[dict, optax.OptState, rb.Replay, jax.Array]:
+    """Push the UAV's transition into its own ``memory`` and fit ``net`` on that memory."""
+    d = decision
+    memory = rb.push(memory, d.obs, d.action, d.move.reward, d.next_obs, terminal)
+    net, opt_state, loss = fit(net, opt_state, memory, key, cfg, hparams)
+    return net, opt_state, memory, loss
+
+
 def uav_turn(
     net: dict,
     opt_state: optax.OptState,
@@ -199,36 +280,35 @@ def uav_turn(
     uav: jax.Array,
     key: jax.Array,
     frozen: env.EnvState,
+    drone_map: jax.Array | None,
+    covered: jax.Array,
     unvisited: jax.Array,
     epsilon: jax.Array,
     hparams: PaperHParams,
     task: env.EnvParams,
     cfg: TrainConfig,
-) -> Turn:
-    """UAV ``uav`` acts against the start-of-step state ``frozen`` (``unvisited``: its ``U``),
-    stores its transition in ``memory`` (its own) and fits ``net``."""
+    scripted: jax.Array | None = None,
+) -> tuple[Turn, jax.Array]:
+    """UAV ``uav``'s whole turn, one after another (the global network): decide, then learn.
+
+    ``covered`` (rows, cols) are the cells visited so far in this step: the frozen map plus the
+    moves of the UAVs before it. Its transition is terminal when its move leaves no visitable
+    cell uncovered (``train_step`` marks the others of a final step afterwards); with
+    ``stop_at_coverage`` a UAV whose turn comes after the map was covered does not act, store
+    or learn. Returns the turn and ``covered`` with its own move added.
+    """
     act_key, fit_key = jax.random.split(key)
-    position = frozen.positions[uav]
-    obs = observe(frozen.visited, frozen.positions, uav, task, cfg)
-    q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
-    allowed = allowed_actions(position, task) if cfg.mask_invalid else None
-    action = select_action(act_key, q, epsilon, allowed)
-    move = env.judge_move(frozen.visited, position, action, frozen.revisits[uav], unvisited, task)
-    next_visited = frozen.visited.at[move.position[0], move.position[1]].set(True)
-    next_positions = frozen.positions.at[uav].set(move.position)
-    next_obs = observe(next_visited, next_positions, uav, task, cfg)
-    terminal = env.num_unvisited(next_visited, task) == 0
-    memory = rb.push(
-        memory,
-        training_input(obs, cfg),
-        action,
-        move.reward,
-        training_input(next_obs, cfg),
-        terminal,
-    )
-    net, opt_state, loss = fit(net, opt_state, memory, fit_key, cfg, hparams)
-    bad = ~jnp.all(jnp.isfinite(q)) | ~jnp.isfinite(loss)
-    return Turn(net, opt_state, memory, action, loss, bad)
+    d = decide(net, uav, act_key, frozen, drone_map, unvisited, epsilon, task, cfg, scripted)
+    acted = ~(cfg.stop_at_coverage & (env.num_unvisited(covered, task) == 0))
+    covered = covered.at[d.move.position[0], d.move.position[1]].set(True)
+    terminal = env.num_unvisited(covered, task) == 0
+    new = learn(net, opt_state, memory, fit_key, d, terminal, hparams, cfg)
+    if cfg.stop_at_coverage:
+        new = jax.tree.map(lambda a, b: jnp.where(acted, a, b), new, (net, opt_state, memory, 0.0))
+    net, opt_state, memory, loss = new
+    bad = (d.bad | ~jnp.isfinite(loss)) & acted
+    turn = Turn(net, opt_state, memory, d.action, loss, bad, acted, d.drone_map)
+    return turn, covered
 
 
 def all_turns(
@@ -237,43 +317,84 @@ def all_turns(
     task: env.EnvParams,
     cfg: TrainConfig,
     hp: PaperHParams | None = None,
+    scripted: jax.Array | None = None,
 ) -> Turn:
     """Every UAV's turn from the same start-of-step state; ``key`` splits into one per UAV.
-    ``hp``: the hyperparameters (default: ``hparams_of(ts, cfg, task)``)."""
+    ``hp``: the hyperparameters (default: ``hparams_of(ts, cfg, task)``); ``scripted`` (k,)
+    int32: the actions to play instead of the policy's (see ``train_step``).
+
+    With one network per UAV the turns are independent: every UAV decides (vmapped), the moves
+    are added up in UAV order for the terminal flags (as ``uav_turn`` does one by one), and every
+    UAV learns (vmapped). With one global network the UAVs take their turns one after another
+    (``lax.scan``), each acting with the network the previous one has just fitted.
+    """
     hp = hparams_of(ts, cfg, task) if hp is None else hp
     frozen = ts.env_state
     unvisited = env.num_unvisited(frozen.visited, task)
     k = task.num_uavs
     keys = jax.random.split(key, k)
     uavs = jnp.arange(k)
-    turn = partial(uav_turn, cfg=cfg)
     if cfg.controller == "per-uav":
-        batched = jax.vmap(turn, in_axes=(0, 0, 0, 0, 0, None, None, None, None, None))
-        return batched(
-            ts.net,
-            ts.opt_state,
-            ts.memory,
-            uavs,
-            keys,
+        act_keys, fit_keys = jnp.moveaxis(jax.vmap(jax.random.split)(keys), 1, 0)
+        script_axis = None if scripted is None else 0
+        axes = (0, 0, 0, None, None, None, None, None, None, script_axis)
+        d = jax.vmap(decide, in_axes=axes)(
+            ts.net, uavs, act_keys, frozen, ts.drone_map, unvisited, ts.epsilon, task, cfg, scripted
+        )
+        # covered[i]: the frozen map plus the moves of UAVs 0..i
+        moved = jax.vmap(env.occupancy, in_axes=(0, None))(d.move.position[:, None], frozen.visited)
+        covered = frozen.visited | (jnp.cumsum(moved, axis=0) > 0)
+        left = jax.vmap(env.num_unvisited, in_axes=(0, None))(covered, task)
+        terminal = left == 0
+        acted = jnp.ones((k,), bool)
+        if cfg.stop_at_coverage:
+            acted = jnp.concatenate([jnp.ones((1,), bool), left[:-1] > 0])
+        learn_all = jax.vmap(learn, in_axes=(0, 0, 0, 0, 0, 0, None, None))
+        new = learn_all(ts.net, ts.opt_state, ts.memory, fit_keys, d, terminal, hp, cfg)
+        if cfg.stop_at_coverage:
+            old = (ts.net, ts.opt_state, ts.memory, jnp.zeros((k,)))
+            new = jax.tree.map(
+                lambda a, b: jnp.where(acted.reshape((k,) + (1,) * (a.ndim - 1)), a, b), new, old
+            )
+        net, opt_state, memory, loss = new
+        bad = (d.bad | ~jnp.isfinite(loss)) & acted
+        return Turn(net, opt_state, memory, d.action, loss, bad, acted, d.drone_map)
+
+    def one(carry, inputs):
+        net, opt_state, memory, covered = carry
+        uav, key, script = inputs
+        own = jax.tree.map(lambda leaf: leaf[uav], memory)
+        t, covered = uav_turn(
+            net,
+            opt_state,
+            own,
+            uav,
+            key,
             frozen,
+            ts.drone_map,
+            covered,
             unvisited,
             ts.epsilon,
             hp,
             task,
+            cfg,
+            script,
         )
-
-    def one(carry, inputs):
-        net, opt_state, memory = carry
-        uav, key = inputs
-        own = jax.tree.map(lambda leaf: leaf[uav], memory)
-        t = turn(net, opt_state, own, uav, key, frozen, unvisited, ts.epsilon, hp, task)
         memory = jax.tree.map(lambda all_, one_: all_.at[uav].set(one_), memory, t.memory)
-        return (t.net, t.opt_state, memory), (t.action, t.loss, t.bad)
+        per_uav = (t.action, t.loss, t.bad, t.acted, t.drone_map)
+        return (t.net, t.opt_state, memory, covered), per_uav
 
-    (net, opt_state, memory), (actions, losses, bad) = jax.lax.scan(
-        one, (ts.net, ts.opt_state, ts.memory), (uavs, keys)
-    )
-    return Turn(net, opt_state, memory, actions, losses, bad)
+    carry = (ts.net, ts.opt_state, ts.memory, frozen.visited)
+    (net, opt_state, memory, _), per_uav = jax.lax.scan(one, carry, (uavs, keys, scripted))
+    return Turn(net, opt_state, memory, *per_uav)
+
+
+def mark_final(memory: rb.Replay, acted: jax.Array, final: jax.Array) -> rb.Replay:
+    """Where the step ended the episode (``final``), every UAV that ``acted`` gets its newest
+    transition marked terminal: its next state lies past the episode's end."""
+    newest = (memory.ptr - 1) % memory.capacity  # (k,)
+    rows = jnp.arange(memory.capacity) == newest[:, None]  # (k, capacity)
+    return memory.replace(terminal=memory.terminal | (rows & (acted & final)[:, None]))
 
 
 def end_episode(
@@ -331,6 +452,7 @@ def end_episode(
         net=net,
         opt_state=opt_state,
         env_state=if_done(fresh, s),
+        drone_map=if_done(start_drone_map(task, cfg), ts.drone_map),
         episode=e + done.astype(jnp.int32),
         epsilon=if_done(jnp.maximum(hp.epsilon_min, ts.epsilon * hp.epsilon_decay), ts.epsilon),
         ep_reward=if_done(jnp.zeros_like(ts.ep_reward), ts.ep_reward),
@@ -350,24 +472,38 @@ def hparams_of(ts: TrainState, cfg: TrainConfig, task: env.EnvParams) -> PaperHP
     return hparams_from_config(cfg, task) if ts.hparams is None else ts.hparams
 
 
-def train_step(ts: TrainState, task: env.EnvParams, cfg: TrainConfig) -> TrainState:
-    """One simultaneous step: every UAV's turn, the environment's step, the episode's end."""
+def train_step(
+    ts: TrainState, task: env.EnvParams, cfg: TrainConfig, scripted: jax.Array | None = None
+) -> TrainState:
+    """One simultaneous step: every UAV's turn, the environment's step, the episode's end.
+
+    ``scripted`` (k,) int32: the UAVs play these actions instead of the policy's and learn from
+    them as usual (a scripted or recorded flight: what the learner stores for given moves; the
+    keys are drawn as in any step).
+    """
     hp = hparams_of(ts, cfg, task)
     task = hp.with_rewards(task)
     key, turn_key, reset_key = jax.random.split(ts.key, 3)
-    turn = all_turns(ts, turn_key, task, cfg, hp)
+    turn = all_turns(ts, turn_key, task, cfg, hp, scripted)
     t = ts.env_state.step_count
     env_key = jax.random.fold_in(turn_key, ENV_STREAM)
-    _, env_state, rewards, done, info = env.step(env_key, ts.env_state, turn.action, task)
+    active = turn.acted if cfg.stop_at_coverage else None
+    _, env_state, rewards, done, info = env.step(env_key, ts.env_state, turn.action, task, active)
     visited = jnp.sum(env_state.visited & task.visitable, dtype=jnp.int32)
+    # the mean loss of the UAVs that acted (at least the first)
+    loss = jnp.sum(turn.loss) / jnp.sum(turn.acted) if cfg.stop_at_coverage else jnp.mean(turn.loss)
+    drone_map = ts.drone_map
+    if drone_map is not None:
+        drone_map = next_drone_map(turn.drone_map, turn.acted)
     ts = ts.replace(
         net=turn.net,
         opt_state=turn.opt_state,
-        memory=turn.memory,
+        memory=mark_final(turn.memory, turn.acted, info["covered"]),
         env_state=env_state,
+        drone_map=drone_map,
         key=key,
         ep_reward=ts.ep_reward + rewards,
-        ep_loss=ts.ep_loss + jnp.mean(turn.loss),
+        ep_loss=ts.ep_loss + loss,
         ep_bad=ts.ep_bad | jnp.any(turn.bad),
         paths=ts.paths.at[ts.path_slot, t + 1].set(env_state.positions),
         steps_played=ts.steps_played + 1,

@@ -30,7 +30,7 @@ from flax import serialization
 from jaxswarm.runtime.devices import LoopState, is_key
 from jaxswarm.runtime.files import atomic_write_bytes
 
-FORMAT = 2  # 2: TrainState carries its hyperparameters (PaperHParams)
+FORMAT = 3  # 2: TrainState carries its hyperparameters (PaperHParams); 3: and the drone map
 _KEY = "__prng_key__"
 CHECKPOINT_DIR = "checkpoints"
 _NAME = re.compile(r"^ckpt-(\d{8})(?:-p(\d+)of(\d+))?\.msgpack$")

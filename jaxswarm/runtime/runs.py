@@ -24,6 +24,7 @@ from jaxswarm.classic import planner
 from jaxswarm.config import TrainConfig, load_config
 from jaxswarm.runtime.files import atomic_write, atomic_write_bytes, atomic_write_text
 from jaxswarm.runtime.tasks import Task
+from jaxswarm.runtime.training import greedy_outcomes
 
 EXPERIMENT_FILE = "experiment.json"  # a sweep experiment's identity (its config hash)
 RUN_FILES = ("config.toml", "metrics.csv", "summary.json", "paths.npz")
@@ -63,6 +64,7 @@ def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: 
         step_budget_from=task.budget_note,
     )
     summary.update(classic_comparison(task, cfg.num_uavs, summary["best_makespan"]))
+    summary["greedy"] = greedy_outcomes(cfg, task, state.net)
     return summary
 
 
