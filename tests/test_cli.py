@@ -29,7 +29,7 @@ from jaxswarm.cli import common
 from jaxswarm.cli import export as export_cli
 from jaxswarm.cli import plan as plan_cli
 from jaxswarm.cli import train as cli
-from jaxswarm.config import PAPER_AGENT_STEP_BUDGET, TrainConfig
+from jaxswarm.config import CONFIGS_DIR, PAPER_AGENT_STEP_BUDGET, TrainConfig, flatten_sections
 from jaxswarm.geo import drone
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime.runs import config_to_toml
@@ -313,40 +313,34 @@ def test_flags_override_config_file_over_defaults(tmp_path):
     assert cfg.num_uavs == cli.DEFAULT_RUN["num_uavs"]
 
 
-PRESET_SWITCHES = {
-    "paper": {
-        "target": "max",
-        "terminal_targets": True,
-        "head": "softmax",
-        "train_third_channel": "mask",
-        "positions_channel": "current",
-        "ego_channel": False,
-        "reset_global_net_each_episode": False,
-        "persist_revisit_counter": False,
-        "mask_invalid": False,
-    },
-    "original-code": {
-        "target": "argmax",
-        "terminal_targets": False,
-        "head": "softmax",
-        "train_third_channel": "zeros",
-        "positions_channel": "trail",
-        "ego_channel": False,
-        "reset_global_net_each_episode": True,
-        "persist_revisit_counter": True,
-        "mask_invalid": False,
-    },
-    "improved": {
-        "target": "max",
-        "terminal_targets": True,
-        "head": "softmax",
-        "train_third_channel": "mask",
-        "positions_channel": "current",
-        "ego_channel": True,
-        "reset_global_net_each_episode": False,
-        "persist_revisit_counter": False,
-        "mask_invalid": False,
-    },
+def documented_switches() -> dict[str, dict[str, object]]:
+    """docs/original-code.md's table "Which preset sets which switch", per preset: what users
+    read, written independently of the preset files."""
+    table = (REPO / "docs" / "original-code.md").read_text()
+    table = table.split("## Which preset sets which switch", 1)[1].split("\n## ", 1)[0]
+    lines = [line for line in table.splitlines() if line.startswith("| ")]
+    presets = [cell.strip(" `") for cell in lines[0].strip("|").split("|")[1:4]]
+
+    def parse(cell: str):
+        if cell in ("true", "false"):
+            return cell == "true"
+        try:
+            return float(cell)
+        except ValueError:
+            return cell
+
+    out: dict[str, dict[str, object]] = {name: {} for name in presets}
+    for line in lines[1:]:
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        for name, cell in zip(presets, cells[1:4], strict=True):
+            out[name][cells[0].strip("`")] = parse(cell)
+    return out
+
+
+DEFAULT_REWARDS = {  # a preset that sets no reward plays the task's: the published code's
+    "new_cell_reward": 358.736076826821,
+    "revisit_reward": -31.1376955791041,
+    "invalid_reward": -225.171111437135,
 }
 
 
@@ -354,8 +348,15 @@ PRESET_SWITCHES = {
 def test_preset_resolves_to_its_switches(preset, tmp_path):
     cfg = cli.resolve_config(_parse(["--config", preset, "--episodes", "3"]))
     written = tomllib.loads(config_to_toml(cfg))  # what the run folder's config.toml holds
-    for key, value in PRESET_SWITCHES[preset].items():
-        assert written[key] == value, key
+    documented = documented_switches()[preset]
+    assert len(documented) >= 17  # every switch and constant of the table
+    for key, value in documented.items():
+        assert written.get(key, DEFAULT_REWARDS.get(key)) == value, key
+    # and the preset file sets each of them itself (a default cannot move a preset)
+    from_file = flatten_sections(tomllib.loads((CONFIGS_DIR / f"{preset}.toml").read_text()))
+    constants = {"gamma", "epsilon_start", "epsilon_decay", *DEFAULT_REWARDS}
+    missing = set(documented) - set(from_file) - (constants if preset == "original-code" else set())
+    assert not missing, missing
     for key in ("rows", "cols", "num_uavs", "seeds"):
         assert written[key] == cli.DEFAULT_RUN[key], key  # the main job's defaults are kept
     assert written["episodes"] == 3  # the flag wins over the preset
@@ -413,8 +414,8 @@ def test_square_run_config_loads_back(square_run):
     assert reloaded == original
     assert (reloaded.rows, reloaded.cols, reloaded.max_steps, reloaded.episodes) == (2, 3, 20, 2)
     written = tomllib.loads((out / "config.toml").read_text())
-    for key, value in PRESET_SWITCHES["improved"].items():
-        assert written[key] == value, key
+    for key, value in documented_switches()["improved"].items():
+        assert written.get(key, DEFAULT_REWARDS.get(key)) == value, key
 
 
 @pytest.mark.slow

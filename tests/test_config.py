@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -227,12 +229,21 @@ def test_load_config_bad_value_names_file_and_key(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["paper", "original-code", "improved"])
-def test_presets_load(name):
+def test_presets_load_exactly_what_their_files_say(name):
+    """Every value of the preset file (read here with tomllib alone) reaches the config, and
+    every key the file leaves out keeps TrainConfig's default."""
     path = CONFIGS / f"{name}.toml"
-    if not path.is_file():
-        pytest.skip(f"preset {path} not present")
+    raw: dict = {}
+    for key, value in tomllib.loads(path.read_text()).items():
+        raw.update(value if isinstance(value, dict) else {key: value})
     cfg = load_config(path)
-    assert isinstance(cfg, TrainConfig)
+    assert raw, "a preset sets something"
+    for key, value in raw.items():
+        assert getattr(cfg, key) == value, key
+    default = TrainConfig()
+    for field in dataclasses.fields(TrainConfig):
+        if field.name not in raw:
+            assert getattr(cfg, field.name) == getattr(default, field.name), field.name
 
 
 def test_original_code_preset_selects_the_defects():

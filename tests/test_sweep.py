@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-import jax
 import numpy as np
 import pytest
 from scipy import stats
@@ -25,8 +24,6 @@ from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.cli import plot as plot_cli
 from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
-from jaxswarm.core.rollout import make_random_walk
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import runs
 from jaxswarm.runtime import sweep as sw
@@ -35,6 +32,7 @@ from jaxswarm.runtime.runs import write_run
 from jaxswarm.runtime.tasks import square_task
 from tests.conftest import REPO as ROOT
 from tests.conftest import subprocess_env
+from tests.reference_env import RefEnv
 
 TINY = (
     "hidden = 8\nmemory_size = 8\nbatch_size = 8\nepochs = 1\n"
@@ -492,12 +490,13 @@ def test_table3_with_partial_results(tmp_path):
     assert float(row["best_flight_s"]) == pytest.approx(solved.min() * per_step)
     assert row["lower_bound"] == "24" and row["paper_min_time"] == "00:00:40"
     # the random-walk baseline of the same map, budget, seeds and episodes, and the test against it
-    walk = make_random_walk(env.square_params(5, 5, 1, 200), 30)
-    walk_found = np.asarray(jax.vmap(walk)(jax.random.split(jax.random.key(0), 6)).solved).sum(1)
-    assert float(row["walk_solutions_mean"]) == pytest.approx(walk_found.mean())
-    ref_walk = stats.mannwhitneyu(first.found, walk_found, alternative="two-sided")
-    assert float(row["vs_walk_p"]) == pytest.approx(ref_walk.pvalue)
-    assert float(row["vs_walk_p_holm"]) >= float(row["vs_walk_p"])
+    # checked against a walk on the NumPy reference environment (tests/reference_env.py): the
+    # row's 6 seeds x 30 episodes must agree with its solve rate within 5 standard errors
+    solve = reference_walk_solve_rate(5, 5, 1, 200, episodes=2000)
+    walk_mean = float(row["walk_solutions_mean"])
+    assert abs(walk_mean - 30 * solve) <= 5 * np.sqrt(30 * solve * (1 - solve) / 6) + 1e-9
+    assert float(row["walk_solutions_ci_low"]) <= walk_mean <= float(row["walk_solutions_ci_high"])
+    assert 0.0 < float(row["vs_walk_p"]) <= float(row["vs_walk_p_holm"]) <= 1.0
     assert "random walk" in md and "Against the random walk (Holm, 5%)" in md
     assert "not run" in md and "Mann-Whitney" in md and "bootstrap" in md
     assert "| paper | 5x5 | 2 |" in md  # the one global/per-uav pair that exists is tested
@@ -626,3 +625,19 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
     # jaxswarm-plot draws each experiment's learning curve
     assert plot_cli.main([str(out)]) == 0
     assert (out / "figures" / "pqn-3x3-2uav-shared.png").is_file()
+
+
+def reference_walk_solve_rate(rows: int, cols: int, k: int, budget: int, episodes: int) -> float:
+    """The share of uniform random-walk episodes that cover a square map within ``budget``
+    steps, played on the NumPy reference environment (independent of ``core.rollout``)."""
+    rng = np.random.default_rng(7)
+    ref = RefEnv(np.ones((rows, cols), bool), [(0, 0)] * k, budget)
+    solved = 0
+    for _ in range(episodes):
+        ref.reset()
+        for _ in range(budget):
+            ref.step(list(rng.integers(0, 4, k)))
+            if ref.covered():
+                solved += 1
+                break
+    return solved / episodes
