@@ -293,6 +293,27 @@ def test_last_cell_ends_episode_with_holes_and_two_uavs():
     assert float(info["coverage"]) == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("jit", [True, False])
+def test_inactive_uavs_sit_the_step_out(jit):
+    """``active``: a UAV that does not act stays, earns 0, counts no action and no revisit."""
+    params = env.make_params(np.ones((2, 3), bool), [(0, 0), (0, 1), (1, 1)], max_steps=10)
+    _, state = env.reset(KEY, params)
+    step = step_jit if jit else env.step
+    actions = jnp.asarray([R, L, U], jnp.int32)  # UAV1 would revisit (0, 0), UAV2 revisit (0, 1)
+    active = jnp.asarray([True, False, True])
+    _, moved, rewards, done, info = step(KEY, state, actions, params, active)
+    np.testing.assert_allclose(rewards, [REV - 1 / 6, 0.0, REV - 1 / 6], rtol=1e-6)
+    assert [tuple(map(int, p)) for p in moved.positions] == [(0, 1), (0, 1), (0, 1)]
+    np.testing.assert_array_equal(moved.total_actions, [1, 0, 1])
+    np.testing.assert_array_equal(moved.revisits, [1, 0, 1])
+    np.testing.assert_array_equal(info["invalid"], [False, False, False])
+    assert not bool(done)
+    # all active: the same as no mask
+    everyone = step(KEY, state, actions, params, jnp.ones(3, bool))
+    plain = step(KEY, state, actions, params)
+    chex.assert_trees_all_equal(everyone, plain)
+
+
 def test_done_when_start_cells_cover_everything():
     # A 1x2 map whose two cells hold the two start cells: every step is done (covered).
     params = env.make_params(np.ones((1, 2), bool), [(0, 0), (0, 1)], max_steps=100)

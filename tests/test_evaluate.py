@@ -7,11 +7,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.analysis.metrics import LOCKSTEP_NOTE, greedy_stats
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
 from jaxswarm.core.nets import init_params
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import make_train, square_task
+from jaxswarm.runtime.tasks import build_task
+from jaxswarm.runtime.training import greedy_outcomes
 
 
 def always(action: int, cfg: TrainConfig) -> dict:
@@ -68,3 +71,25 @@ def test_a_task_with_other_uavs_is_an_error():
     cfg = TrainConfig(rows=2, cols=2, num_uavs=2)
     with pytest.raises(ValueError, match="num_uavs"):
         make_greedy_episode(cfg, env.square_params(2, 2, 3))
+
+
+def test_greedy_outcomes_per_seed_and_the_lockstep_and_untrained_flags():
+    cfg = TrainConfig(rows=1, cols=4, num_uavs=1, max_steps=10, hidden=8, seeds=2)
+    _, task = build_task(cfg)
+    nets = stack(always(env.RIGHT, cfg), always(env.UP, cfg))  # seed 0 sweeps, seed 1 never moves
+    got = greedy_outcomes(cfg, task, nets)
+    assert got["finished"] == [True, False] and got["makespan"] == [3, 10]
+    assert got["coverage"] == [1.0, 0.25]
+    assert not got["lockstep"] and not got["untrained"]
+    stats = greedy_stats(got)
+    assert (stats["finished"], stats["seeds"], stats["coverage_median"]) == (1, 2, 0.625)
+    assert stats["makespan_median"] == np.inf and stats["note"] == ""  # half did not finish
+    two = cfg.replace(num_uavs=2, reset_global_net_each_episode=True)
+    flags = greedy_outcomes(two, build_task(two)[1], nets)
+    assert flags["lockstep"] and flags["untrained"]
+    assert flags["finished"] == [True, False]  # both UAVs sweep together: no faster
+    assert LOCKSTEP_NOTE in greedy_stats(flags)["note"]
+    ego = two.replace(ego_channel=True, reset_global_net_each_episode=False)
+    wide = stack(always(env.RIGHT, ego), always(env.UP, ego))
+    flags = greedy_outcomes(ego, build_task(ego)[1], wide)
+    assert not flags["lockstep"] and not flags["untrained"]

@@ -262,3 +262,27 @@ def test_init_stores_the_given_hparams_and_defaults_to_the_config():
     ts = init(jax.random.key(0), hp)
     assert float(ts.epsilon) == 0.25 and float(ts.hparams.epsilon_start) == 0.25
     assert isinstance(ts.memory, rb.Replay)
+
+
+@pytest.mark.parametrize("controller", ["per-uav", "global"])
+@pytest.mark.parametrize("stop", [False, True])
+def test_uavs_that_cover_the_map_together_both_store_terminal_transitions(controller, stop):
+    """1x3, three UAVs at the middle: UAV 0 takes the left cell, UAV 1 the right one, in the
+    same step. Both transitions are terminal (each UAV's own map alone is not covered). With
+    ``stop_at_coverage`` UAV 2, whose turn comes after the map was covered, does not act."""
+    cfg = TrainConfig(
+        rows=1, cols=3, num_uavs=3, episodes=2, max_steps=5, hidden=8, memory_size=4
+    ).replace(controller=controller, stop_at_coverage=stop)
+    task = env.make_params(np.ones((1, 3), bool), (0, 1), 3, 5)
+    init, _ = make_stages(cfg, task)
+    ts = init(jax.random.key(0))
+    step = jax.jit(partial(train_step, task=task, cfg=cfg))
+    after = step(ts, scripted=jnp.asarray([env.LEFT, env.RIGHT, env.UP], jnp.int32))
+    np.testing.assert_array_equal(after.memory.size, [1, 1, 0 if stop else 1])
+    np.testing.assert_array_equal(after.memory.terminal[:2, 0], [True, True])
+    if not stop:
+        assert bool(after.memory.terminal[2, 0])  # it acted in the step that covered the map
+    m = jax.tree.map(np.asarray, after.metrics)
+    assert m.solved[0] and m.steps[0] == 1  # the episode ended after one step
+    np.testing.assert_array_equal(m.total_actions[0], [1, 1, 0 if stop else 1])
+    assert int(after.episode) == 1

@@ -418,8 +418,11 @@ def fake_state(cfg: TrainConfig, rng: np.random.Generator, solve: float):
     )
 
 
-def fake_run(folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6) -> Path:
-    """Write a run folder with ``cli.write_run`` from fake arrays (no training)."""
+def fake_run(
+    folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6, greedy=None
+) -> Path:
+    """Write a run folder with ``cli.write_run`` from fake arrays (no training); ``greedy``:
+    the summary's greedy outcomes (``runtime.training.greedy_outcomes``), if any."""
     from jaxswarm.analysis.metrics import summarise
 
     rng = np.random.default_rng(seed)
@@ -427,6 +430,8 @@ def fake_run(folder: Path, cfg: TrainConfig, seed: int = 0, solve: float = 0.6) 
     state = fake_state(cfg, rng, solve)
     m = dict(vars(state.metrics))
     summary = summarise(m, num_cells=cfg.rows * cfg.cols, num_uavs=cfg.num_uavs)
+    if greedy is not None:
+        summary["greedy"] = greedy
     write_run(folder, cfg, task, state, summary)
     return folder
 
@@ -467,10 +472,24 @@ def test_table3_with_partial_results(tmp_path):
         [(5, 1, "global"), (5, 2, "global"), (5, 2, "per-uav"), (6, 1, "global"), (7, 1, "global")]
     ):
         cfg = base.replace(rows=rows, cols=rows, num_uavs=k, controller=ctrl)
-        fake_experiment(out, "paper", cfg, seed=i, solve=0.9 if ctrl == "global" else 0.2)
+        greedy = None
+        if (rows, k) == (5, 2):  # 6 seeds flown greedily: 2 finish; global: lockstep
+            greedy = {
+                "finished": [True, False, True, False, False, False],
+                "makespan": [30, 540, 20, 540, 540, 540],
+                "coverage": [1.0, 0.5, 1.0, 0.4, 0.6, 0.7],
+                "lockstep": ctrl == "global",
+                "untrained": False,
+            }
+        solve = 0.9 if ctrl == "global" else 0.2
+        fake_experiment(out, "paper", cfg, seed=i, solve=solve, greedy=greedy)
     fake_experiment(out, "improved", base.replace(rows=5, cols=5, num_uavs=1), seed=9)
     md_path, csv_path = table3.write_table3(out)
     md = md_path.read_text()
+    # the greedy column: finished/seeds, median coverage, median makespan (unfinished: longest)
+    assert "| 2/6, 65%, not finished (L) |" in md and "| 2/6, 65%, not finished |" in md
+    assert "(L): one global network and no own-position channel" in md
+    assert md.count("| not recorded |") == 4  # the runs without greedy outcomes
     import csv as csv_module
 
     rows = list(csv_module.DictReader(csv_path.open()))
@@ -489,6 +508,10 @@ def test_table3_with_partial_results(tmp_path):
     per_step, _ = table3.seconds_per_step()
     assert float(row["best_flight_s"]) == pytest.approx(solved.min() * per_step)
     assert row["lower_bound"] == "24" and row["paper_min_time"] == "00:00:40"
+    want = ("paper", "5x5", "global", "2")
+    pair = next(r for r in rows if (r["preset"], r["map"], r["controller"], r["uavs"]) == want)
+    assert pair["greedy_finished"] == "2"
+    assert float(pair["greedy_coverage_median"]) == pytest.approx(0.65)
     # the random-walk baseline of the same map, budget, seeds and episodes, and the test against it
     # checked against a walk on the NumPy reference environment (tests/reference_env.py): the
     # row's 6 seeds x 30 episodes must agree with its solve rate within 5 standard errors
