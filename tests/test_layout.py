@@ -52,6 +52,7 @@ MAY_IMPORT = {
         "jaxswarm.pqn_config",
     ),
     "jaxswarm.bench": ("jaxswarm.bench", "jaxswarm.core", "jaxswarm.config", "jaxswarm.runtime"),
+    "jaxswarm.integrations": ("jaxswarm.core",),
     "jaxswarm.cli": None,
 }
 
