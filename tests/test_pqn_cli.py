@@ -36,7 +36,7 @@ def test_learner_of_presets():
     [
         (["--episodes", "3"], "--episodes is a paper-learner flag"),
         (["--controller", "per-uav"], "--controller is a paper-learner flag"),
-        (["--resume", "x"], "--resume is a paper-learner flag"),
+        (["--seed-block", "2"], "--seed-block is a paper-learner flag"),
         (["--set", "nonsense=1"], "unknown pqn config key(s): nonsense"),
         (["--set", "gamma=2"], "gamma must be in [0, 1]"),
         (["--set", "num_envs=0"], "num_envs must be at least 1"),
@@ -146,3 +146,20 @@ def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
     small = ["--config", "pqn", "--field", str(NL_FIELD), "--cell-size", "20", "--quiet"]
     assert train_cli.train_main([*small, "--out", str(tmp_path / "g")]) == 2
     assert "exceeds the 5x5 training canvas" in capsys.readouterr().err
+
+
+def test_pqn_run_checkpoints_and_resumes_from_the_cli(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert train_cli.train_main([*TINY, "--out", str(out), "--checkpoint-every", "1"]) == 0
+    first = json.loads((out / "summary.json").read_text())
+    assert (out / "pqn-checkpoint.msgpack").is_file()
+    assert train_cli.train_main([*TINY, "--resume", str(out)]) == 0
+    again = json.loads((out / "summary.json").read_text())
+    assert again["rows"] == first["rows"]  # the finished run's checkpoint: the same evaluation
+    changed = [*TINY, "--set", "learning_rate=0.01", "--resume", str(out)]
+    capsys.readouterr()
+    assert train_cli.train_main(changed) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "another config" in err, err
+    assert train_cli.train_main([*TINY, "--resume", str(tmp_path / "nothing")]) == 2
+    assert "no such run folder" in capsys.readouterr().err

@@ -36,6 +36,7 @@ from jaxswarm.runtime.pqn_training import (
     write_pqn_run,
 )
 from jaxswarm.runtime.tasks import FieldOptions, field_grid
+from jaxswarm.runtime.training import Checkpointing, ResumeError
 
 # flags of jaxswarm-train that mean nothing to this learner: refused with one line
 PAPER_ONLY = (
@@ -49,8 +50,6 @@ PAPER_ONLY = (
     "coordinator",
     "num_processes",
     "process_id",
-    "checkpoint_every",
-    "resume",
 )
 
 
@@ -138,9 +137,20 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
 
     _, tasks = pqn.eval_tasks(cfg)
     bounds = [int(b) for b in np.asarray(_counting_bounds(tasks))]
+    checkpointing = None
+    if args.checkpoint_every is not None or args.resume is not None:
+        checkpointing = Checkpointing(
+            out,
+            every_chunks=args.checkpoint_every,
+            resume="required" if args.resume is not None else "never",
+            at_end=args.checkpoint_every is not None,
+        )
     t0 = time.perf_counter()
+    log = print if bar is None else bar.write
     try:
-        result = run_pqn(cfg, on_eval=on_eval)
+        result = run_pqn(cfg, on_eval=on_eval, checkpointing=checkpointing, log=log)
+    except ResumeError as error:
+        raise UserError(str(error)) from None
     finally:
         if bar is not None:
             bar.close()

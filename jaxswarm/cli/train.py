@@ -104,7 +104,9 @@ def train_parser() -> argparse.ArgumentParser:
     scale.add_argument("--num-processes", type=positive_int, help="processes in the job")
     scale.add_argument("--process-id", type=non_negative_int, help="this process, 0..N-1")
     scale.add_argument(
-        "--checkpoint-every", type=positive_int, help="checkpoint every N step chunks"
+        "--checkpoint-every",
+        type=positive_int,
+        help="checkpoint every N step chunks (--config pqn: every N evaluation blocks)",
     )
     scale.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
     return p
@@ -133,14 +135,16 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-train"""
     args = train_parser().parse_args(argv)
     args.set = dict(args.set or [])
+    if args.resume is not None:
+        if args.out is not None and Path(args.out) != Path(args.resume):
+            raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")
+        if not Path(args.resume).is_dir():
+            raise UserError(f"--resume {args.resume}: no such run folder")
+        args.out = args.resume
     if learner_of(args.config) == "pqn":
         return _train_pqn(args)
     if args.agent_steps is not None:
         raise UserError("--agent-steps is a pqn flag: the paper's learner counts --episodes")
-    if args.resume is not None:
-        if args.out is not None and Path(args.out) != Path(args.resume):
-            raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")
-        args.out = args.resume
     cfg = resolve_config(args)  # plain Python: JAX has not started its backends yet
     shape = (cfg.rows, cfg.cols) if args.map else None
     fld = field_options(args, shape)
@@ -165,8 +169,6 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         used = min(len(jax.local_devices()), cfg.seeds, args.devices or cfg.seeds)
         print(cpu_layout_note(used, cfg, chosen=args.devices is None))
     out = Path(args.out) if args.out else default_run_folder(cfg)
-    if args.resume is not None and not out.is_dir():
-        raise UserError(f"--resume {out}: no such run folder")
     try:  # a bad output folder must fail now, not after the training
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:

@@ -282,15 +282,15 @@ def eval_tasks(cfg: PQNConfig) -> tuple[list[str], Task]:
 # --------------------------------------------------------------------------- the learner
 
 
-def make_train(
+def make_stages(
     cfg: PQNConfig, on_eval: Callable[..., None] | None = None
-) -> Callable[..., tuple[TrainState, Metrics]]:
-    """``train(key, hparams=None) -> (TrainState, Metrics)``, pure; jit and vmap it.
-
-    ``on_eval(index, agent_steps, makespan (n,), finished (n,))``, if given, receives every greedy
-    evaluation on the host as it happens (``jax.debug.callback``: optional live progress only;
-    under ``vmap`` once per seed, in any order). The metrics pytree holds them all either way.
-    """
+) -> tuple[Callable[..., Runner], Callable[..., tuple[Runner, Metrics]]]:
+    """``init(key, hparams=None) -> Runner`` and ``run(runner, indices, hparams=None) -> (runner,
+    metrics)``: ``run`` plays the evaluation blocks ``indices`` (int32 ``(n,)``: updates, then a
+    greedy evaluation, per block) and returns their metrics stacked on a leading ``(n,)`` axis.
+    Both are pure; the host may cut a run into calls of a few blocks (checkpoints, resumes) and
+    gets the numbers of one call over all blocks (``make_train``). ``on_eval``: see
+    ``make_train``."""
     task_spec: TaskSpec = cfg.task_spec
     view_spec = cfg.view_spec
     network = QMLP(cfg.width, cfg.depth)
@@ -305,21 +305,23 @@ def make_train(
     step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None, None))
     sample_envs = jax.vmap(sample_task, in_axes=(0, None))
 
-    def train(key: jax.Array, hparams: HParams | None = None) -> tuple[TrainState, Metrics]:
-        hp = HParams.from_config(cfg) if hparams is None else hparams
-        k_net, k_tasks, k_run = jax.random.split(key, 3)
-        params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
+    def optimizer(hp: HParams) -> optax.GradientTransformation:
         lr = hp.learning_rate
         if cfg.lr_decay:
             grad_steps = cfg.num_evals * cfg.updates_per_eval * cfg.epochs * cfg.minibatches
             lr = optax.linear_schedule(hp.learning_rate, 0.0, grad_steps)
         adaptive = optax.radam(lr) if cfg.optimizer == "radam" else optax.adam(lr)
-        tx = optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), adaptive)
+        return optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), adaptive)
+
+    def init(key: jax.Array, hparams: HParams | None = None) -> Runner:
+        hp = HParams.from_config(cfg) if hparams is None else hparams
+        k_net, k_tasks, k_run = jax.random.split(key, 3)
+        params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
         tasks = sample_envs(jax.random.split(k_tasks, num_envs), task_spec)
-        runner = Runner(
+        return Runner(
             train=TrainState(
                 params=params,
-                opt_state=tx.init(params),
+                opt_state=optimizer(hp).init(params),
                 updates=jnp.zeros((), jnp.int32),
                 env_steps=jnp.zeros((), jnp.int32),
                 agent_steps=jnp.zeros((), jnp.int32),
@@ -329,6 +331,12 @@ def make_train(
             ep_return=jnp.zeros((num_envs,), jnp.float32),
             key=k_run,
         )
+
+    def run(
+        runner: Runner, indices: jax.Array, hparams: HParams | None = None
+    ) -> tuple[Runner, Metrics]:
+        hp = HParams.from_config(cfg) if hparams is None else hparams
+        tx = optimizer(hp)
 
         def epsilon_at(env_steps):
             decay_steps = jnp.maximum(hp.epsilon_decay_fraction * total_env_steps, 1.0)
@@ -461,9 +469,27 @@ def make_train(
                 jax.debug.callback(on_eval, index, ev.agent_steps, makespan, finished)
             return runner, (train_metrics, ev)
 
-        evals = jnp.arange(cfg.num_evals)
-        runner, (train_metrics, eval_metrics) = jax.lax.scan(block, runner, evals)
-        return runner.train, Metrics(train=train_metrics, eval=eval_metrics)
+        runner, (train_metrics, eval_metrics) = jax.lax.scan(block, runner, indices)
+        return runner, Metrics(train=train_metrics, eval=eval_metrics)
+
+    return init, run
+
+
+def make_train(
+    cfg: PQNConfig, on_eval: Callable[..., None] | None = None
+) -> Callable[..., tuple[TrainState, Metrics]]:
+    """``train(key, hparams=None) -> (TrainState, Metrics)``, pure; jit and vmap it.
+
+    ``on_eval(index, agent_steps, makespan (n,), finished (n,))``, if given, receives every greedy
+    evaluation on the host as it happens (``jax.debug.callback``: optional live progress only;
+    under ``vmap`` once per seed, in any order). The metrics pytree holds them all either way.
+    The whole run is ``make_stages``' ``run`` over every evaluation block at once.
+    """
+    init, run = make_stages(cfg, on_eval)
+
+    def train(key: jax.Array, hparams: HParams | None = None) -> tuple[TrainState, Metrics]:
+        runner, metrics = run(init(key, hparams), jnp.arange(cfg.num_evals), hparams)
+        return runner.train, metrics
 
     return train
 

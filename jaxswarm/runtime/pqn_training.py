@@ -1,15 +1,17 @@
 """The PQN learner's run path (host only): train S seeds, judge them greedily beside the
 baselines, write the run folder, fly a field.
 
-``run_pqn`` jits ``vmap(core.pqn.make_train(cfg))`` over the seeds; the greedy evaluations that
+``run_pqn`` jits ``vmap`` of ``core.pqn.make_stages(cfg)`` over the seeds and plays one
+evaluation block per call (checkpoints and resumes between calls); the greedy evaluations that
 the training makes between blocks of updates reach the host live (``on_eval``) for the progress
-bar and leave the jitted call as a metrics pytree. ``judge_run`` sets the last evaluation of every
+bar and leave each call as a metrics pytree. ``judge_run`` sets the last evaluation of every
 eval task beside the lower bound, the classic planner and the random walk on the same task.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import threading
@@ -20,13 +22,16 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
 from jaxswarm.core import env, pqn
 from jaxswarm.pqn_config import PQNConfig
+from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime.files import atomic_write_bytes, atomic_write_text
 from jaxswarm.runtime.runs import config_to_toml
+from jaxswarm.runtime.training import Checkpointing, ResumeError
 
 LEARNING_CURVE = "learning_curve.csv"
 LEARNER_KEY = "algorithm"  # the first key of a config file: which learner family reads it
@@ -40,7 +45,8 @@ class PQNResult:
     metrics: pqn.Metrics  # eval leaves (S, num_evals, tasks); train leaves (S, evals, updates)
     names: list[str]  # the eval tasks
     compile_s: float
-    run_s: float
+    run_s: float  # includes the sessions before a resume
+    resumed_from_chunk: int | None = None  # the evaluation block a resume started at
 
     @property
     def agent_steps(self) -> int:
@@ -70,20 +76,98 @@ class EvalCollector:
         )
 
 
-def run_pqn(cfg: PQNConfig, on_eval: Callable[..., None] | None = None) -> PQNResult:
-    """Train ``cfg.seeds`` seeds at once (keys ``split(key(cfg.seed), seeds)``)."""
+CHECKPOINT_FILE = "pqn-checkpoint.msgpack"
+
+
+def run_pqn(
+    cfg: PQNConfig,
+    on_eval: Callable[..., None] | None = None,
+    checkpointing: Checkpointing | None = None,
+    log: Callable[[str], None] = print,
+) -> PQNResult:
+    """Train ``cfg.seeds`` seeds at once (keys ``split(key(cfg.seed), seeds)``).
+
+    One jitted call per evaluation block (``core.pqn.make_stages``), so a run with checkpoints,
+    resumed or not, gives the numbers of one without, bit for bit. (``jit(vmap(make_train))``,
+    one call for the whole run, is another XLA program: the same to float32 rounding.) With
+    ``checkpointing`` the seeds' state plus the metrics so far are saved to
+    ``folder/pqn-checkpoint.msgpack`` every
+    ``every_chunks`` blocks or ``every_s`` seconds (and at the end if ``at_end``). ``resume``:
+    ``"required"`` continues a checkpoint of this config or raises ``ResumeError``;
+    ``"if_matching"`` continues a matching one and starts afresh otherwise; ``"never"``
+    starts afresh. ``result.resumed_from_chunk``: the block a resume started at, else None.
+    """
     names, _ = pqn.eval_tasks(cfg)
     hook = None if on_eval is None else EvalCollector(cfg.seeds, on_eval)
     keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
-    train = jax.jit(jax.vmap(pqn.make_train(cfg, on_eval=hook)))
+    return _run_in_blocks(cfg, hook, keys, names, checkpointing, log)
+
+
+def _run_in_blocks(cfg, hook, keys, names, checkpointing: Checkpointing | None, log) -> PQNResult:
+    init, run = pqn.make_stages(cfg, on_eval=hook)
+    init_all = jax.jit(jax.vmap(init))
+    run_all = jax.jit(jax.vmap(run, in_axes=(0, None)))
     t0 = time.perf_counter()
-    compiled = train.lower(keys).compile()
+    runner = init_all(keys)
+    one = jnp.zeros((1,), jnp.int32)
+    compiled = run_all.lower(runner, one).compile()
     compile_s = time.perf_counter() - t0
+    # the metrics of every block, filled in as the blocks are played (seed axis first)
+    shapes = jax.eval_shape(run_all, runner, jnp.arange(cfg.num_evals, dtype=jnp.int32))[1]
+    metrics = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), shapes)
+    meta = {"learner": "pqn", "config": cfg.to_dict(), "seeds": cfg.seeds}
+    start, run_before, resumed = 0, 0.0, None
+    if checkpointing is None:
+        checkpointing = Checkpointing(Path("."), resume="never", at_end=False)  # never saves
+    path = checkpointing.folder / CHECKPOINT_FILE
+    template = {"runner": jax.device_get(runner), "metrics": metrics}
+    if checkpointing.resume != "never" and path.is_file():
+        try:
+            saved, saved_meta = ckpt.load_checkpoint(path, template)
+            matches = {k: saved_meta.get(k) for k in meta} == json.loads(json.dumps(meta))
+        except ckpt.CheckpointError as error:
+            if checkpointing.resume == "required":
+                raise ResumeError(str(error)) from None
+            saved, matches = None, False
+        if matches:
+            runner, metrics = saved["runner"], saved["metrics"]
+            start, run_before = int(saved_meta["next_block"]), float(saved_meta["run_s"])
+            resumed = start
+            log(f"{checkpointing.label or path.parent}: resuming at evaluation {start}")
+        elif checkpointing.resume == "required":
+            raise ResumeError(f"{path} was made with another config: start a new run")
+    elif checkpointing.resume == "required":
+        raise ResumeError(f"{path} does not exist: nothing to resume")
+    last_save, since_save = time.monotonic(), 0
     t0 = time.perf_counter()
-    state, metrics = jax.block_until_ready(compiled(keys))
-    run_s = time.perf_counter() - t0
-    jax.effects_barrier()  # every live evaluation has reached the host
-    return PQNResult(jax.device_get(state), jax.device_get(metrics), names, compile_s, run_s)
+    for block in range(start, cfg.num_evals):
+        runner, part = compiled(runner, jnp.asarray([block], jnp.int32))
+        part = jax.device_get(part)
+        metrics = jax.tree.map(lambda full, new, b=block: _put(full, new, b), metrics, part)
+        since_save += 1
+        last = block == cfg.num_evals - 1
+        due = checkpointing.every_chunks is not None and since_save >= checkpointing.every_chunks
+        due |= (
+            checkpointing.every_s is not None
+            and time.monotonic() - last_save >= checkpointing.every_s
+        )
+        if (due and not last) or (last and checkpointing.at_end):
+            run_s = run_before + time.perf_counter() - t0
+            state = {"runner": jax.device_get(runner), "metrics": metrics}
+            ckpt.save_checkpoint(path, state, {**meta, "next_block": block + 1, "run_s": run_s})
+            last_save, since_save = time.monotonic(), 0
+    jax.block_until_ready(runner)
+    run_s = run_before + time.perf_counter() - t0
+    jax.effects_barrier()
+    result = PQNResult(jax.device_get(runner.train), metrics, names, compile_s, run_s)
+    return dataclasses.replace(result, resumed_from_chunk=resumed)
+
+
+def _put(full: np.ndarray, new: np.ndarray, block: int) -> np.ndarray:
+    """Write one block's metrics ``new`` (S, 1, ...) into ``full`` (S, blocks, ...)."""
+    full = np.array(full, copy=True) if not full.flags.writeable else full
+    full[:, block] = np.asarray(new)[:, 0]
+    return full
 
 
 def pqn_summary(

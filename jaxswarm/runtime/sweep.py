@@ -463,7 +463,8 @@ def run_experiment(
     cfg = experiment.cfg
     if isinstance(cfg, PQNConfig):
         cache.compilations += 1  # one jitted call per pqn experiment
-        return _run_pqn_experiment(experiment, sweep_name, out, keep_params, show)
+        args = (experiment, sweep_name, out, keep_params, show, checkpoint_s, log)
+        return _run_pqn_experiment(*args)
     t0 = time.perf_counter()
     task = square_task(cfg)
     partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
@@ -524,18 +525,30 @@ def _run_pqn_experiment(
     out: Path,
     keep_params: bool,
     show: Callable[[int], None],
+    checkpoint_s: float,
+    log: Callable[[str], None],
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """A pqn experiment: one jitted call for all its seeds (no checkpoints inside it: a killed
-    sweep reruns the experiment), judged greedily beside the baselines."""
+    """A pqn experiment: all its seeds at once, one jitted call per evaluation block,
+    checkpointed every ``checkpoint_s`` seconds in ``out/.partial-<id>`` (a killed sweep resumes
+    the experiment there), judged greedily beside the baselines."""
     cfg = experiment.cfg
     t0 = time.perf_counter()
-    result = run_pqn(cfg, on_eval=lambda index, *_: show(index + 1))
+    partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
+    checkpointing = Checkpointing(
+        partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
+    )
+
+    def on_eval(index: int, *_) -> None:
+        show(index + 1)
+
+    result = run_pqn(cfg, on_eval=on_eval, checkpointing=checkpointing, log=log)
     rows = judge_run(cfg, result.metrics.eval, result.names)
     summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     write_pqn_run(tmp, cfg, result, summary, {"kind": "pqn", "tasks": result.names})
     meta = _commit(tmp, out, experiment, sweep_name, keep_params, t0, result)
+    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
     return summary, meta
 
 
