@@ -163,3 +163,24 @@ def test_pqn_run_checkpoints_and_resumes_from_the_cli(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "another config" in err, err
     assert train_cli.train_main([*TINY, "--resume", str(tmp_path / "nothing")]) == 2
     assert "no such run folder" in capsys.readouterr().err
+
+
+def test_paper_preset_column_shows_greedy_where_table3_has_it(tmp_path):
+    from jaxswarm.analysis.learned import paper_preset_column
+
+    table = tmp_path / "table3.csv"
+    head = "preset,map,controller,uavs,seeds,median_makespan,greedy_finished,greedy_makespan_median"
+    table.write_text(
+        head
+        + "\npaper,5x5,baseline,1,32,173.0,20,26.0"
+        + "\npaper,6x6,global,2,32,159.0,3,inf"
+        + "\npaper,6x6,per-uav,2,32,200.0,0,inf"
+        + "\nimproved,5x5,baseline,1,32,50.0,32,24.0"
+        + "\npaper,7x7,baseline,1,32,300.0,,\n"
+    )
+    column = paper_preset_column(table)
+    assert column == {
+        ("5x5", 1): "greedy 26 (20/32 finish); 173 (training, solved only)",
+        ("6x6", 2): "greedy not finished (3/32 finish); 159 (training, solved only)",
+        ("7x7", 1): "300 (training, solved only)",  # a Table 3 from before the greedy column
+    }

@@ -173,3 +173,31 @@ def leaves_equal(a, b) -> bool:
         np.array_equal(np.asarray(x), np.asarray(y))
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
     )
+
+
+def test_paper_rewards_use_the_maps_extent_not_the_canvas():
+    """A 5x5 map padded to a 7x8 canvas: Eq. 2 divides max(5, 5), not max(7, 8), and the
+    revisit term 5 * 5; the rewards are those of env.step on the 5x5 map itself."""
+    from jaxswarm.core import swarm
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+
+    small = env.square_params(5, 5, 2, 40)
+    padded = task_from_params(small, TaskSpec(rows=7, cols=8, max_uavs=2))
+    assert tuple(int(x) for x in swarm.map_extent(padded.env.visitable)) == (5, 5)
+    holes = np.zeros((6, 7), bool)
+    holes[1, 2] = holes[4, 5] = holes[3, 3] = True
+    assert tuple(int(x) for x in swarm.map_extent(jnp.asarray(holes))) == (4, 4)
+    rewards = swarm.RewardParams(
+        new_cell=1.0, step_cost=0.1, invalid_penalty=0.0, completion_bonus=0.0, paper_scale=1.0
+    )
+    _, start = env.reset(None, small)
+    start = start.replace(revisits=jnp.array([2, 0], jnp.int32))
+    canvas = swarm.reset(padded).replace(revisits=start.revisits)
+    actions = jnp.array([env.RIGHT, env.UP], jnp.int32)  # a new cell; a move off the grid
+    out = swarm.step(canvas, actions, padded, rewards, "paper", "every")
+    _, _, expected, _, _ = env.step(None, start, actions, small)
+    np.testing.assert_allclose(out.reward, expected, rtol=1e-6)
+    np.testing.assert_allclose(out.reward[0], env.NEW_CELL_REWARD * (1 + 5 / 24), rtol=1e-6)
+    seen = canvas.replace(visited=canvas.visited.at[0, 1].set(True))  # now a revisit, the 3rd
+    again = swarm.step(seen, actions, padded, rewards, "paper", "every")
+    np.testing.assert_allclose(again.reward[0], env.REVISIT_REWARD - 3 / 25, rtol=1e-6)

@@ -1,10 +1,12 @@
 """The learned-coverage table of a pqn sweep folder (host only): one row per Table 2 map and UAV
 count, the greedy makespan beside the bound, the classic planner, the walk and the paper preset.
 
-The paper preset's column comes from the committed Table 3 sweep (``results/paper_table3``): the
-median makespan of its *solved training* episodes (with exploration), for its global network.
-Its greedy policy was measured on 5x5/6x6 only (``results/greedy_eval``: it almost never
-finishes), so the column says what it is and is not a greedy figure.
+The paper preset's column comes from the committed Table 3 (``results/paper_table3/table3.csv``),
+for its global network. Its greedy figure is each seed's final network flown once with no
+exploration: the median makespan (unfinished seeds count as longest) and the seeds that finish.
+Beside it is the median makespan of its *solved training* episodes, with exploration. A Table 3
+made before the runs recorded greedy outcomes has only that second figure, and the column says
+so.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ PAPER_TABLE3 = Path("results") / "paper_table3" / "table3.csv"
 
 
 def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], str]:
-    """(map, uavs) -> the paper preset's median solved training makespan (global network)."""
+    """(map, uavs) -> the paper preset's greedy makespan and finishing seeds, and its median
+    solved training makespan (global network)."""
     if not table3.is_file():
         return {}
     column = {}
@@ -32,9 +35,15 @@ def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], st
         for r in csv.DictReader(f):
             if r["preset"] != "paper" or r["controller"] not in ("baseline", "global"):
                 continue
-            if r["median_makespan"]:
-                text = f"{float(r['median_makespan']):.0f} (training, solved only)"
-                column[(r["map"], int(r["uavs"]))] = text
+            parts = []
+            if r.get("greedy_finished"):
+                span = float(r["greedy_makespan_median"])
+                shown = f"{span:.0f}" if math.isfinite(span) else "not finished"
+                parts.append(f"greedy {shown} ({r['greedy_finished']}/{r['seeds']} finish)")
+            if r.get("median_makespan"):
+                parts.append(f"{float(r['median_makespan']):.0f} (training, solved only)")
+            if parts:
+                column[(r["map"], int(r["uavs"]))] = "; ".join(parts)
     return column
 
 

@@ -61,6 +61,34 @@ def allowed_moves(visitable: jax.Array, position: jax.Array) -> jax.Array:
     return inside & visitable[row, col]
 
 
+def map_extent(visitable: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Rows and columns of the smallest rectangle holding every visitable cell: the map's own
+    size, whatever canvas it is padded to (the field's bounding rectangle, for a field)."""
+    rows, cols = jnp.any(visitable, axis=1), jnp.any(visitable, axis=0)
+
+    def span(used: jax.Array) -> jax.Array:
+        index = jnp.arange(used.shape[0])
+        first = jnp.min(jnp.where(used, index, used.shape[0]))
+        last = jnp.max(jnp.where(used, index, -1))
+        return jnp.maximum(last - first + 1, 1)
+
+    return span(rows), span(cols)
+
+
+def paper_rewards(move: env.Move, unvisited: jax.Array, params: env.EnvParams) -> jax.Array:
+    """``env.judge_move``'s Table 1 rewards ``(k,)``, with Eq. 2's ``max(rows, cols)`` and the
+    revisit term's ``rows * cols`` taken from the map's extent (``map_extent``) rather than the
+    canvas: on a map that fills its canvas they are the same numbers."""
+    rows, cols = map_extent(params.visitable)
+    new_reward = params.new_cell_reward * (
+        1.0 + jnp.maximum(rows, cols) / jnp.maximum(unvisited, 1)
+    )
+    revisit_reward = params.revisit_reward - move.revisits / (rows * cols)
+    revisit = move.allowed & ~move.new_cell
+    reward = jnp.where(revisit, revisit_reward, params.invalid_reward)
+    return jnp.where(move.new_cell, new_reward, reward).astype(jnp.float32)
+
+
 def step(
     state: env.EnvState,
     actions: jax.Array,
@@ -99,7 +127,8 @@ def step(
         reward = jnp.where(paid, rewards.new_cell, -rewards.step_cost)
         reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
     else:
-        reward = jnp.where(paid | ~new_cell, move.reward, env.REVISIT_REWARD) * rewards.paper_scale
+        table1 = paper_rewards(move, unvisited, params)
+        reward = jnp.where(paid | ~new_cell, table1, env.REVISIT_REWARD) * rewards.paper_scale
     reward += jnp.where(covered, rewards.completion_bonus, 0.0)
     reward = jnp.where(active, reward, 0.0).astype(jnp.float32)
     return StepOut(state, reward, done, covered, new_cell, invalid)
