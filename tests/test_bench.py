@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from jaxswarm.bench import coverage as bench_coverage
 from jaxswarm.bench import run as bench
 from jaxswarm.config import TrainConfig
 from tests.conftest import REPO
@@ -52,6 +53,31 @@ def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
         assert r["agent_steps"] == r["seeds"] * r["episodes"] * r["max_steps"] * r["uavs"]
         assert r["executed_util"] > 0 and r["paper_util"] > r["executed_util"]
     assert lines[-1]["case"] == "summary"
+
+
+@pytest.mark.slow
+def test_smoke_measures_the_coverage_learner_and_rejax_beside_it(smoke):
+    _, lines, _ = smoke
+    cov = [r for r in lines if r["case"] == "coverage_learner"]
+    assert [r["learner"] for r in cov][:2] == ["pqn", "pqn"]
+    for r in cov:
+        assert r["agent_steps_per_s"] > 0 and r["executed_util"] > 0
+        assert r["greedy_makespan"] is None or r["greedy_makespan"] >= 1
+    ours = next(r for r in cov if r.get("suite") == "rejax" and r["learner"] == "pqn")
+    theirs = next(r for r in cov if r["learner"].startswith("rejax"))
+    assert ours["agent_steps_per_seed"] == theirs["agent_steps"]  # at equal steps
+    (vs,) = [r for r in lines if r["case"] == "coverage_vs_rejax"]
+    assert vs["speedup"] == pytest.approx(ours["agent_steps_per_s"] / theirs["agent_steps_per_s"])
+    assert "coverage_vs_rejax_4x4" in lines[-1]["targets"]
+
+
+def test_coverage_flops_by_hand_for_the_9x9_preset():
+    cfg = bench_coverage.bench_config(9, 9, 3, 1, 4)
+    d = 17 * 17 * 3 + 3  # the full UAV-centred view of 9x9, 3 channels, and the UAV one-hot
+    forward = 2 * (d * 256 + 256 * 256 + 256 * 4)
+    expected = forward * (1 + 1 / 32 + 3 * 2)  # act, bootstrap per rollout, 2 epochs fwd+bwd
+    assert bench_coverage.flops_per_agent_step(cfg) == pytest.approx(expected)
+    assert cfg.num_evals == 4 and cfg.updates_per_eval == 8
 
 
 @pytest.mark.slow

@@ -96,3 +96,24 @@ def test_rejax_pqn_trains_on_it_for_a_few_updates(k):
     before, after = jax.tree.leaves(start.q_ts.params), jax.tree.leaves(state.q_ts.params)
     assert any(not np.allclose(a, b) for a, b in zip(before, after, strict=True))
     assert int(state.global_step) == 4 * 16 * 16
+
+
+def test_centred_observations_are_the_pqn_learners_view_and_shaped_rewards_its_rewards():
+    from jaxswarm.core import views
+
+    task = env.make_params(HOLED, (0, 0), 2, max_steps=30)
+    spec = views.ViewSpec(mode="full", max_uavs=3)
+    wrapped = CoverageEnv(task, observation="centred", reward="shaped", view=spec)
+    params = wrapped.default_params
+    obs, state = wrapped.reset(jax.random.key(0), params)
+    d = views.obs_size(spec, 3, 4)
+    assert obs.shape == wrapped.observation_space(params).shape == (2 * d,)
+    active = jnp.ones((2,), bool)
+    for uav in range(2):
+        own = views.observe(spec, task.visitable, state.visited, state.positions, active, uav)
+        np.testing.assert_array_equal(obs[uav * d : (uav + 1) * d], own)
+    # UAV 0 right (a new cell), UAV 1 up (off the grid): +1 and -0.1
+    _, _, reward, _, _ = wrapped.step_env(None, state, encode_joint(jnp.asarray([2, 1])), params)
+    assert float(reward) == pytest.approx(1.0 - 0.1)
+    with pytest.raises(ValueError, match="observation must be"):
+        CoverageEnv(task, observation="pixels")

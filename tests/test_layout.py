@@ -51,7 +51,14 @@ MAY_IMPORT = {
         "jaxswarm.config",
         "jaxswarm.pqn_config",
     ),
-    "jaxswarm.bench": ("jaxswarm.bench", "jaxswarm.core", "jaxswarm.config", "jaxswarm.runtime"),
+    "jaxswarm.bench": (
+        "jaxswarm.bench",
+        "jaxswarm.core",
+        "jaxswarm.config",
+        "jaxswarm.pqn_config",
+        "jaxswarm.runtime",
+        "jaxswarm.integrations",
+    ),
     "jaxswarm.integrations": ("jaxswarm.core",),
     "jaxswarm.cli": None,
 }

@@ -37,6 +37,7 @@ import jaxlib
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
+from jaxswarm.bench import coverage as bench_coverage
 from jaxswarm.bench import env as bench_env
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
@@ -51,7 +52,9 @@ LEARNER_TARGETS = {1: 1500.0, 64: 3000.0}
 ENV_TARGET = ("10x10", 3, 64, 1_000_000.0)  # map, uavs, batch, env-steps/s
 # Reference figures on this machine class given in the issue (not re-measured here).
 ENV_REFERENCES = {"jumanji_cleaner_v0_10x10_3": 40_000.0, "bare_scan_of_step_rules": 1_900_000.0}
-ALL_CASES = ("peak", "env", "learner", "loop", "profile", "scaling")
+# issue 13, P6: the coverage learner at 1 seed on 9x9 with 3 UAVs (agent-steps/s)
+COVERAGE_TARGET = 50_000
+ALL_CASES = ("peak", "env", "learner", "coverage", "loop", "profile", "scaling")
 DEFAULT_OUT = Path("results/bench/local")  # git-ignored; the tracked results are in results/bench
 F32 = 4  # bytes
 
@@ -370,6 +373,11 @@ class Plan:
     min_agent_steps: int
     bandwidth_bytes: tuple[int, ...]
     matmul_n: int
+    # the coverage learner (pqn preset): (rows, cols, uavs, seeds); the single-UAV map of the
+    # comparison with rejax's PQN; preset changes (smoke: a small network and few envs)
+    coverage: tuple[tuple[int, int, int, int], ...] = ()
+    coverage_vs_rejax: tuple[int, int] | None = None
+    coverage_changes: tuple[tuple[str, object], ...] = ()
 
 
 def plan_for(mode: str) -> Plan:
@@ -387,6 +395,9 @@ def plan_for(mode: str) -> Plan:
             min_agent_steps=4,
             bandwidth_bytes=(1 << 16,),
             matmul_n=128,
+            coverage=((4, 4, 2, 1),),
+            coverage_vs_rejax=(4, 4),
+            coverage_changes=(("num_envs", 16), ("width", 32), ("minibatches", 4)),
         )
     if mode == "quick":
         return Plan(
@@ -402,6 +413,8 @@ def plan_for(mode: str) -> Plan:
             min_agent_steps=600,
             bandwidth_bytes=(1 << 20, 256 << 20),
             matmul_n=1024,
+            coverage=((9, 9, 3, 1),),
+            coverage_vs_rejax=(9, 9),
         )
     learner = tuple(
         (size, size, uavs, seeds, controller)
@@ -422,6 +435,8 @@ def plan_for(mode: str) -> Plan:
         min_agent_steps=600,
         bandwidth_bytes=(1 << 20, 32 << 20, 256 << 20),
         matmul_n=1024,
+        coverage=((9, 9, 3, 1), (9, 9, 3, 16)),
+        coverage_vs_rejax=(9, 9),
     )
 
 
@@ -463,7 +478,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
         emit(record)
         return record
 
-    if "peak" in cases or "learner" in cases:
+    if "peak" in cases or "learner" in cases or "coverage" in cases:
         peak = add(peak_matmul(plan.matmul_n, max(plan.repeats, 3)))
         for num_bytes in plan.bandwidth_bytes:
             bandwidth[num_bytes] = add(stream_bandwidth(num_bytes, max(plan.repeats, 3)))
@@ -493,6 +508,42 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
             record["suite"] = tag
         add(record)
         return (record, *extra) if state else record
+
+    if "coverage" in cases:
+        changes = dict(plan.coverage_changes)
+
+        def coverage(record: dict) -> dict:
+            rate = record["agent_steps_per_s"]
+            record["executed_flops_per_s"] = record["executed_flops_per_agent_step"] * rate
+            if peak:
+                record["executed_util"] = record["executed_flops_per_s"] / peak["flops_per_s"]
+            return add(record)
+
+        for rows, cols, uavs, seeds in plan.coverage:
+            cfg = bench_coverage.bench_config(rows, cols, uavs, seeds, plan.repeats + 1, **changes)
+            coverage(bench_coverage.pqn_throughput(cfg, plan.repeats))
+        if plan.coverage_vs_rejax is not None:
+            rows, cols = plan.coverage_vs_rejax
+            cfg = bench_coverage.bench_config(rows, cols, 1, 1, plan.repeats + 1, **changes)
+            ours = coverage({**bench_coverage.pqn_throughput(cfg, plan.repeats), "suite": "rejax"})
+            theirs = bench_coverage.rejax_throughput(cfg)
+            if theirs is not None:
+                theirs = coverage({**theirs, "suite": "rejax"})
+                add(
+                    {
+                        "case": "coverage_vs_rejax",
+                        "map": ours["map"],
+                        "uavs": 1,
+                        "network": ours["network"],
+                        "num_envs": ours["num_envs"],
+                        "pqn_agent_steps_per_s": ours["agent_steps_per_s"],
+                        "rejax_agent_steps_per_s": theirs["agent_steps_per_s"],
+                        "speedup": ours["agent_steps_per_s"] / theirs["agent_steps_per_s"],
+                        "pqn_greedy_makespan": ours["greedy_makespan"],
+                        "rejax_greedy_makespan": theirs["greedy_makespan"],
+                        "agent_steps_per_seed": ours["agent_steps_per_seed"],
+                    }
+                )
 
     done: dict[tuple, dict] = {}
     states: dict[tuple, tuple] = {}  # (cfg, final state) of the profiled cases
@@ -580,6 +631,31 @@ def summarise(records: list[dict]) -> dict:
                 "target": env_target,
                 "met": r["env_steps_per_s"] >= env_target,
             }
+    for r in records:
+        headline = (
+            r["case"] == "coverage_learner"
+            and r["learner"] == "pqn"
+            and r.get("suite") is None
+            and (r["map"], r["uavs"], r["seeds"]) == ("9x9", 3, 1)
+        )
+        if headline:
+            targets["coverage_9x9_3uav_1seed"] = {
+                "measured": r["agent_steps_per_s"],
+                "target": COVERAGE_TARGET,
+                "met": r["agent_steps_per_s"] >= COVERAGE_TARGET,
+            }
+            if "executed_util" in r:
+                targets["coverage_9x9_3uav_1seed_peak_share"] = {
+                    "measured": r["executed_util"],
+                    "target": 0.5,
+                    "met": r["executed_util"] >= 0.5,
+                }
+        if r["case"] == "coverage_vs_rejax":
+            targets[f"coverage_vs_rejax_{r['map']}"] = {
+                "measured": r["speedup"],
+                "target": 1.5,
+                "met": r["speedup"] >= 1.5,
+            }
     out["targets"] = targets
     if learners:
         best = max(learners, key=lambda r: r["agent_steps_per_s"])
@@ -643,6 +719,32 @@ def write_readme(path: Path, report: dict) -> None:
         for r in bws:
             size = _size_name(r["array_bytes"])
             lines.append(f"| a*x+b over {size} (read+write) | {r['bytes_per_s'] / 1e9:.1f} GB/s |")
+        lines.append("")
+    covs = [r for r in recs if r["case"] == "coverage_learner"]
+    if covs:
+        lines += [
+            "## The coverage learner (pqn preset; `jaxswarm/bench/coverage.py`)",
+            "",
+            "One evaluation block (8 updates and a greedy evaluation) per call, median over the "
+            "timed blocks. rejax: its PQN 0.1.3 on the same single-UAV task through the gymnax "
+            "wrapper, with the pqn preset's view, rewards, network and sizes, its widths and its "
+            "Q(lambda) recursion fixed (see the module docstring), Adam instead of RAdam.",
+            "",
+            "| learner | map | UAVs | seeds | network | envs | agent-steps/s | FLOP/s used "
+            "of peak | greedy makespan at the end | compile (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in covs:
+            span = r["greedy_makespan"]
+            shown = "not finished" if span is None else f"{span:.0f}"
+            lines.append(
+                f"| {r['learner']} | {r['map']} | {r['uavs']} | {r['seeds']} | {r['network']} | "
+                f"{r['num_envs']} | {_fmt(r['agent_steps_per_s'])} | "
+                f"{_pct(r.get('executed_util'))} | {shown} | {r['compile_s']:.1f} |"
+            )
+        for r in recs:
+            if r["case"] == "coverage_vs_rejax":
+                lines += ["", f"pqn / rejax in this run: {r['speedup']:.2f}x."]
         lines.append("")
     envs = [r for r in recs if r["case"] == "env"]
     if envs:
@@ -842,7 +944,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     if args.cases is None:
-        cases = ALL_CASES if mode == "full" else ("peak", "env", "learner")
+        cases = ALL_CASES if mode == "full" else ("peak", "env", "learner", "coverage")
     else:
         cases = tuple(c.strip() for c in args.cases.split(",") if c.strip())
         unknown = sorted(set(cases) - set(ALL_CASES))
