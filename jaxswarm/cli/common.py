@@ -19,6 +19,7 @@ from jaxswarm.config import CONFIGS_DIR
 from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
 from jaxswarm.geo.export import export_plans
 from jaxswarm.runtime.tasks import FieldOptions
+from jaxswarm.runtime.training import Checkpointing
 
 PAPER_PRESETS = ("paper", "original-code", "improved")  # the paper's learner: TrainConfig
 PRESETS = (*PAPER_PRESETS, "pqn")  # pqn: the vectorised Q(lambda) learner, PQNConfig
@@ -207,3 +208,16 @@ def format_plan_stats(stats: dict) -> str:
             f"longest flight {swarm.get('flight_time_s', float('nan')):.1f} s"
         )
     return "\n".join(lines)
+
+
+def checkpointing_of(args: argparse.Namespace, out: Path) -> Checkpointing | None:
+    """``--checkpoint-every N`` / ``--resume RUN_DIR`` as the run path's ``Checkpointing`` (in
+    the run folder ``out``); None when neither is given."""
+    if args.checkpoint_every is None and args.resume is None:
+        return None
+    return Checkpointing(
+        out,
+        every_chunks=args.checkpoint_every,
+        resume="required" if args.resume is not None else "never",
+        at_end=args.checkpoint_every is not None,
+    )

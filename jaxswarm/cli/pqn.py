@@ -19,7 +19,13 @@ import numpy as np
 from tqdm import tqdm
 
 from jaxswarm.analysis.coverage import baselines, format_table, judge, judge_run
-from jaxswarm.cli.common import UserError, config_path, export_run, field_options
+from jaxswarm.cli.common import (
+    UserError,
+    checkpointing_of,
+    config_path,
+    export_run,
+    field_options,
+)
 from jaxswarm.config import ConfigError, flatten_sections, read_toml
 from jaxswarm.core import env, pqn
 from jaxswarm.core.tasks import counting_bound
@@ -36,7 +42,7 @@ from jaxswarm.runtime.pqn_training import (
     write_pqn_run,
 )
 from jaxswarm.runtime.tasks import FieldOptions, field_grid
-from jaxswarm.runtime.training import Checkpointing, ResumeError
+from jaxswarm.runtime.training import ResumeError
 
 # flags of jaxswarm-train that mean nothing to this learner: refused with one line
 PAPER_ONLY = (
@@ -137,14 +143,7 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
 
     _, tasks = pqn.eval_tasks(cfg)
     bounds = [int(b) for b in np.asarray(_counting_bounds(tasks))]
-    checkpointing = None
-    if args.checkpoint_every is not None or args.resume is not None:
-        checkpointing = Checkpointing(
-            out,
-            every_chunks=args.checkpoint_every,
-            resume="required" if args.resume is not None else "never",
-            at_end=args.checkpoint_every is not None,
-        )
+    checkpointing = checkpointing_of(args, out)
     t0 = time.perf_counter()
     log = print if bar is None else bar.write
     try:

@@ -20,6 +20,7 @@ from jaxswarm.cli.common import (
     Parser,
     UserError,
     add_field_flags,
+    checkpointing_of,
     config_path,
     exit_with,
     export_run,
@@ -43,7 +44,6 @@ from jaxswarm.runtime.runs import (
 )
 from jaxswarm.runtime.tasks import build_task, field_grid
 from jaxswarm.runtime.training import (
-    Checkpointing,
     ResumeError,
     cpu_layout_note,
     default_cpu_devices,
@@ -174,14 +174,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
     RUN_FOLDER["train"] = out
-    checkpointing = None
-    if args.checkpoint_every is not None or args.resume is not None:
-        checkpointing = Checkpointing(
-            out,
-            every_chunks=args.checkpoint_every,
-            resume="required" if args.resume is not None else "never",
-            at_end=args.checkpoint_every is not None,
-        )
+    checkpointing = checkpointing_of(args, out)
     bar = None
     if not args.quiet and jax.process_index() == 0:
         local = dist.process_seed_slice(cfg.seeds)
