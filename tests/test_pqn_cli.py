@@ -12,6 +12,7 @@ import pytest
 from scipy import stats
 
 from jaxswarm.analysis import coverage
+from jaxswarm.cli import fly as fly_cli
 from jaxswarm.cli import pqn as pqn_cli
 from jaxswarm.cli import train as train_cli
 from jaxswarm.cli.plot import plot_main
@@ -19,6 +20,7 @@ from jaxswarm.runtime.pqn_training import EvalCollector, finite_or_none
 from tests.conftest import REPO
 
 NL_FIELD = REPO / "tests" / "data" / "nl_field_188.wkt"
+EE_FIELD = REPO / "tests" / "data" / "ee_field_130.wkt"
 TINY = ["--config", "pqn", "--map", "3x3", "--uavs", "1", "--seeds", "2", "--quiet"]
 TINY += ["--agent-steps", "8192", "--set", "num_envs=16", "--set", "rollout_length=8"]
 TINY += ["--set", "width=32", "--set", "minibatches=4", "--set", "eval_every=16"]
@@ -142,6 +144,26 @@ def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
     assert "the field, flown greedily" in out and "flight plans:" in out
     summary = json.loads((tmp_path / "f" / "summary.json").read_text())
     assert summary["field"]["bound"] >= 1 and (tmp_path / "f" / "plans" / "uav0.plan").is_file()
+    # jaxswarm-fly: the trained networks again, on the same field (the same row) and on a field
+    # they never saw, without training
+    same = [str(tmp_path / "f"), "--field", str(NL_FIELD), "--cell-size", "20", "--uavs", "2"]
+    assert fly_cli.fly_main([*same, "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "fly.json").read_text())
+    for key in ("bound", "greedy_median", "finished_share", "classic", "seed"):
+        assert again[key] == summary["field"][key], key
+    other = [str(tmp_path / "f"), "--field", str(EE_FIELD), "--cell-size", "20", "--uavs", "2"]
+    assert fly_cli.fly_main(other) == 0
+    record = json.loads((tmp_path / "f" / "fly-ee_field_130" / "fly.json").read_text())
+    assert record["seeds"] == 2 and 0.0 < record["coverage_mean"] <= 1.0
+    assert (tmp_path / "f" / "fly-ee_field_130" / "plans" / "uav0.plan").is_file()
+    capsys.readouterr()
+    for bad, message in (
+        ([str(tmp_path / "f")], "--field is required"),
+        ([str(tmp_path / "nothing"), "--field", str(EE_FIELD)], "not a run folder"),
+    ):
+        assert fly_cli.fly_main(bad) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
     # a "full" view cannot fly a field larger than its training canvas (the preset's 5x5)
     small = ["--config", "pqn", "--field", str(NL_FIELD), "--cell-size", "20", "--quiet"]
     assert train_cli.train_main([*small, "--out", str(tmp_path / "g")]) == 2

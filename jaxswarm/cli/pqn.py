@@ -108,7 +108,7 @@ def resolve_pqn_config(args: argparse.Namespace) -> PQNConfig:
 def pqn_main(args: argparse.Namespace, out: Path) -> int:
     cfg = resolve_pqn_config(args)
     fld = field_options(args, None)
-    field_task = None if fld is None else _field_task(cfg, fld, args.uavs)
+    field_task = None if fld is None else field_task_of(cfg, fld, args.uavs)
     names, _ = pqn.eval_tasks(cfg)
     what = (
         f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s)"
@@ -164,7 +164,7 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     )
     recipe: dict[str, Any] = {"kind": "pqn", "tasks": names}
     if field_task is not None:
-        summary["field"], recipe = _fly_field(cfg, result, field_task, out)
+        summary["field"], recipe = fly_field(cfg, result.state.params, field_task, out)
     write_pqn_run(out, cfg, result, finite_or_none(summary), recipe)
     print(f"run folder: {out}")
     return 0
@@ -174,7 +174,7 @@ def _counting_bounds(tasks) -> np.ndarray:
     return np.asarray(jax.vmap(counting_bound)(tasks))
 
 
-def _field_task(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[str, Any]:
+def field_task_of(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[str, Any]:
     """The field's grid, drones and battery budget (rasterised before any training starts)."""
     grid, drones = field_grid(fld)
     k = uavs or (len(drones) if len(drones) > 1 else cfg.num_uavs)
@@ -203,9 +203,9 @@ def _field_task(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[str
     }
 
 
-def _fly_field(cfg: PQNConfig, result, task: dict[str, Any], out: Path):
+def fly_field(cfg: PQNConfig, networks: dict, task: dict[str, Any], out: Path):
     grid, params = task["grid"], task["params"]
-    flights = fly(cfg, result, params)
+    flights = fly(cfg, networks, params)
     seed = best_flight(flights)
     spans = np.array([f["steps"] for f in flights])
     done = np.array([f["finished"] for f in flights])

@@ -226,14 +226,33 @@ def write_pqn_run(
     atomic_write_bytes(out / "params.msgpack", serialization.to_bytes(result.state.params))
 
 
-def fly(cfg: PQNConfig, result: PQNResult, env_params: env.EnvParams) -> list[dict[str, Any]]:
-    """Every seed's trained network flies ``env_params`` greedily (a field's grid, a map);
-    returns per seed ``pqn.greedy_plan``'s record (positions (steps + 1, k, 2), steps, ...)."""
+def fly(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> list[dict[str, Any]]:
+    """Every seed's trained network (``params``: leaves with a leading seed axis) flies
+    ``env_params`` greedily (a field's grid, a map); returns per seed ``pqn.greedy_plan``'s
+    record (positions (steps + 1, k, 2), steps, ...)."""
+    seeds = jax.tree.leaves(params)[0].shape[0]
     flights = []
-    for s in range(cfg.seeds):
-        params = jax.tree.map(lambda leaf, s=s: leaf[s], result.state.params)
-        flights.append(pqn.greedy_plan(cfg, params, env_params))
+    for s in range(seeds):
+        one = jax.tree.map(lambda leaf, s=s: leaf[s], params)
+        flights.append(pqn.greedy_plan(cfg, one, env_params))
     return flights
+
+
+def load_pqn_params(run_dir: Path, cfg: PQNConfig) -> dict:
+    """A pqn run folder's ``params.msgpack``: every seed's network, stacked on a leading axis.
+    Raises ``ValueError`` (one line) when it is missing or not of this config's network."""
+    path = Path(run_dir) / "params.msgpack"
+    if not path.is_file():
+        raise ValueError(f"{run_dir} has no params.msgpack: not a finished pqn run folder")
+    keys = jax.random.split(jax.random.key(0), cfg.seeds)
+    init = jax.vmap(pqn.make_stages(cfg)[0])
+    template = jax.eval_shape(init, keys).train.params
+    template = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), template)
+    try:
+        return serialization.from_bytes(template, path.read_bytes())
+    except Exception as error:  # msgpack and flax raise several kinds for a wrong file
+        first = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ValueError(f"{path} does not hold this run's networks ({first})") from None
 
 
 def best_flight(flights: list[dict[str, Any]]) -> int:

@@ -1,0 +1,74 @@
+"""``jaxswarm-fly``: a trained pqn run's networks fly a field greedily, beside the baselines.
+
+The networks are the run's (``params.msgpack``), never trained again: a network trained on
+sampled maps can be judged on fields it has never seen (issue 13, L2). Each seed flies once
+with no exploration. The row gives the greedy makespan across seeds beside the lower bound,
+the classic planner and the random walk on the same grid and battery budget. The best seed's
+flight becomes flight plans.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from jaxswarm.cli.common import (
+    Parser,
+    UserError,
+    add_field_flags,
+    exit_with,
+    field_options,
+    guarded,
+    positive_int,
+)
+from jaxswarm.cli.pqn import field_task_of, fly_field
+from jaxswarm.config import ConfigError
+from jaxswarm.pqn_config import load_pqn_config
+from jaxswarm.runtime.files import atomic_write_text
+from jaxswarm.runtime.pqn_training import finite_or_none, load_pqn_params
+
+
+@guarded
+def fly_main(argv: Sequence[str] | None = None) -> int:
+    """jaxswarm-fly"""
+    p = Parser(
+        prog="jaxswarm-fly",
+        description="Fly a trained pqn run's networks greedily over a field: the makespan and "
+        "coverage beside the bound, the classic planner and the random walk, and flight plans "
+        "of the best seed.",
+    )
+    p.add_argument("run_dir", help="a pqn run folder (jaxswarm-train --config pqn)")
+    p.add_argument("--uavs", type=positive_int, help="UAVs (default: one per drone spec)")
+    p.add_argument("--out", help="output folder (default RUN_DIR/fly-<field name>)")
+    add_field_flags(p)
+    args = p.parse_args(argv)
+    run_dir = Path(args.run_dir)
+    if args.field is None:
+        raise UserError("--field is required: the field to fly")
+    if not (run_dir / "config.toml").is_file():
+        raise UserError(f"{run_dir} is not a run folder (no config.toml)")
+    try:
+        cfg = load_pqn_config(run_dir / "config.toml")
+    except ConfigError as error:
+        raise UserError(f"{run_dir}: not a pqn run ({error})") from None
+    try:
+        networks = load_pqn_params(run_dir, cfg)
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    task = field_task_of(cfg, field_options(args, None), args.uavs)
+    out = Path(args.out) if args.out else run_dir / f"fly-{Path(args.field).stem}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UserError(f"--out {out}: cannot create the folder ({error.strerror})") from None
+    row, recipe = fly_field(cfg, networks, task, out)
+    record = {"run": str(run_dir), "field": recipe, "seeds": cfg.seeds, **row}
+    text = json.dumps(finite_or_none(record), indent=2, allow_nan=False)
+    atomic_write_text(out / "fly.json", text + "\n")
+    print(f"flight folder: {out}")
+    return 0
+
+
+def _main_fly() -> None:  # pragma: no cover - console script shim
+    exit_with(fly_main())
