@@ -75,8 +75,8 @@ class PQNConfig:
     mask_invalid: bool = True  # mask invalid moves when acting and in the targets' max
     # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
     reward: Literal["shaped", "paper"] = "shaped"
-    credit: Literal["every", "once"] = (
-        "once"  # a new cell entered by several UAVs: paid to all / one
+    credit: Literal["every", "once", "team"] = (
+        "once"  # a new cell entered by several UAVs: paid to all / one; team: a shared reward
     )
     new_cell_reward: float = 1.0
     step_cost: float = 0.1
@@ -114,6 +114,8 @@ class PQNConfig:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.budget_factor < 1.0:
             raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
+        if self.credit == "team" and self.reward != "shaped":
+            raise ConfigError('credit = "team" shares the shaped reward: needs reward = "shaped"')
         if self.batch_size % self.minibatches:
             raise ConfigError(
                 f"minibatches ({self.minibatches}) must divide num_envs * rollout_length * UAV "

@@ -6,7 +6,10 @@ state); only the reward differs. Rewards are individual: each UAV is paid for th
 entered itself. ``credit = "every"`` pays every UAV that enters a new cell (as ``env.step``
 does, so two UAVs flying together are both paid); ``"once"`` pays a new cell once, to the
 lowest-indexed UAV entering it, and charges the others the step cost: only then does flying
-apart pay more than flying together.
+apart pay more than flying together. ``"team"`` (shaped rewards only) pays every active UAV
+the same: ``new_cell x (cells the team covered this step) / (active UAVs) - step_cost``. Over an
+episode its new-cell part sums to a constant (every cell is found once), so what a UAV's
+return measures is the team's makespan, whichever UAV finds the cells.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from jaxswarm.core import env
 from jaxswarm.core.tasks import Task
 
 RewardMode = Literal["shaped", "paper"]
-Credit = Literal["every", "once"]
+Credit = Literal["every", "once", "team"]
 
 
 @struct.dataclass
@@ -123,7 +126,12 @@ def step(
         same = jnp.all(positions[:, None] == positions[None, :], axis=-1)  # (k, k)
         earlier = jnp.arange(k)[None, :] < jnp.arange(k)[:, None]  # j < i
         paid = new_cell & ~jnp.any(same & earlier & new_cell[None, :], axis=1)
-    if mode == "shaped":
+    if mode == "shaped" and credit == "team":
+        found = (unvisited - env.num_unvisited(visited, params)).astype(jnp.float32)
+        share = rewards.new_cell * found / jnp.maximum(jnp.sum(active), 1)
+        reward = jnp.broadcast_to(share - rewards.step_cost, paid.shape)
+        reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
+    elif mode == "shaped":
         reward = jnp.where(paid, rewards.new_cell, -rewards.step_cost)
         reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
     else:
