@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import json
 import math
@@ -246,6 +247,23 @@ def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
         sw.run_sweep(sw.load_sweep(changed), out, progress=False, log=lambda _: None)
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == names
     assert (first / "experiment.json").read_text() == meta
+
+    # a run made before a config key existed (its config.toml lacks it, its hash differs) is
+    # still this config's run when the new key is at its default; not when the key differs
+    experiment = sw.load_sweep(sweep_file(tmp_path, RESUME)).experiments[0]  # the file again
+    folder = out / experiment.id
+    toml = (folder / "config.toml").read_text()
+    older = [line for line in toml.splitlines() if not line.startswith("holes_as_visited")]
+    (folder / "config.toml").write_text("\n".join(older) + "\n")
+    stored = json.loads((folder / "experiment.json").read_text())
+    (folder / "experiment.json").write_text(json.dumps({**stored, "hash": "0" * 64}))
+    assert sw.experiment_status(out, experiment) == "done"
+    moved = experiment.cfg.replace(holes_as_visited=True)
+    with pytest.raises(sw.SweepError, match="holds results of a different config"):
+        sw.experiment_status(out, dataclasses.replace(experiment, cfg=moved))
+    other = dataclasses.replace(experiment, cfg=experiment.cfg.replace(gamma=0.5))
+    with pytest.raises(sw.SweepError, match="holds results of a different config"):
+        sw.experiment_status(out, other)
 
 
 LONG = (  # one experiment of 1000 episodes: long enough to be killed in flight

@@ -10,6 +10,7 @@ with the same hash and refuses to mix a different config into an existing folder
 from __future__ import annotations
 
 import csv
+import dataclasses
 import fnmatch
 import hashlib
 import io
@@ -18,6 +19,7 @@ import os
 import shutil
 import sys
 import time
+import tomllib
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -332,12 +334,40 @@ def experiment_status(out: Path, experiment: Experiment) -> str:
             f"{folder} exists but is not a finished sweep experiment; "
             "pass a new --out or delete that folder"
         ) from None
-    if stored != experiment.hash:
+    if stored != experiment.hash and not _same_but_newer_keys(folder, experiment):
         raise SweepError(
             f"{folder} holds results of a different config (hash {stored[:12]} != "
             f"{experiment.hash[:12]}); pass a new --out or delete that folder"
         )
     return "done"
+
+
+def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
+    """True when the folder's run differs from ``experiment`` only by config keys added to the
+    package since, at their defaults: every key its ``config.toml`` holds has the same value
+    now, every key it lacks is at its default now (``config_to_toml`` leaves out None values),
+    and it was made by the same jaxswarm version. Such a run is what this config would compute,
+    so a new config field does not invalidate the finished experiments of a sweep."""
+    try:
+        meta = json.loads((folder / EXPERIMENT_FILE).read_text())
+        stored = tomllib.loads((folder / "config.toml").read_text())
+    except (OSError, ValueError):
+        return False
+    if meta.get("jaxswarm_version") != __version__:
+        return False
+    stored.pop(LEARNER_KEY, None)
+    cfg = experiment.cfg
+    now = cfg.to_dict()
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    if set(stored) - set(now):
+        return False  # a key that no longer exists
+    for key, value in now.items():
+        if key in stored:
+            if stored[key] != (list(value) if isinstance(value, tuple) else value):
+                return False
+        elif value != defaults[key]:
+            return False
+    return True
 
 
 def _remove_stale_temps(out: Path) -> None:
