@@ -64,7 +64,13 @@ def decode_joint(action: jax.Array, k: int) -> jax.Array:
 
 
 class CoverageEnv(environment.Environment):
-    """``task``'s coverage problem as a gymnax environment (shapes fixed by the task)."""
+    """``task``'s coverage problem as a gymnax environment (shapes fixed by the task).
+
+    ``observation``: ``"maps"`` or ``"centred"``; ``reward``: ``"table1"`` (times
+    ``reward_scale``) or ``"shaped"`` (``CoverageParams.new_cell`` / ``step_cost``); ``view``:
+    the ``core.views.ViewSpec`` of the centred observation (default: the full view with a
+    one-hot of ``k`` UAVs). Bad values raise ``ValueError`` with one line.
+    """
 
     def __init__(
         self,
