@@ -69,6 +69,10 @@ class TrainConfig:
     head: Literal["softmax", "linear"] = "softmax"
     ego_channel: bool = False
     mask_invalid: bool = False
+    # how the network is evaluated (not a variant of the learner: the same function):
+    # "folded" folds the linear hidden layer into one affine map (fewer FLOPs, the default);
+    # "plain" applies both layers as flax does, the straightforward reference the bench times
+    forward: Literal["folded", "plain"] = "folded"
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -56,6 +56,19 @@ def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
 
 
 @pytest.mark.slow
+def test_smoke_times_each_learner_case_in_turn_with_the_plain_reference(smoke):
+    _, lines, _ = smoke
+    vmapped = [r for r in lines if r["case"] == "learner" and r["mode"] != "loop"]
+    assert vmapped
+    for r in vmapped:
+        assert len(r["reference_times_s"]) == len(r["times_s"]) == r["repeats"]
+        assert r["ratio_to_reference"] == pytest.approx(
+            r["agent_steps_per_s"] / r["reference_agent_steps_per_s"]
+        )
+        assert r["agent_steps_per_s_min"] <= r["agent_steps_per_s"] <= r["agent_steps_per_s_max"]
+
+
+@pytest.mark.slow
 def test_smoke_measures_the_coverage_learner_and_rejax_beside_it(smoke):
     _, lines, _ = smoke
     cov = [r for r in lines if r["case"] == "coverage_learner"]

@@ -28,6 +28,7 @@ from jaxswarm.core.paper import (
     next_drone_map,
     observe,
     own_drone_map,
+    q_values,
     select_action,
     td_targets,
     training_input,
@@ -740,3 +741,22 @@ def test_training_input_zeros_exactly_the_visitable_channel(ego):
     assert got.dtype == np.bool_
     same = training_input(obs, cfg.replace(train_third_channel="mask"))
     np.testing.assert_array_equal(same, obs)
+
+
+@pytest.mark.parametrize("head", ["softmax", "linear"])
+def test_plain_forward_is_the_folded_network_to_float32_rounding(head):
+    """``forward = "plain"`` (flax's two layers, the bench's reference) and ``"folded"`` (the
+    default) are one function: the same outputs, and a fit gives the same weights."""
+    cfg = TrainConfig(memory_size=10, head=head)
+    plain = cfg.replace(forward="plain")
+    params = random_params(jax.random.key(9), OBS_DIM, cfg.hidden, head)
+    x = jax.random.bernoulli(jax.random.key(1), 0.5, (7, OBS_DIM)).astype(jnp.float32)
+    np.testing.assert_allclose(
+        q_values(params, x, plain), q_values(params, x, cfg), rtol=1e-5, atol=1e-6
+    )
+    memory = random_memory(303, 10, 7, OBS_DIM)
+    state = make_optimizer(cfg).init(params)
+    folded_fit, _, loss_f = fit_jit(params, state, memory, jax.random.key(1), cfg)
+    plain_fit, _, loss_p = fit_jit(params, state, memory, jax.random.key(1), plain)
+    chex.assert_trees_all_close(plain_fit, folded_fit, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(loss_p, loss_f, rtol=1e-5)

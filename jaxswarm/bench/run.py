@@ -120,6 +120,20 @@ def _median_time(call: Callable[[], object], repeats: int) -> tuple[float, list[
     return statistics.median(times), times
 
 
+def _interleaved_times(calls: tuple[Callable[[], object], ...], repeats: int) -> list[list[float]]:
+    """One warm-up call of each, then ``repeats`` rounds that time every call once, in turn:
+    the machine's drift (other load, clock changes) falls on all of them alike."""
+    for call in calls:
+        jax.block_until_ready(call())
+    times: list[list[float]] = [[] for _ in calls]
+    for _ in range(repeats):
+        for call, out in zip(calls, times, strict=True):
+            start = time.perf_counter()
+            jax.block_until_ready(call())
+            out.append(time.perf_counter() - start)
+    return times
+
+
 def peak_matmul(n: int = 1024, repeats: int = 5) -> dict:
     """Dense f32 ``n x n`` matmul FLOP/s, jitted, median."""
     key_a, key_b = jax.random.split(jax.random.key(0))
@@ -197,8 +211,13 @@ def learner_throughput(
     min_agent_steps: int = 600,
     return_state: bool = False,
     seed_block: int | None = None,
+    reference: bool = False,
 ):
     """Agent-steps/s of ``init`` + ``run`` with the paper's hyperparameters (``TrainConfig``).
+
+    ``reference=True`` (vmapped or seed-block layouts): the same work with
+    ``forward = "plain"`` (flax's two layers, no fold) in the same layout, timed in turn with
+    the case (``_interleaved_times``); the record gains the reference's rate and the ratio.
 
     ``looped=False``: ``jit(vmap(run))`` over ``seeds``; ``looped=True``: ``jit(run)`` of one seed
     called ``seeds`` times in a Python loop (dispatch is asynchronous; blocks at the end);
@@ -226,16 +245,16 @@ def learner_throughput(
     else:
         init_c = jax.jit(jax.vmap(init)).lower(keys).compile()
         states = jax.block_until_ready(init_c(keys))
-        if seed_block:
-
-            def blocks(states, until):
-                return jax.lax.map(lambda s: run(s, until), states, batch_size=seed_block)
-
-            run_c = jax.jit(blocks).lower(states, until).compile()
-        else:
-            run_c = jax.jit(jax.vmap(run, in_axes=(0, None))).lower(states, until).compile()
+        run_c = _compiled_run(cfg, states, until, seed_block)
         compile_s = time.perf_counter() - start
-        run_s, times = _median_time(lambda: run_c(states, until), repeats)
+        if reference:
+            ref_c = _compiled_run(cfg.replace(forward="plain"), states, until, seed_block)
+            times, ref_times = _interleaved_times(
+                (lambda: run_c(states, until), lambda: ref_c(states, until)), repeats
+            )
+            run_s = statistics.median(times)
+        else:
+            run_s, times = _median_time(lambda: run_c(states, until), repeats)
         final = run_c(states, until)
         played = int(train.agent_steps(final.metrics))
     expected = seeds * cfg.episodes * cfg.max_steps * uavs
@@ -256,8 +275,30 @@ def learner_throughput(
         "run_s": run_s,
         "times_s": times,
         "repeats": repeats,
+        "agent_steps_per_s_min": played / max(times),
+        "agent_steps_per_s_max": played / min(times),
     }
+    if reference and not looped:
+        ref_rate = played / statistics.median(ref_times)
+        record.update(
+            reference="plain forward, same layout, interleaved",
+            reference_times_s=ref_times,
+            reference_agent_steps_per_s=ref_rate,
+            ratio_to_reference=record["agent_steps_per_s"] / ref_rate,
+        )
     return (record, cfg, final) if return_state else record
+
+
+def _compiled_run(cfg: TrainConfig, states, until, seed_block: int | None):
+    """``run`` of ``cfg`` compiled for ``states`` in the vmapped or seed-block layout."""
+    _, run = train.make_stages(cfg, train.square_task(cfg))
+    if seed_block:
+
+        def blocks(states, until):
+            return jax.lax.map(lambda s: run(s, until), states, batch_size=seed_block)
+
+        return jax.jit(blocks).lower(states, until).compile()
+    return jax.jit(jax.vmap(run, in_axes=(0, None))).lower(states, until).compile()
 
 
 def fit_profile(cfg: TrainConfig, state, inner: int = 20, repeats: int = 3) -> dict:
@@ -378,6 +419,8 @@ class Plan:
     coverage: tuple[tuple[int, int, int, int], ...] = ()
     coverage_vs_rejax: tuple[int, int] | None = None
     coverage_changes: tuple[tuple[str, object], ...] = ()
+    # time every learner case in turn with the plain-forward reference of the same work
+    reference: bool = False
 
 
 def plan_for(mode: str) -> Plan:
@@ -397,6 +440,7 @@ def plan_for(mode: str) -> Plan:
             matmul_n=128,
             coverage=((4, 4, 2, 1),),
             coverage_vs_rejax=(4, 4),
+            reference=True,
             coverage_changes=(("num_envs", 16), ("width", 32), ("minibatches", 4)),
         )
     if mode == "quick":
@@ -415,6 +459,7 @@ def plan_for(mode: str) -> Plan:
             matmul_n=1024,
             coverage=((9, 9, 3, 1),),
             coverage_vs_rejax=(9, 9),
+            reference=True,
         )
     learner = tuple(
         (size, size, uavs, seeds, controller)
@@ -501,6 +546,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
             plan.min_agent_steps,
             state,
             seed_block=block,
+            reference=plan.reference and not looped,
         )
         record, extra = (result[0], result[1:]) if state else (result, ())
         record = _annotate(record, peak, bandwidth)
@@ -774,18 +820,26 @@ def write_readme(path: Path, report: dict) -> None:
             "agent-steps/s = agent-steps played (from the metrics) / median run time; "
             "FLOP/s and utilisation use the counts below; `vmap` = `jit(vmap(run))` over seeds, "
             "`loop` = `jit(run)` called once per seed from Python; best call = agent-steps / the "
-            "fastest timed call (closest to an unloaded machine).",
+            "fastest timed call (closest to an unloaded machine); vs plain reference = this "
+            "case's median rate over that of the same work with `forward = \"plain\"` (flax's "
+            "two layers, no fold) in the same layout, the two timed in turn (`--quick`).",
             "",
-            "| map | UAVs | ctrl | seeds | mode | steps x eps | agent-steps/s | best call | "
-            "compile s | run s | exec GFLOP/s | exec util | paper util | GB/s |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| map | UAVs | ctrl | seeds | mode | steps x eps | agent-steps/s (min-max) | "
+            "best call | vs plain reference | compile s | run s | exec GFLOP/s | exec util | "
+            "paper util | GB/s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in learners:
+            spread = ""
+            if "agent_steps_per_s_min" in r:
+                spread = f" ({_fmt(r['agent_steps_per_s_min'])}-{_fmt(r['agent_steps_per_s_max'])})"
+            ratio = r.get("ratio_to_reference")
+            versus = "-" if ratio is None else f"{ratio:.2f}x"
             lines.append(
                 f"| {r['map']} | {r['uavs']} | {r['controller']} | {r['seeds']} | {r['mode']} | "
-                f"{r['max_steps']} x {r['episodes']} | {_fmt(r['agent_steps_per_s'])} | "
-                f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {r['compile_s']:.1f} | "
-                f"{r['run_s']:.2f} | "
+                f"{r['max_steps']} x {r['episodes']} | {_fmt(r['agent_steps_per_s'])}{spread} | "
+                f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {versus} | "
+                f"{r['compile_s']:.1f} | {r['run_s']:.2f} | "
                 f"{r['executed_flops_per_s'] / 1e9:.2f} | {_pct(r.get('executed_util'))} | "
                 f"{_pct(r.get('paper_util'))} | {r['bytes_per_s'] / 1e9:.2f} |"
             )

@@ -19,7 +19,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
 from jaxswarm.core import replay as rb
 from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
-from jaxswarm.core.nets import apply_collapsed
+from jaxswarm.core.nets import QNetwork, apply_collapsed
 
 
 @struct.dataclass
@@ -91,6 +91,15 @@ def task_step_budget(cfg: TrainConfig, env_params: EnvParams) -> int:
     if cfg.max_steps is not None and cfg.max_steps != budget:
         raise ValueError(f"task has max_steps = {budget} but the config says {cfg.max_steps}")
     return budget
+
+
+def q_values(net: dict, x: jax.Array, cfg: TrainConfig) -> jax.Array:
+    """The network's output for ``x`` (..., obs_dim) float32: ``cfg.forward = "folded"`` through
+    the folded affine map (``nets.apply_collapsed``), ``"plain"`` through flax's two layers. The
+    same function and gradients, to float32 rounding."""
+    if cfg.forward == "plain":
+        return QNetwork(cfg.hidden, cfg.head).apply(net, x)
+    return apply_collapsed(net, x, cfg.head)
 
 
 def make_optimizer(
@@ -251,7 +260,7 @@ def fit(
     optimizer = make_optimizer(cfg, None if hparams is None else hparams.learning_rate)
     obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim): the inputs as acted on
     next_obs = memory.next_obs.astype(jnp.float32)
-    both = apply_collapsed(net, jnp.concatenate([obs, next_obs]), cfg.head)
+    both = q_values(net, jnp.concatenate([obs, next_obs]), cfg)
     q_obs, q_next = jnp.split(both, 2)
     targets = jax.lax.stop_gradient(
         td_targets(q_obs, q_next, memory.action, memory.reward, memory.terminal, cfg, gamma)
@@ -262,7 +271,7 @@ def fit(
     slot_valid = rb.valid(memory).astype(jnp.float32)
 
     def batch_loss(params, x, y, weight):
-        per_sample = jnp.mean((apply_collapsed(params, x, cfg.head) - y) ** 2, axis=-1)
+        per_sample = jnp.mean((q_values(params, x, cfg) - y) ** 2, axis=-1)
         return jnp.sum(per_sample * weight) / jnp.maximum(jnp.sum(weight), 1.0)
 
     def batch_step(net, opt_state, x, y, weight, last_loss, may_be_empty=True):

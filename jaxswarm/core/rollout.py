@@ -16,12 +16,12 @@ from flax import struct
 
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
-from jaxswarm.core.nets import apply_collapsed
 from jaxswarm.core.paper import (
     allowed_actions,
     next_drone_map,
     observe,
     own_drone_map,
+    q_values,
     select_action,
     task_step_budget,
     visited_channel,
@@ -112,7 +112,7 @@ def make_greedy_episode(cfg: TrainConfig, env_params: env.EnvParams) -> Callable
         seen = visited_channel(state.visited, state.step_count, env_params, cfg)
         here = drone_map if trail else env.occupancy(state.positions, state.visited)
         obs = observe(seen, here, position, env_params, cfg)
-        q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
+        q = q_values(net, obs.astype(jnp.float32), cfg)
         allowed = allowed_actions(position, env_params) if cfg.mask_invalid else None
         # training's own action choice with epsilon 0: the key's draws are never used
         action = select_action(jax.random.key(0), q, jnp.zeros(()), allowed)

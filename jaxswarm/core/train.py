@@ -35,7 +35,7 @@ from flax import struct
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
 from jaxswarm.core import replay as rb
-from jaxswarm.core.nets import apply_collapsed, init_params
+from jaxswarm.core.nets import init_params
 from jaxswarm.core.paper import (
     PaperHParams,
     allowed_actions,
@@ -45,6 +45,7 @@ from jaxswarm.core.paper import (
     next_drone_map,
     observe,
     own_drone_map,
+    q_values,
     select_action,
     task_step_budget,
     visited_channel,
@@ -239,7 +240,7 @@ def decide(
     seen = visited_channel(frozen.visited, frozen.step_count, task, cfg)
     here = env.occupancy(frozen.positions, frozen.visited) if drone_map is None else drone_map
     obs = observe(seen, here, position, task, cfg)
-    q = apply_collapsed(net, obs.astype(jnp.float32), cfg.head)
+    q = q_values(net, obs.astype(jnp.float32), cfg)
     allowed = allowed_actions(position, task) if cfg.mask_invalid else None
     action = select_action(key, q, epsilon, allowed)
     if scripted is not None:
