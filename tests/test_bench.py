@@ -69,6 +69,15 @@ def test_smoke_times_each_learner_case_in_turn_with_the_plain_reference(smoke):
 
 
 @pytest.mark.slow
+def test_smoke_runs_the_headline_command_in_a_fresh_process(smoke):
+    _, lines, _ = smoke
+    (head,) = [r for r in lines if r["case"] == "headline"]
+    assert head["command"].startswith("jaxswarm-train --map 3x3")
+    assert head["wall_s"] >= head["run_s"] > 0 and head["agent_steps"] > 0
+    assert head["agent_steps_per_s_wall"] == pytest.approx(head["agent_steps"] / head["wall_s"])
+
+
+@pytest.mark.slow
 def test_smoke_measures_the_coverage_learner_and_rejax_beside_it(smoke):
     _, lines, _ = smoke
     cov = [r for r in lines if r["case"] == "coverage_learner"]

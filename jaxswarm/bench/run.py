@@ -26,6 +26,7 @@ import re
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -54,7 +55,9 @@ ENV_TARGET = ("10x10", 3, 64, 1_000_000.0)  # map, uavs, batch, env-steps/s
 ENV_REFERENCES = {"jumanji_cleaner_v0_10x10_3": 40_000.0, "bare_scan_of_step_rules": 1_900_000.0}
 # issue 13, P6: the coverage learner at 1 seed on 9x9 with 3 UAVs (agent-steps/s)
 COVERAGE_TARGET = 50_000
-ALL_CASES = ("peak", "env", "learner", "coverage", "loop", "profile", "scaling")
+ALL_CASES = ("peak", "env", "learner", "coverage", "headline", "loop", "profile", "scaling")
+# the command the project is known by (issue 15's target: <= 2 minutes on this 2-core CPU)
+HEADLINE = ("--map", "9x9", "--uavs", "3", "--seeds", "64")
 DEFAULT_OUT = Path("results/bench/local")  # git-ignored; the tracked results are in results/bench
 F32 = 4  # bytes
 
@@ -421,6 +424,7 @@ class Plan:
     coverage_changes: tuple[tuple[str, object], ...] = ()
     # time every learner case in turn with the plain-forward reference of the same work
     reference: bool = False
+    headline: tuple[str, ...] = HEADLINE  # the jaxswarm-train flags of the "headline" case
 
 
 def plan_for(mode: str) -> Plan:
@@ -441,6 +445,7 @@ def plan_for(mode: str) -> Plan:
             coverage=((4, 4, 2, 1),),
             coverage_vs_rejax=(4, 4),
             reference=True,
+            headline=("--map", "3x3", "--uavs", "1", "--seeds", "2", "--episodes", "2"),
             coverage_changes=(("num_envs", 16), ("width", 32), ("minibatches", 4)),
         )
     if mode == "quick":
@@ -483,6 +488,34 @@ def plan_for(mode: str) -> Plan:
         coverage=((9, 9, 3, 1), (9, 9, 3, 16)),
         coverage_vs_rejax=(9, 9),
     )
+
+
+def headline_run(flags: tuple[str, ...]) -> dict:
+    """``jaxswarm-train FLAGS`` as a user runs it: a fresh process with the CLI's own layout
+    (devices, seed blocks), timed from start to exit, compile included."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        entry = "from jaxswarm.cli.train import _main_train; _main_train()"  # the console script
+        command = [sys.executable, "-c", entry, *flags, "--quiet", "--out", str(out)]
+        start = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            raise BenchError(f"headline run failed ({done.returncode}): {tail}")
+        summary = json.loads((out / "summary.json").read_text())
+    return {
+        "case": "headline",
+        "command": "jaxswarm-train " + " ".join(flags),
+        "wall_s": wall,
+        "compile_s": summary.get("compile_s"),
+        "run_s": summary.get("run_s"),
+        "agent_steps": summary.get("agent_steps"),
+        "agent_steps_per_s_wall": summary["agent_steps"] / wall,
+        "agent_steps_per_s": summary.get("agent_steps_per_s"),
+        "devices": summary.get("devices"),
+        "seed_block": summary.get("seed_block"),
+    }
 
 
 def _annotate(record: dict, peak: dict, bandwidth: dict) -> dict:
@@ -590,6 +623,9 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
                         "agent_steps_per_seed": ours["agent_steps_per_seed"],
                     }
                 )
+
+    if "headline" in cases:
+        add(headline_run(plan.headline))
 
     done: dict[tuple, dict] = {}
     states: dict[tuple, tuple] = {}  # (cfg, final state) of the profiled cases
@@ -766,6 +802,17 @@ def write_readme(path: Path, report: dict) -> None:
             size = _size_name(r["array_bytes"])
             lines.append(f"| a*x+b over {size} (read+write) | {r['bytes_per_s'] / 1e9:.1f} GB/s |")
         lines.append("")
+    heads = [r for r in recs if r["case"] == "headline"]
+    for r in heads:
+        lines += [
+            "## The headline command, as a user runs it",
+            "",
+            f"`{r['command']}` in a fresh process: {r['wall_s']:.0f} s of wall time, compile "
+            f"included ({r['compile_s']:.0f} s compile, {r['run_s']:.0f} s run), on "
+            f"{r['devices']} device(s) with seed block {r['seed_block']}: "
+            f"{_fmt(r['agent_steps_per_s_wall'])} agent-steps/s over the wall time.",
+            "",
+        ]
     covs = [r for r in recs if r["case"] == "coverage_learner"]
     if covs:
         lines += [
@@ -998,7 +1045,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     if args.cases is None:
-        cases = ALL_CASES if mode == "full" else ("peak", "env", "learner", "coverage")
+        cases = ALL_CASES if mode == "full" else ("peak", "env", "learner", "coverage", "headline")
     else:
         cases = tuple(c.strip() for c in args.cases.split(",") if c.strip())
         unknown = sorted(set(cases) - set(ALL_CASES))
