@@ -171,19 +171,24 @@ def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
 
 
 def test_pqn_run_checkpoints_and_resumes_from_the_cli(tmp_path, capsys):
+    # 8,000 agent-steps are 62.5 updates of 128: the run plays 4 whole blocks of 16 (8,192)
+    flags = [*TINY, "--agent-steps", "8000"]
     out = tmp_path / "run"
-    assert train_cli.train_main([*TINY, "--out", str(out), "--checkpoint-every", "1"]) == 0
+    assert train_cli.train_main([*flags, "--out", str(out), "--checkpoint-every", "1"]) == 0
     first = json.loads((out / "summary.json").read_text())
+    # the banner says what runs: whole evaluation blocks of updates, and their agent-steps
+    banner = capsys.readouterr().out.splitlines()[0]
+    assert f"~{first['agent_steps_per_seed']:,} agent-steps per seed" in banner, banner
     assert (out / "pqn-checkpoint.msgpack").is_file()
-    assert train_cli.train_main([*TINY, "--resume", str(out)]) == 0
+    assert train_cli.train_main([*flags, "--resume", str(out)]) == 0
     again = json.loads((out / "summary.json").read_text())
     assert again["rows"] == first["rows"]  # the finished run's checkpoint: the same evaluation
-    changed = [*TINY, "--set", "learning_rate=0.01", "--resume", str(out)]
+    changed = [*flags, "--set", "learning_rate=0.01", "--resume", str(out)]
     capsys.readouterr()
     assert train_cli.train_main(changed) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "another config" in err, err
-    assert train_cli.train_main([*TINY, "--resume", str(tmp_path / "nothing")]) == 2
+    assert train_cli.train_main([*flags, "--resume", str(tmp_path / "nothing")]) == 2
     assert "no such run folder" in capsys.readouterr().err
 
 

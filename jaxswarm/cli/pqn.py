@@ -115,11 +115,12 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
         if cfg.task == "fixed"
         else f"maps sampled on a {cfg.rows}x{cfg.cols} canvas, 1-{cfg.max_uavs} UAVs"
     )
+    updates = cfg.num_evals * cfg.updates_per_eval  # whole evaluation blocks: what runs
+    per_seed = round(updates * cfg.num_envs * cfg.rollout_length * cfg.mean_uavs)
     print(
-        f"jaxswarm-train (pqn): {what}; {cfg.seeds} seeds x {cfg.num_updates} updates of "
-        f"{cfg.num_envs} envs x {cfg.rollout_length} steps (~{cfg.total_agent_steps:,} "
-        f"agent-steps per seed); greedy evaluation every {cfg.updates_per_eval} updates on "
-        f"{len(names)} task(s)"
+        f"jaxswarm-train (pqn): {what}; {cfg.seeds} seeds x {updates} updates of "
+        f"{cfg.num_envs} envs x {cfg.rollout_length} steps (~{per_seed:,} agent-steps per "
+        f"seed); greedy evaluation every {cfg.updates_per_eval} updates on {len(names)} task(s)"
     )
     bar = (
         None
