@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from jaxswarm.analysis.coverage import TABLE_COLUMNS, coverage_markdown, coverage_rows
+from jaxswarm.analysis.metrics import makespan_text
 from jaxswarm.runtime.files import atomic_write_text
 from jaxswarm.runtime.runs import EXPERIMENT_FILE, finished_experiments
 
@@ -37,8 +38,7 @@ def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], st
                 continue
             parts = []
             if r.get("greedy_finished"):
-                span = float(r["greedy_makespan_median"])
-                shown = f"{span:.0f}" if math.isfinite(span) else "not finished"
+                shown = makespan_text(float(r["greedy_makespan_median"]))
                 parts.append(f"greedy {shown} ({r['greedy_finished']}/{r['seeds']} finish)")
             if r.get("median_makespan"):
                 parts.append(f"{float(r['median_makespan']):.0f} (training, solved only)")

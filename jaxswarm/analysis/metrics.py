@@ -118,7 +118,7 @@ def format_summary(summary: dict[str, Any], title: str) -> str:
         rows += [
             ("greedy (no exploration): finish", f"{g['finished']} of {g['seeds']} seeds"),
             ("  median coverage", f"{100 * g['coverage_median']:.0f}%"),
-            ("  median makespan", _span(g["makespan_median"])),
+            ("  median makespan", makespan_text(g["makespan_median"])),
         ]
         if g["note"]:
             rows.append(("  note", g["note"]))
@@ -166,5 +166,6 @@ def greedy_stats(greedy: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _span(value: float) -> str:
+def makespan_text(value: float) -> str:
+    """A greedy makespan for a table: the number, or "not finished" for +inf."""
     return "not finished" if not np.isfinite(value) else f"{value:g}"

@@ -15,7 +15,13 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxswarm.analysis.metrics import LOCKSTEP_NOTE, UNTRAINED_NOTE, greedy_stats, mean_ci
+from jaxswarm.analysis.metrics import (
+    LOCKSTEP_NOTE,
+    UNTRAINED_NOTE,
+    greedy_stats,
+    makespan_text,
+    mean_ci,
+)
 from jaxswarm.analysis.stats import (
     bootstrap_slope,
     holm,
@@ -518,7 +524,7 @@ def _greedy_cell(row: dict[str, Any]) -> str:
         return "not recorded"
     span = row["greedy_makespan_median"]
     text = f"{row['greedy_finished']}/{row['seeds']}, {100 * row['greedy_coverage_median']:.0f}%, "
-    text += f"{span:.0f}" if np.isfinite(span) else "not finished"
+    text += makespan_text(span)
     marks = [mark for note, mark in GREEDY_MARKS.items() if note in row["greedy_note"]]
     return " ".join([text, *marks])
 

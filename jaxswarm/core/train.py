@@ -305,7 +305,7 @@ def uav_turn(
     terminal = env.num_unvisited(covered, task) == 0
     new = learn(net, opt_state, memory, fit_key, d, terminal, hparams, cfg)
     if cfg.stop_at_coverage:
-        new = jax.tree.map(lambda a, b: jnp.where(acted, a, b), new, (net, opt_state, memory, 0.0))
+        new = keep_where(acted, new, (net, opt_state, memory, jnp.zeros(())))
     net, opt_state, memory, loss = new
     bad = (d.bad | ~jnp.isfinite(loss)) & acted
     turn = Turn(net, opt_state, memory, d.action, loss, bad, acted, d.drone_map)
@@ -353,10 +353,7 @@ def all_turns(
         learn_all = jax.vmap(learn, in_axes=(0, 0, 0, 0, 0, 0, None, None))
         new = learn_all(ts.net, ts.opt_state, ts.memory, fit_keys, d, terminal, hp, cfg)
         if cfg.stop_at_coverage:
-            old = (ts.net, ts.opt_state, ts.memory, jnp.zeros((k,)))
-            new = jax.tree.map(
-                lambda a, b: jnp.where(acted.reshape((k,) + (1,) * (a.ndim - 1)), a, b), new, old
-            )
+            new = keep_where(acted, new, (ts.net, ts.opt_state, ts.memory, jnp.zeros((k,))))
         net, opt_state, memory, loss = new
         bad = (d.bad | ~jnp.isfinite(loss)) & acted
         return Turn(net, opt_state, memory, d.action, loss, bad, acted, d.drone_map)
@@ -388,6 +385,16 @@ def all_turns(
     carry = (ts.net, ts.opt_state, ts.memory, frozen.visited)
     (net, opt_state, memory, _), per_uav = jax.lax.scan(one, carry, (uavs, keys, scripted))
     return Turn(net, opt_state, memory, *per_uav)
+
+
+def keep_where(acted: jax.Array, new, old):
+    """``new`` where the UAV ``acted`` (``()`` or ``(k,)``, leading the leaves), else ``old``:
+    with ``stop_at_coverage`` a UAV that sat the step out keeps its network, memory, loss."""
+
+    def pick(a, b):
+        return jnp.where(acted.reshape(acted.shape + (1,) * (a.ndim - acted.ndim)), a, b)
+
+    return jax.tree.map(pick, new, old)
 
 
 def mark_final(memory: rb.Replay, acted: jax.Array, final: jax.Array) -> rb.Replay:
