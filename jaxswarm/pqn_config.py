@@ -75,9 +75,10 @@ class PQNConfig:
     mask_invalid: bool = True  # mask invalid moves when acting and in the targets' max
     # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
     reward: Literal["shaped", "paper"] = "shaped"
-    credit: Literal["every", "once", "team"] = (
+    credit: Literal["every", "once", "team", "mixed"] = (
         "once"  # a new cell entered by several UAVs: paid to all / one; team: a shared reward
     )
+    team_share: float = 0.5  # credit "mixed": (1 - team_share) x "once" + team_share x "team"
     new_cell_reward: float = 1.0
     step_cost: float = 0.1
     invalid_penalty: float = 0.0
@@ -114,8 +115,12 @@ class PQNConfig:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.budget_factor < 1.0:
             raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
-        if self.credit == "team" and self.reward != "shaped":
-            raise ConfigError('credit = "team" shares the shaped reward: needs reward = "shaped"')
+        if self.credit in ("team", "mixed") and self.reward != "shaped":
+            raise ConfigError(
+                f'credit = "{self.credit}" shares the shaped reward: needs reward = "shaped"'
+            )
+        if not 0.0 <= self.team_share <= 1.0:
+            raise ConfigError(f"team_share must be in [0, 1], got {self.team_share}")
         if self.batch_size % self.minibatches:
             raise ConfigError(
                 f"minibatches ({self.minibatches}) must divide num_envs * rollout_length * UAV "

@@ -41,6 +41,8 @@ def test_learner_of_presets():
         (["--seed-block", "2"], "--seed-block is a paper-learner flag"),
         (["--set", "nonsense=1"], "unknown pqn config key(s): nonsense"),
         (["--set", "gamma=2"], "gamma must be in [0, 1]"),
+        (["--set", "team_share=1.5"], "team_share must be in [0, 1]"),
+        (["--set", "credit=mixed", "--set", "reward=paper"], 'credit = "mixed" shares the'),
         (["--set", "num_envs=0"], "num_envs must be at least 1"),
         (["--set", "gamma"], "expected KEY=VALUE"),
         (["--map", "3x3", "--field", str(NL_FIELD)], "--map and --field: give one"),

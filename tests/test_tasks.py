@@ -168,6 +168,27 @@ def test_a_new_cell_entered_together_pays_every_uav_or_only_the_first():
     assert leaves_equal(every.state, once.state)
 
 
+def test_team_and_mixed_credit_by_hand():
+    """The same step: slots 0 and 1 both onto (0, 1), slot 2 onto (1, 0), so the team finds 2
+    cells with 3 UAVs: "team" pays each 1 x 2 / 3 - 0.1; "mixed" at 0.25 is 0.75 x "once" +
+    0.25 x "team"; at 0 and 1 it is "once" and "team" exactly."""
+    task = task_from_params(env.square_params(2, 3, 3), TaskSpec(rows=2, cols=3, max_uavs=3))
+    state, actions = swarm.reset(task), jnp.array([2, 2, 3])
+    team = swarm.step(state, actions, task, RewardParams(), credit="team")
+    np.testing.assert_allclose(team.reward, [2 / 3 - 0.1] * 3, rtol=1e-6)
+    mixed = swarm.step(state, actions, task, RewardParams(team_share=0.25), credit="mixed")
+    share = 0.25 * (2 / 3 - 0.1)
+    np.testing.assert_allclose(mixed.reward, [0.75 + share, -0.075 + share, 0.75 + share], 1e-6)
+    for weight, same_as in ((0.0, "once"), (1.0, "team")):
+        ends = swarm.step(state, actions, task, RewardParams(team_share=weight), credit="mixed")
+        alone = swarm.step(state, actions, task, RewardParams(), credit=same_as)
+        np.testing.assert_allclose(ends.reward, alone.reward, rtol=1e-6)
+    # a parked slot earns nothing and does not dilute the share
+    parked = task.replace(active=jnp.array([True, True, False]))
+    out = swarm.step(state, actions, parked, RewardParams(), credit="team")
+    np.testing.assert_allclose(out.reward, [1 / 2 - 0.1, 1 / 2 - 0.1, 0.0], rtol=1e-6)
+
+
 def leaves_equal(a, b) -> bool:
     return all(
         np.array_equal(np.asarray(x), np.asarray(y))

@@ -84,6 +84,7 @@ class HParams:
                 invalid_penalty=f(cfg.invalid_penalty),
                 completion_bonus=f(cfg.completion_bonus),
                 paper_scale=f(cfg.paper_scale),
+                team_share=f(cfg.team_share),
             ),
         )
 

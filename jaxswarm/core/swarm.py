@@ -9,7 +9,10 @@ lowest-indexed UAV entering it, and charges the others the step cost: only then 
 apart pay more than flying together. ``"team"`` (shaped rewards only) pays every active UAV
 the same: ``new_cell x (cells the team covered this step) / (active UAVs) - step_cost``. Over an
 episode its new-cell part sums to a constant (every cell is found once), so what a UAV's
-return measures is the team's makespan, whichever UAV finds the cells.
+return measures is the team's makespan, whichever UAV finds the cells. ``"mixed"`` (shaped
+only) is ``(1 - team_share) x "once" + team_share x "team"``: a UAV keeps part of the credit
+for the cells it finds itself and shares the rest, and every step still costs; 0 and 1 give
+``"once"`` and ``"team"`` exactly.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from jaxswarm.core import env
 from jaxswarm.core.tasks import Task
 
 RewardMode = Literal["shaped", "paper"]
-Credit = Literal["every", "once", "team"]
+Credit = Literal["every", "once", "team", "mixed"]
 
 
 @struct.dataclass
@@ -35,6 +38,7 @@ class RewardParams:
     step_cost: jax.Array = 0.1  # shaped: paid by every other move (revisit or invalid)
     invalid_penalty: jax.Array = 0.0  # shaped: paid on top of step_cost by an invalid move
     completion_bonus: jax.Array = 0.0  # both modes: paid to every active UAV when covered
+    team_share: jax.Array = 0.5  # credit "mixed": the weight of the team reward, in [0, 1]
     # paper: env's Table 1 rewards times this; 1 / NEW_CELL_REWARD makes a new cell worth ~1
     paper_scale: jax.Array = 1.0 / env.NEW_CELL_REWARD
 
@@ -121,19 +125,20 @@ def step(
     covered = env.num_unvisited(visited, params) == 0
     done = covered | (state.step_count >= params.max_steps)
     paid = new_cell
-    if credit == "once":
+    if credit in ("once", "mixed"):
         k = positions.shape[0]
         same = jnp.all(positions[:, None] == positions[None, :], axis=-1)  # (k, k)
         earlier = jnp.arange(k)[None, :] < jnp.arange(k)[:, None]  # j < i
         paid = new_cell & ~jnp.any(same & earlier & new_cell[None, :], axis=1)
-    if mode == "shaped" and credit == "team":
-        found = (unvisited - env.num_unvisited(visited, params)).astype(jnp.float32)
-        share = rewards.new_cell * found / jnp.maximum(jnp.sum(active), 1)
-        reward = jnp.broadcast_to(share - rewards.step_cost, paid.shape)
-        reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
-    elif mode == "shaped":
-        reward = jnp.where(paid, rewards.new_cell, -rewards.step_cost)
-        reward -= jnp.where(invalid, rewards.invalid_penalty, 0.0)
+    if mode == "shaped":
+        own = jnp.where(paid, rewards.new_cell, -rewards.step_cost)
+        if credit in ("team", "mixed"):
+            found = (unvisited - env.num_unvisited(visited, params)).astype(jnp.float32)
+            share = rewards.new_cell * found / jnp.maximum(jnp.sum(active), 1)
+            team = jnp.broadcast_to(share - rewards.step_cost, paid.shape)
+            weight = rewards.team_share
+            own = team if credit == "team" else (1.0 - weight) * own + weight * team
+        reward = own - jnp.where(invalid, rewards.invalid_penalty, 0.0)
     else:
         table1 = paper_rewards(move, unvisited, params)
         reward = jnp.where(paid | ~new_cell, table1, env.REVISIT_REWARD) * rewards.paper_scale
