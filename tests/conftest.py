@@ -8,9 +8,12 @@ Quick loop: ``pytest -m "not slow"`` skips the subprocess, end-to-end CLI and lo
 """
 
 import os
+import tempfile
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# --seed-block auto caches its calibrations: never in the user's ~/.cache from a test run
+os.environ["JAXSWARM_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxswarm-test-cache-")
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -120,6 +120,14 @@ non_negative_float = number(float, 0, True, name="non-negative number")
 fraction = number(float, 0, True, 1, name="fraction")
 
 
+def seed_block_arg(text: str) -> int | str:
+    """An argparse type for ``--seed-block``: ``auto`` (calibrate) or a positive int."""
+    return "auto" if text == "auto" else positive_int(text)
+
+
+seed_block_arg.__name__ = "seed block (auto or a positive int)"
+
+
 def key_value(text: str) -> tuple[str, Any]:
     """An argparse type for ``--set KEY=VALUE``: the value as TOML would read it (a number,
     true/false, else the text)."""

@@ -8,7 +8,14 @@ from pathlib import Path
 
 from jaxswarm.analysis.learned import write_coverage_table
 from jaxswarm.analysis.table3 import write_table3
-from jaxswarm.cli.common import Parser, UserError, guarded, non_negative_float, positive_int
+from jaxswarm.cli.common import (
+    Parser,
+    UserError,
+    guarded,
+    non_negative_float,
+    positive_int,
+    seed_block_arg,
+)
 from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime.devices import claim_cpu_cores, cpu_cores
 from jaxswarm.runtime.sweep import (
@@ -40,6 +47,12 @@ def sweep_parser() -> argparse.ArgumentParser:
         type=positive_int,
         help=f"split each experiment's seeds over N devices (default: on a CPU one per core, "
         f"at most {MAX_DEFAULT_CPU_DEVICES}; on a GPU machine all GPUs)",
+    )
+    p.add_argument(
+        "--seed-block",
+        type=seed_block_arg,
+        help="seeds vmapped together: N, or auto (calibrated on this machine, as jaxswarm-train "
+        "does); default 1 on a CPU, so that rows from other machines round alike",
     )
     p.add_argument(
         "--checkpoint-s",
@@ -105,6 +118,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         keep_params=args.keep_params,
         checkpoint_s=args.checkpoint_s,
         devices=args.devices,
+        seed_block=args.seed_block,
     )
     if any(isinstance(e.cfg, PQNConfig) for e in sweep.experiments):
         write_coverage_table(out)

@@ -29,6 +29,7 @@ from jaxswarm.cli.common import (
     key_value,
     non_negative_int,
     positive_int,
+    seed_block_arg,
 )
 from jaxswarm.cli.pqn import learner_of, pqn_main
 from jaxswarm.config import TrainConfig, config_from_dict, load_config
@@ -77,8 +78,10 @@ def train_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--seed-block",
-        type=positive_int,
-        help="seeds vmapped together (default: 1 on CPU, all on an accelerator)",
+        type=seed_block_arg,
+        help="seeds vmapped together: N, or auto (the default): on a CPU, for a run of more than "
+        "about 2 minutes, the fastest width measured on this machine (cached in "
+        "~/.cache/jaxswarm); else 1 on a CPU, all on an accelerator",
     )
     p.add_argument(
         "--set",
@@ -185,7 +188,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
             cfg,
             task,
             devices=args.devices,
-            seed_block=args.seed_block,
+            seed_block=args.seed_block or "auto",
             seed_chunk=args.seed_chunk,
             chunk_steps=args.chunk,
             checkpointing=checkpointing,

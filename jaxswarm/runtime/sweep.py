@@ -24,7 +24,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from tqdm import tqdm
 
@@ -408,9 +408,13 @@ def run_sweep(
     keep_params: bool = False,
     checkpoint_s: float = DEFAULT_CHECKPOINT_S,
     devices: int | None = None,
+    seed_block: int | Literal["auto"] | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, int]:
     """Run the selected experiments not yet in ``out``; returns counts of ran / skipped.
+
+    ``seed_block`` as in ``run_training``: None (the platform's default, 1 on a CPU) keeps the
+    rounding of rows run on other machines comparable; ``"auto"`` calibrates it here.
 
     The experiment being played is checkpointed every ``checkpoint_s`` seconds into
     ``out/.partial-<id>``, so a killed sweep resumes it instead of starting it over."""
@@ -448,7 +452,16 @@ def run_sweep(
 
         show(0)
         summary, meta = run_experiment(
-            experiment, sweep.name, out, cache, devices, checkpoint_s, keep_params, show, say
+            experiment,
+            sweep.name,
+            out,
+            cache,
+            devices,
+            checkpoint_s,
+            keep_params,
+            show,
+            say,
+            seed_block=seed_block,
         )
         if pqn:
             row = summary["rows"][0]
@@ -487,6 +500,7 @@ def run_experiment(
     keep_params: bool,
     show: Callable[[int], None],
     log: Callable[[str], None],
+    seed_block: int | Literal["auto"] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Train one experiment (resuming its scratch checkpoints in ``out/.partial-<id>``) and move
     its run folder into ``out/<id>`` atomically. Returns its summary and ``experiment.json``."""
@@ -502,6 +516,7 @@ def run_experiment(
         cfg,
         task,
         devices=devices,
+        seed_block=seed_block,
         checkpointing=Checkpointing(
             partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
         ),

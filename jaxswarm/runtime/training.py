@@ -28,9 +28,9 @@ from jax.experimental import multihost_utils
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import TrainState, make_stages
+from jaxswarm.runtime import calibrate, guards
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime import guards
 from jaxswarm.runtime.tasks import Task
 
 DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates and checkpoints
@@ -119,7 +119,7 @@ def run_training(
     task: Task,
     *,
     devices: int | None = None,
-    seed_block: int | None = None,
+    seed_block: int | Literal["auto"] | None = None,
     seed_chunk: int | None = None,
     chunk_steps: int | None = None,
     checkpointing: Checkpointing | None = None,
@@ -130,6 +130,8 @@ def run_training(
     """Train every seed of ``cfg`` on ``task``: this process's seeds, in groups of
     ``seed_chunk``, over the first ``devices`` local devices (None: all, at most one per seed),
     ``seed_block`` vmapped seeds at a time, ``chunk_steps`` steps per compiled call.
+    ``seed_block``: None is the platform's default (``devices.default_seed_block``); ``"auto"``
+    calibrates it (``resolve_seed_block``).
 
     ``on_chunk(loop)`` runs on the host after every call (progress). Every process returns all
     seeds' final state.
@@ -143,6 +145,10 @@ def run_training(
     guards.check_memory(
         cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
     )
+
+    if seed_block == "auto":
+        per_device = math.ceil(group / mesh.size)
+        seed_block = resolve_seed_block(cfg, task, mesh, per_device, checkpointing, log)
 
     def build() -> dist.SeedRunner:
         init, run = make_stages(cfg, task.env_params)
@@ -211,6 +217,30 @@ def run_training(
         devices=mesh.size,
         resumed_from_chunk=resumed_from,
     )
+
+
+def resolve_seed_block(
+    cfg: TrainConfig,
+    task: Task,
+    mesh: Any,
+    per_device: int,
+    checkpointing: Checkpointing | None,
+    log: Callable[[str], None],
+) -> int | None:
+    """``--seed-block auto``: the width of the checkpoint being resumed (the width changes the
+    rounding); else on a CPU, for a run long enough to pay for it, the calibrated width
+    (``runtime.calibrate``); else the platform's default (None)."""
+    if checkpointing is not None and checkpointing.resume != "never":
+        folder = checkpointing.folder
+        process = (jax.process_index(), jax.process_count())
+        latest = ckpt.latest_checkpoint(folder, process) if folder.is_dir() else None
+        saved = None if latest is None else ckpt.read_meta(latest).get("seed_block")
+        if isinstance(saved, int):
+            return saved
+    platform = next(iter(mesh.devices.flat)).platform
+    if platform != "cpu" or estimated_single_device_s(cfg) < calibrate.CALIBRATE_AT_S:
+        return None
+    return calibrate.choose_seed_block(cfg, task.env_params, mesh, per_device, log=log)
 
 
 def _resume(
