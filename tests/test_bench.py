@@ -66,6 +66,7 @@ def test_smoke_times_each_learner_case_in_turn_with_the_plain_reference(smoke):
             r["agent_steps_per_s"] / r["reference_agent_steps_per_s"]
         )
         assert r["agent_steps_per_s_min"] <= r["agent_steps_per_s"] <= r["agent_steps_per_s_max"]
+        assert r["kernels_per_step"] >= r["kernels_per_agent_step"] * r["uavs"] > 0
 
 
 @pytest.mark.slow
@@ -217,3 +218,89 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
     assert "keep me" in text and "old table" not in text
     assert "| 9x9 | 3 | global | 64 | vmap | 20 x 1 | 3,500 | 3,840 |" in text
     assert "load average: 2.0" in text
+
+
+HLO = """HloModule m, entry_computation_layout={()->f32[]}
+
+%fused_computation (p: f32[4]) -> f32[4] {
+  %p = f32[4]{0} parameter(0)
+  ROOT %s = f32[4]{0} sine(%p)
+}
+
+%inner_body (t: (s32[], f32[4])) -> (s32[], f32[4]) {
+  %t = (s32[], f32[4]{0}) parameter(0)
+  %i = s32[] get-tuple-element(%t), index=0
+  %x = f32[4]{0} get-tuple-element(%t), index=1
+  %f = f32[4]{0} fusion(%x), kind=kLoop, calls=%fused_computation
+  %c = f32[4]{0} copy(%f)
+  ROOT %r = (s32[], f32[4]{0}) tuple(%i, %c)
+}
+
+%inner_cond (t: (s32[], f32[4])) -> pred[] {
+  %t = (s32[], f32[4]{0}) parameter(0)
+  %i = s32[] get-tuple-element(%t), index=0
+  %n = s32[] constant(3)
+  ROOT %lt = pred[] compare(%i, %n), direction=LT
+}
+
+%branch_a (x: f32[4]) -> f32[4] {
+  %x = f32[4]{0} parameter(0)
+  %a = f32[4]{0} add(%x, %x)
+  ROOT %m = f32[4]{0} multiply(%a, %x)
+}
+
+%branch_b (x: f32[4]) -> f32[4] {
+  %x = f32[4]{0} parameter(0)
+  ROOT %n = f32[4]{0} negate(%x)
+}
+
+%step_body (t: (s32[], f32[4])) -> (s32[], f32[4]) {
+  %t = (s32[], f32[4]{0}) parameter(0)
+  %w = (s32[], f32[4]{0}) while(%t), condition=%inner_cond, body=%inner_body, TRIP3
+  %x = f32[4]{0} get-tuple-element(%w), index=1
+  %p = pred[] constant(true)
+  %b = f32[4]{0} conditional(%p, %x, %x), true_computation=%branch_a, false_computation=%branch_b
+  %i = s32[] get-tuple-element(%w), index=0
+  ROOT %r = (s32[], f32[4]{0}) tuple(%i, %b)
+}
+
+%step_cond (t: (s32[], f32[4])) -> pred[] {
+  %t = (s32[], f32[4]{0}) parameter(0)
+  %i = s32[] get-tuple-element(%t), index=0
+  %n = s32[] constant(100)
+  ROOT %lt = pred[] compare(%i, %n), direction=LT
+}
+
+ENTRY %main () -> f32[] {
+  %z = f32[4]{0} constant({0, 0, 0, 0})
+  %i = s32[] constant(0)
+  %t = (s32[], f32[4]{0}) tuple(%i, %z)
+  %w = (s32[], f32[4]{0}) while(%t), condition=%step_cond, body=%step_body
+  %x = f32[4]{0} get-tuple-element(%w), index=1
+  ROOT %r = f32[] reduce(%x, %i), dimensions={0}, to_apply=%branch_b
+}
+""".replace("TRIP3", 'backend_config={"known_trip_count":{"n":"3"}}')
+
+
+def test_kernel_count_by_hand_on_a_small_module():
+    """One step: the inner while runs 3 x (fusion + copy) + 3 x compare (its condition), the
+    conditional counts itself and its larger branch (add, multiply); the step condition one
+    compare. Parameters, tuples, get-tuple-element and constants launch nothing; a fusion's
+    body and a reduction's combiner are inside their one kernel."""
+    from jaxswarm.bench import hlo
+
+    out = hlo.step_loop_kernels(HLO)
+    assert out["loops"] == 1
+    assert out["by_opcode"] == {
+        "fusion": 3,
+        "copy": 3,
+        "compare": 4,
+        "conditional": 1,
+        "add": 1,
+        "multiply": 1,
+    }
+    assert out["kernels"] == 13
+    module = hlo.parse(HLO)
+    assert module.entry == "main"
+    whole = hlo.kernels(module, "main")  # a while of unknown trip count: counted once
+    assert whole["reduce"] == 1 and whole.total() == 13 + 1

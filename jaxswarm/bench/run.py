@@ -40,6 +40,7 @@ from matplotlib.ticker import NullLocator
 
 from jaxswarm.bench import coverage as bench_coverage
 from jaxswarm.bench import env as bench_env
+from jaxswarm.bench import hlo
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
@@ -238,6 +239,7 @@ def learner_throughput(
         states = [jax.block_until_ready(init_c(key)) for key in keys]
         run_c = jax.jit(run).lower(states[0], until).compile()
         compile_s = time.perf_counter() - start
+        width = 1
 
         def call():
             return [run_c(state, until) for state in states]
@@ -250,6 +252,7 @@ def learner_throughput(
         states = jax.block_until_ready(init_c(keys))
         run_c = _compiled_run(cfg, states, until, seed_block)
         compile_s = time.perf_counter() - start
+        width = seed_block or seeds  # seeds that share one launch of each kernel
         if reference:
             ref_c = _compiled_run(cfg.replace(forward="plain"), states, until, seed_block)
             times, ref_times = _interleaved_times(
@@ -260,6 +263,7 @@ def learner_throughput(
             run_s, times = _median_time(lambda: run_c(states, until), repeats)
         final = run_c(states, until)
         played = int(train.agent_steps(final.metrics))
+    kernels = hlo.step_loop_kernels(run_c.as_text())["kernels"]
     expected = seeds * cfg.episodes * cfg.max_steps * uavs
     if played != expected:  # an episode ended early: the work was not what we meant to time
         raise RuntimeError(f"played {played} agent-steps, expected {expected}")
@@ -280,6 +284,10 @@ def learner_throughput(
         "repeats": repeats,
         "agent_steps_per_s_min": played / max(times),
         "agent_steps_per_s_max": played / min(times),
+        # kernels one iteration of the step loop launches (optimised HLO, bench.hlo), and per
+        # agent-step: that over the UAVs and the seeds vmapped into each launch
+        "kernels_per_step": kernels,
+        "kernels_per_agent_step": kernels / (uavs * width),
     }
     if reference and not looped:
         ref_rate = played / statistics.median(ref_times)
@@ -767,6 +775,10 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
 
 
+def _kernels(value: float | None) -> str:
+    return "-" if value is None else f"{value:,.0f}" if value >= 10 else f"{value:.1f}"
+
+
 def write_readme(path: Path, report: dict) -> None:
     """The human-readable table; a ``<!-- notes -->`` ... ``<!-- /notes -->`` block is kept."""
     notes = ""
@@ -869,12 +881,14 @@ def write_readme(path: Path, report: dict) -> None:
             "`loop` = `jit(run)` called once per seed from Python; best call = agent-steps / the "
             "fastest timed call (closest to an unloaded machine); vs plain reference = this "
             "case's median rate over that of the same work with `forward = \"plain\"` (flax's "
-            "two layers, no fold) in the same layout, the two timed in turn (`--quick`).",
+            "two layers, no fold) in the same layout, the two timed in turn (`--quick`); "
+            "kernels / agent-step = kernels one step of the step loop launches in the optimised "
+            "HLO (`jaxswarm/bench/hlo.py`) over the UAVs and the seeds one launch serves.",
             "",
             "| map | UAVs | ctrl | seeds | mode | steps x eps | agent-steps/s (min-max) | "
             "best call | vs plain reference | compile s | run s | exec GFLOP/s | exec util | "
-            "paper util | GB/s |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "paper util | GB/s | kernels / agent-step |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in learners:
             spread = ""
@@ -888,7 +902,8 @@ def write_readme(path: Path, report: dict) -> None:
                 f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {versus} | "
                 f"{r['compile_s']:.1f} | {r['run_s']:.2f} | "
                 f"{r['executed_flops_per_s'] / 1e9:.2f} | {_pct(r.get('executed_util'))} | "
-                f"{_pct(r.get('paper_util'))} | {r['bytes_per_s'] / 1e9:.2f} |"
+                f"{_pct(r.get('paper_util'))} | {r['bytes_per_s'] / 1e9:.2f} | "
+                f"{_kernels(r.get('kernels_per_agent_step'))} |"
             )
         lines.append("")
     vec = [r for r in recs if r["case"] == "vectorisation"]
