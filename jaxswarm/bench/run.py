@@ -45,6 +45,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
 from jaxswarm.core.paper import fit
+from jaxswarm.runtime.devices import cpu_model
 
 # Recorded, not re-measured (docs/original-code.md): the published TensorFlow code's
 # steady state on a 2-core x86 CPU, 5x5/1 UAV and 9x9/3 UAVs.
@@ -351,16 +352,6 @@ def fit_profile(cfg: TrainConfig, state, inner: int = 20, repeats: int = 3) -> d
 # ------------------------------------------------------------------------------- the machine
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _memory_gib() -> float:
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
@@ -380,7 +371,7 @@ def machine_info() -> dict:
     """CPU model, cores, memory, device and versions; ``slug`` names the JSON file."""
     device = jax.devices()[0]
     cores = os.cpu_count() or 1
-    cpu = _cpu_model()
+    cpu = cpu_model()
     if device.platform == "gpu":
         kind = re.sub(r"^nvidia\s+", "", device.device_kind.lower())
         slug = "gpu-" + _slug(kind, 1)

@@ -28,7 +28,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform as host_platform
 import statistics
 import time
 from collections.abc import Callable
@@ -67,20 +66,10 @@ def cache_file() -> Path:
     return root / "jaxswarm" / CACHE_NAME
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return host_platform.processor() or host_platform.machine()
-
-
 def machine_key(device: Any) -> str:
     """One string naming the machine a measurement holds for."""
     return (
-        f"{device.platform} | {device.device_kind} | {cpu_model()} | "
+        f"{device.platform} | {device.device_kind} | {dist.cpu_model()} | "
         f"{dist.cpu_cores()} cores | jax {jax.__version__}"
     )
 

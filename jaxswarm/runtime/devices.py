@@ -36,10 +36,12 @@ from __future__ import annotations
 
 import math
 import os
+import platform as host_platform
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -79,6 +81,17 @@ def concat_seeds(trees: list[Any]) -> Any:
 
 
 CPU_FLAG = "--xla_force_host_platform_device_count"
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else what ``platform`` knows)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return host_platform.processor() or host_platform.machine()
 
 
 def cpu_cores() -> int:
