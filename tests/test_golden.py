@@ -6,9 +6,19 @@ They were first recorded from the code before the hyperparameters became leaves 
 and re-recorded once, on purpose, when the presets' behaviour changed (the as-coded position
 and third channels, the early end of a covering step, terminal flags of a step that covers the
 map, the paper's printed constants). The refactor of that change was checked against the old
-pins first: with the old terminal rule put back, the paper pin was unchanged. XLA's CPU code
-generation may differ with another jaxlib or CPU: re-record the pins there from the commit that
-recorded them, never from the code under test.
+pins first: with the old terminal rule put back, the paper pin was unchanged.
+
+The networks' last bits depend on the CPU: XLA's CPU code and the matmul's blocking follow the
+processor. On an AMD EPYC the metrics (every action, reward and count) are the Intel Xeon's bit
+for bit, but the trained weights differ in rounding. So the network pins are kept per CPU model
+(``runtime.devices.cpu_model``), each recorded from the commit that recorded the first ones
+(bc7aba0, which has the same learner), never from the code under test. On a CPU with no pin the
+networks are checked against a fingerprint instead (per leaf: the sum, the sum of magnitudes,
+the sum of squares; recorded on the AMD EPYC), to a relative 1e-4 of the leaf's magnitude.
+Measured on the AMD EPYC: other XLA options (a stand-in for another CPU's rounding) move the
+fingerprint by up to 8e-6, a 1% larger learning rate by 1e-2 to 3e-2, and gamma 1e-3 lower by
+6e-5 (per-uav) and 3e-6 (global), which only the bit pins and the metrics catch. So the
+fallback is a weaker check than the pins: it catches a changed algorithm, not every changed bit.
 """
 
 from __future__ import annotations
@@ -22,15 +32,49 @@ from flax import serialization
 
 from jaxswarm.config import CONFIGS_DIR, TrainConfig, load_config
 from jaxswarm.core.train import make_train, square_task
+from jaxswarm.runtime.devices import cpu_model
 from tests.xla_options import FAST_COMPILE
 
 # 4x5, 2 UAVs, 2 seeds of 2 episodes of at most 40 steps
 BASE = TrainConfig(rows=4, cols=5, num_uavs=2, episodes=2, seeds=2, max_steps=40)
-PINS = {  # (preset, controller): (metrics sha256[:16], networks sha256[:16])
-    ("paper", "global"): ("3fae0097af7fb65e", "116b46a84c78a279"),
-    ("original-code", "per-uav"): ("e81d55c110008ae6", "aa7c0486f2f7e8c0"),
-    ("original-code", "global"): ("b4aaf646e8612274", "8a8cb4fb61bd1f91"),  # a new net each episode
+PINS = {  # (preset, controller): metrics sha256[:16], the same on every CPU pinned so far
+    ("paper", "global"): "3fae0097af7fb65e",
+    ("original-code", "per-uav"): "e81d55c110008ae6",
+    ("original-code", "global"): "b4aaf646e8612274",  # a new net each episode
 }
+NETS = {  # CPU model: (preset, controller): networks sha256[:16]
+    "Intel(R) Xeon(R) Processor": {
+        ("paper", "global"): "116b46a84c78a279",
+        ("original-code", "per-uav"): "aa7c0486f2f7e8c0",
+        ("original-code", "global"): "8a8cb4fb61bd1f91",
+    },
+    "AMD EPYC": {
+        ("paper", "global"): "3aeb79279d80c396",
+        ("original-code", "per-uav"): "059bf681cd15fc26",
+        ("original-code", "global"): "8a8cb4fb61bd1f91",
+    },
+}
+FINGERPRINTS = {  # per leaf of the networks (jax.tree.leaves order): sum, sum |w|, sum w^2
+    ("original-code", "global"): (
+        (0.0, 0.0, 0.0),
+        (-11.244942197609817, 1625.9578730935782, 176.02979470533108),
+        (0.0, 0.0, 0.0),
+        (-4.552720814885106, 126.008638068859, 15.739870288378741),
+    ),
+    ("original-code", "per-uav"): (
+        (-0.1547249073664716, 30.609181642914336, 1.7637842589591037),
+        (28.298202262674295, 3456.376204119719, 414.81399858827785),
+        (-0.30149351339787245, 0.8222416006028652, 0.05247295670866198),
+        (-3.4247039505607972, 344.42828119868864, 61.044142014699275),
+    ),
+    ("paper", "global"): (
+        (-0.14016357602667995, 3.6976472600072157, 0.05887621847315074),
+        (-1.2437736924912315, 1847.9586604869692, 246.70893408023267),
+        (-0.03572199493646622, 0.2574148550629616, 0.013328117852786411),
+        (2.152201064978726, 176.14723792858422, 32.2559233225534),
+    ),
+}
+TOLERANCE = 1e-4  # of a leaf's sum of magnitudes (its sum of squares: of itself)
 
 
 def digest(tree) -> str:
@@ -40,12 +84,48 @@ def digest(tree) -> str:
     return h.hexdigest()[:16]
 
 
+def fingerprint(net) -> list[tuple[float, float, float]]:
+    leaves = [np.asarray(leaf, np.float64) for leaf in jax.tree.leaves(net)]
+    return [(x.sum(), np.abs(x).sum(), (x * x).sum()) for x in leaves]
+
+
+def fingerprint_mismatch(net, expected) -> str | None:
+    """Why ``net`` does not match the fingerprint ``expected`` within ``TOLERANCE``, or None."""
+    for i, (got, want) in enumerate(zip(fingerprint(net), expected, strict=True)):
+        scale = max(want[1], 1e-12)
+        if abs(got[0] - want[0]) > TOLERANCE * scale:
+            return f"leaf {i}: sum {got[0]} against {want[0]}"
+        if not np.allclose(got[1:], want[1:], rtol=TOLERANCE, atol=1e-12):
+            return f"leaf {i}: magnitudes {got[1:]} against {want[1:]}"
+    return None
+
+
 @pytest.mark.parametrize("preset, controller", sorted(PINS))
 def test_golden_run_is_bit_identical(preset, controller):
     cfg = load_config(CONFIGS_DIR / f"{preset}.toml", BASE.replace(controller=controller))
     train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
     state, metrics = train(jax.random.split(jax.random.key(0), cfg.seeds))
-    nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
-    assert (digest(metrics), nets) == PINS[preset, controller], (
-        f"{preset} {controller}: results changed (jax {jax.__version__}; see the docstring)"
+    assert digest(metrics) == PINS[preset, controller], (
+        f"{preset} {controller}: the episodes changed (jax {jax.__version__}; see the docstring)"
     )
+    pins = NETS.get(cpu_model())
+    if pins is None:  # a CPU with no bit pin: the fingerprint (see the docstring)
+        problem = fingerprint_mismatch(state.net, FINGERPRINTS[preset, controller])
+        assert problem is None, f"{preset} {controller} on {cpu_model()}: {problem}"
+        return
+    nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
+    assert nets == pins[preset, controller], (
+        f"{preset} {controller}: the networks changed on {cpu_model()} (see the docstring)"
+    )
+
+
+def test_the_fingerprint_fallback_catches_a_changed_learning_rate():
+    """The check a CPU without a bit pin gets: it passes for the pinned learner, and fails for
+    one with a 1% larger learning rate (see the docstring for what it cannot see)."""
+    cfg = load_config(CONFIGS_DIR / "paper.toml", BASE)
+    for rate, ok in ((cfg.learning_rate, True), (cfg.learning_rate * 1.01, False)):
+        run = make_train(cfg.replace(learning_rate=rate), square_task(cfg))
+        train = jax.jit(jax.vmap(run), compiler_options=FAST_COMPILE)
+        state, _ = train(jax.random.split(jax.random.key(0), cfg.seeds))
+        problem = fingerprint_mismatch(state.net, FINGERPRINTS["paper", "global"])
+        assert (problem is None) is ok, (rate, problem)
