@@ -71,8 +71,10 @@ class TrainConfig:
     mask_invalid: bool = False
     # how the network is evaluated (not a variant of the learner: the same function):
     # "folded" folds the linear hidden layer into one affine map (fewer FLOPs, the default);
-    # "plain" applies both layers as flax does, the straightforward reference the bench times
-    forward: Literal["folded", "plain"] = "folded"
+    # "plain" applies both layers as flax does, the straightforward reference the bench times;
+    # "folded-matmul" folds too, but its backward forms dW1 = G W2^T by a matmul, not by the
+    # four multiply-adds that "folded" fuses into RMSprop (faster on some CPUs: results/bench)
+    forward: Literal["folded", "folded-matmul", "plain"] = "folded"
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -743,20 +743,48 @@ def test_training_input_zeros_exactly_the_visitable_channel(ego):
     np.testing.assert_array_equal(same, obs)
 
 
+@pytest.mark.parametrize("variant", ["plain", "folded-matmul"])
 @pytest.mark.parametrize("head", ["softmax", "linear"])
-def test_plain_forward_is_the_folded_network_to_float32_rounding(head):
-    """``forward = "plain"`` (flax's two layers, the bench's reference) and ``"folded"`` (the
-    default) are one function: the same outputs, and a fit gives the same weights."""
+def test_plain_forward_is_the_folded_network_to_float32_rounding(head, variant):
+    """``forward = "plain"`` (flax's two layers, the bench's reference), ``"folded-matmul"`` (the
+    fold with a matmul backward) and ``"folded"`` (the default) are one function: the same
+    outputs and loss gradients to float32 rounding, and a fit gives the same weights.
+
+    The fit's weights agree to 5e-5 except where RMSprop amplifies rounding: it divides each
+    gradient by its own running magnitude, so a near-zero gradient whose sign rounding flips
+    moves its weight by up to a whole step, lr / sqrt(1 - rho) = 3.2e-3, the other way. On an
+    AMD EPYC one output bias of the linear head did so (6.2e-3 apart after two epochs) where an
+    Intel Xeon agreed to 1e-6. So at most 1% of the weights may differ, each by at most two
+    steps per epoch."""
     cfg = TrainConfig(memory_size=10, head=head)
-    plain = cfg.replace(forward="plain")
+    other = cfg.replace(forward=variant)
     params = random_params(jax.random.key(9), OBS_DIM, cfg.hidden, head)
     x = jax.random.bernoulli(jax.random.key(1), 0.5, (7, OBS_DIM)).astype(jnp.float32)
     np.testing.assert_allclose(
-        q_values(params, x, plain), q_values(params, x, cfg), rtol=1e-5, atol=1e-6
+        q_values(params, x, other), q_values(params, x, cfg), rtol=1e-5, atol=1e-6
     )
+    y = jax.random.normal(jax.random.key(2), (7, 4)) * (1.0 if head == "softmax" else 100.0)
+
+    def loss(p, c):
+        return jnp.mean((q_values(p, x, c) - y) ** 2)
+
+    g_ref, g_other = jax.grad(loss)(params, cfg), jax.grad(loss)(params, other)
+    scale = max(float(jnp.max(jnp.abs(leaf))) for leaf in jax.tree.leaves(g_ref))
+    chex.assert_trees_all_close(g_other, g_ref, rtol=1e-5, atol=1e-6 * max(scale, 1.0))
     memory = random_memory(303, 10, 7, OBS_DIM)
     state = make_optimizer(cfg).init(params)
     folded_fit, _, loss_f = fit_jit(params, state, memory, jax.random.key(1), cfg)
-    plain_fit, _, loss_p = fit_jit(params, state, memory, jax.random.key(1), plain)
-    chex.assert_trees_all_close(plain_fit, folded_fit, rtol=1e-4, atol=1e-6)
-    np.testing.assert_allclose(loss_p, loss_f, rtol=1e-5)
+    other_fit, _, loss_o = fit_jit(params, state, memory, jax.random.key(1), other)
+    np.testing.assert_allclose(loss_o, loss_f, rtol=1e-5)
+    step = cfg.learning_rate / np.sqrt(1 - cfg.rms_decay)
+    gaps = np.concatenate(
+        [
+            np.abs(np.asarray(a) - np.asarray(b)).ravel()
+            for a, b in zip(jax.tree.leaves(other_fit), jax.tree.leaves(folded_fit), strict=True)
+        ]
+    )
+    assert np.mean(gaps > 5e-5) <= 0.01 and gaps.max() <= 2 * cfg.epochs * step * 1.01, np.sort(
+        gaps
+    )[-5:]
+    moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), folded_fit, params)
+    assert max(jax.tree.leaves(moved)) > 1e-3  # the fit moved the weights: a real comparison

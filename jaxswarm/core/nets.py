@@ -51,14 +51,15 @@ def _fold_bwd(residuals, g):  # g: (obs_dim, 4)
 fold.defvjp(_fold_fwd, _fold_bwd)
 
 
-def collapsed(params: dict) -> tuple[jax.Array, jax.Array]:
+def collapsed(params: dict, fused: bool = True) -> tuple[jax.Array, jax.Array]:
     """The hidden layer is linear, so without gradients the net is one affine map.
 
     Returns ``(w (obs_dim, 4), b (4,))`` with ``logits = x @ w + b``; a forward pass that needs no
-    gradient costs obs_dim x 4 multiply-adds instead of obs_dim x 167 + 167 x 4.
+    gradient costs obs_dim x 4 multiply-adds instead of obs_dim x 167 + 167 x 4. ``fused``: the
+    fold's backward is ``fold``'s four multiply-adds; else autodiff's matmul ``G W2^T``.
     """
     hidden, out = params["params"]["hidden"], params["params"]["out"]
-    w = fold(hidden["kernel"], out["kernel"])
+    w = (fold if fused else jnp.matmul)(hidden["kernel"], out["kernel"])
     b = hidden["bias"] @ out["kernel"] + out["bias"]
     return w, b
 
@@ -67,7 +68,7 @@ def head_fn(head: str):
     return (lambda z: jax.nn.softmax(z, axis=-1)) if head == "softmax" else (lambda z: z)
 
 
-def apply_collapsed(params: dict, x: jax.Array, head: str) -> jax.Array:
+def apply_collapsed(params: dict, x: jax.Array, head: str, fused: bool = True) -> jax.Array:
     """``QNetwork.apply`` computed through the collapsed affine map: the same function.
 
     Gradients flow through the fold too, so ``jax.grad`` yields the plain network's gradients
@@ -76,5 +77,5 @@ def apply_collapsed(params: dict, x: jax.Array, head: str) -> jax.Array:
     then costs about 1.5 M multiply-adds instead of about 20 M (see ``tests/test_learner.py``
     for the agreement with the plain network).
     """
-    w, b = collapsed(params)
+    w, b = collapsed(params, fused)
     return head_fn(head)(x @ w + b)

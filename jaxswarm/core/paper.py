@@ -94,12 +94,13 @@ def task_step_budget(cfg: TrainConfig, env_params: EnvParams) -> int:
 
 
 def q_values(net: dict, x: jax.Array, cfg: TrainConfig) -> jax.Array:
-    """The network's output for ``x`` (..., obs_dim) float32: ``cfg.forward = "folded"`` through
-    the folded affine map (``nets.apply_collapsed``), ``"plain"`` through flax's two layers. The
-    same function and gradients, to float32 rounding."""
+    """The network's output for ``x`` (..., obs_dim) float32: ``cfg.forward = "folded"`` (or
+    ``"folded-matmul"``, another backward of the fold) through the folded affine map
+    (``nets.apply_collapsed``), ``"plain"`` through flax's two layers. The same function and
+    gradients, to float32 rounding."""
     if cfg.forward == "plain":
         return QNetwork(cfg.hidden, cfg.head).apply(net, x)
-    return apply_collapsed(net, x, cfg.head)
+    return apply_collapsed(net, x, cfg.head, fused=cfg.forward == "folded")
 
 
 def make_optimizer(
