@@ -62,3 +62,22 @@ def subprocess_env(*, cache: Path | None = None, clean: bool = False, **extra: s
         env["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
     env.update(extra)
     return env
+
+
+def assert_weights_agree(a, b, *, atol: float, step: float, share: float = 0.01) -> None:
+    """Two trainings' weights agree to ``atol``, except where RMSprop amplified a rounding
+    difference: it divides each gradient by its own running magnitude, so a near-zero gradient
+    whose sign rounding flips moves its weight up to a whole step (``lr / sqrt(1 - rho)``) the
+    other way. At most ``share`` of the weights may differ by more than ``atol``, none by more
+    than ``step``. (Where the matmuls sum in another order, e.g. on another CPU or under another
+    vmap, a handful of weights do this.)"""
+    gaps = np.concatenate(
+        [
+            np.abs(np.asarray(x, np.float64) - np.asarray(y, np.float64)).ravel()
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+        ]
+    )
+    far = int(np.sum(gaps > atol))
+    assert far <= share * gaps.size and gaps.max() <= step, (
+        f"{far} of {gaps.size} weights beyond {atol}; the largest gaps {np.sort(gaps)[-3:]}"
+    )

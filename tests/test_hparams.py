@@ -11,6 +11,7 @@ import pytest
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.paper import PaperHParams, hparams_from_config
 from jaxswarm.core.train import make_train, square_task
+from tests.conftest import assert_weights_agree
 from tests.xla_options import FAST_COMPILE
 
 CFG = TrainConfig(rows=3, cols=3, num_uavs=2, episodes=3, max_steps=12, seeds=2)
@@ -47,8 +48,9 @@ def sweep():
 def test_a_vmap_over_learning_rates_equals_the_separate_runs(sweep):
     """Equal up to float32 rounding, which a second vmap axis may change (its matmuls may sum in
     another order): integer metrics exactly, float metrics within rtol 1e-5, network weights
-    (about 0.05-0.3 here) within atol 1e-5. Measured on x86-64, jax 0.10.2: the metrics agree to
-    the bit and the weights within 8e-6."""
+    (about 0.05-0.3 here) within atol 1e-5 but for what RMSprop does to a near-zero gradient
+    (``assert_weights_agree``). Measured with jax 0.10.2: on an Intel Xeon the metrics agree to
+    the bit and the weights within 8e-6; on an AMD EPYC 2 of 9,018 weights differ by 2.1e-5."""
     state, metrics, _, separate = sweep
     for i, (one_state, one_metrics) in enumerate(separate):
         for name in DISCRETE:
@@ -58,7 +60,8 @@ def test_a_vmap_over_learning_rates_equals_the_separate_runs(sweep):
             got = np.asarray(getattr(metrics, name))[i]
             np.testing.assert_allclose(got, getattr(one_metrics, name), rtol=1e-5, err_msg=name)
         net = jax.tree.map(lambda leaf, i=i: leaf[i], state.net)
-        chex.assert_trees_all_close(net, one_state.net, rtol=0, atol=1e-5)
+        step = LRS[i] / np.sqrt(1 - CFG.rms_decay)  # one RMSprop step at this learning rate
+        assert_weights_agree(net, one_state.net, atol=1e-5, step=step)
         np.testing.assert_array_equal(state.hparams.learning_rate[i], np.float32(LRS[i]))
 
 

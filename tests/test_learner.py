@@ -34,6 +34,7 @@ from jaxswarm.core.paper import (
     training_input,
     visited_channel,
 )
+from tests.conftest import assert_weights_agree
 from tests.xla_options import FAST_COMPILE
 
 L, U, R, D = env.LEFT, env.UP, env.RIGHT, env.DOWN
@@ -755,7 +756,7 @@ def test_plain_forward_is_the_folded_network_to_float32_rounding(head, variant):
     moves its weight by up to a whole step, lr / sqrt(1 - rho) = 3.2e-3, the other way. On an
     AMD EPYC one output bias of the linear head did so (6.2e-3 apart after two epochs) where an
     Intel Xeon agreed to 1e-6. So at most 1% of the weights may differ, each by at most two
-    steps per epoch."""
+    steps per epoch (``assert_weights_agree``)."""
     cfg = TrainConfig(memory_size=10, head=head)
     other = cfg.replace(forward=variant)
     params = random_params(jax.random.key(9), OBS_DIM, cfg.hidden, head)
@@ -776,15 +777,7 @@ def test_plain_forward_is_the_folded_network_to_float32_rounding(head, variant):
     folded_fit, _, loss_f = fit_jit(params, state, memory, jax.random.key(1), cfg)
     other_fit, _, loss_o = fit_jit(params, state, memory, jax.random.key(1), other)
     np.testing.assert_allclose(loss_o, loss_f, rtol=1e-5)
-    step = cfg.learning_rate / np.sqrt(1 - cfg.rms_decay)
-    gaps = np.concatenate(
-        [
-            np.abs(np.asarray(a) - np.asarray(b)).ravel()
-            for a, b in zip(jax.tree.leaves(other_fit), jax.tree.leaves(folded_fit), strict=True)
-        ]
-    )
-    assert np.mean(gaps > 5e-5) <= 0.01 and gaps.max() <= 2 * cfg.epochs * step * 1.01, np.sort(
-        gaps
-    )[-5:]
+    step = cfg.learning_rate / np.sqrt(1 - cfg.rms_decay)  # one RMSprop step
+    assert_weights_agree(other_fit, folded_fit, atol=5e-5, step=2 * cfg.epochs * step * 1.01)
     moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), folded_fit, params)
     assert max(jax.tree.leaves(moved)) > 1e-3  # the fit moved the weights: a real comparison
