@@ -195,7 +195,7 @@ def _env(tmp_path: Path) -> dict[str, str]:
 
 
 @pytest.mark.slow
-def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
+def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets, monkeypatch):
     path = sweep_file(tmp_path, RESUME)
     out = tmp_path / "out"
     env = _env(tmp_path)
@@ -264,6 +264,15 @@ def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets):
     other = dataclasses.replace(experiment, cfg=experiment.cfg.replace(gamma=0.5))
     with pytest.raises(sw.SweepError, match="holds results of a different config"):
         sw.experiment_status(out, other)
+    # what decides is the key's old behaviour, not today's default: were the default of
+    # holes_as_visited to become True, the old run would be refused, and a lacking key that was
+    # never registered is refused too
+    monkeypatch.setitem(sw.ADDED_KEYS, "holes_as_visited", True)
+    with pytest.raises(sw.SweepError, match="holds results of a different config"):
+        sw.experiment_status(out, experiment)
+    monkeypatch.delitem(sw.ADDED_KEYS, "holes_as_visited")
+    with pytest.raises(sw.SweepError, match="holds results of a different config"):
+        sw.experiment_status(out, experiment)
 
 
 LONG = (  # one experiment of 1000 episodes: long enough to be killed in flight

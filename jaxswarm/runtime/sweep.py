@@ -10,7 +10,6 @@ with the same hash and refuses to mix a different config into an existing folder
 from __future__ import annotations
 
 import csv
-import dataclasses
 import fnmatch
 import hashlib
 import io
@@ -342,12 +341,25 @@ def experiment_status(out: Path, experiment: Experiment) -> str:
     return "done"
 
 
+# Config keys added after sweep experiments were committed, with the behaviour a config without
+# the key had. A run whose config.toml lacks one of them is this config's run only if the key
+# has that value now: comparing with today's default instead would accept old runs as new ones
+# as soon as a default changes.
+ADDED_KEYS: dict[str, Any] = {
+    "forward": "folded",  # TrainConfig, before "plain" existed
+    "holes_as_visited": False,  # TrainConfig, issue 14
+    "stop_at_coverage": False,  # TrainConfig, issue 14
+    "team_share": 0.5,  # PQNConfig, with credit = "mixed" (unused by the other credits)
+}
+
+
 def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
     """True when the folder's run differs from ``experiment`` only by config keys added to the
-    package since, at their defaults: every key its ``config.toml`` holds has the same value
-    now, every key it lacks is at its default now (``config_to_toml`` leaves out None values),
-    and it was made by the same jaxswarm version. Such a run is what this config would compute,
-    so a new config field does not invalidate the finished experiments of a sweep."""
+    package since, at the value that meant the old behaviour: every key its ``config.toml``
+    holds has the same value now, every key it lacks is None now (``config_to_toml`` leaves out
+    None values) or is in ``ADDED_KEYS`` at its value there, and it was made by the same
+    jaxswarm version. Such a run is what this config would compute, so a new config field does
+    not invalidate the finished experiments of a sweep."""
     try:
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         stored = tomllib.loads((folder / "config.toml").read_text())
@@ -356,16 +368,14 @@ def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
     if meta.get("jaxswarm_version") != __version__:
         return False
     stored.pop(LEARNER_KEY, None)
-    cfg = experiment.cfg
-    now = cfg.to_dict()
-    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    now = experiment.cfg.to_dict()
     if set(stored) - set(now):
         return False  # a key that no longer exists
     for key, value in now.items():
         if key in stored:
             if stored[key] != (list(value) if isinstance(value, tuple) else value):
                 return False
-        elif value != defaults[key]:
+        elif value is not None and (key not in ADDED_KEYS or value != ADDED_KEYS[key]):
             return False
     return True
 
