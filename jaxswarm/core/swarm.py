@@ -136,8 +136,8 @@ def step(
             found = (unvisited - env.num_unvisited(visited, params)).astype(jnp.float32)
             share = rewards.new_cell * found / jnp.maximum(jnp.sum(active), 1)
             team = jnp.broadcast_to(share - rewards.step_cost, paid.shape)
-            weight = rewards.team_share
-            own = team if credit == "team" else (1.0 - weight) * own + weight * team
+            mix = (1.0 - rewards.team_share) * own + rewards.team_share * team
+            own = team if credit == "team" else mix
         reward = own - jnp.where(invalid, rewards.invalid_penalty, 0.0)
     else:
         table1 = paper_rewards(move, unvisited, params)

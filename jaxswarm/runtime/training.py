@@ -229,7 +229,8 @@ def resolve_seed_block(
 ) -> int | None:
     """``--seed-block auto``: the width of the checkpoint being resumed (the width changes the
     rounding); else on a CPU, for a run long enough to pay for it, the calibrated width
-    (``runtime.calibrate``); else the platform's default (None)."""
+    (``runtime.calibrate``); else the platform's default (None). A run of several processes
+    keeps the default: each would time its own devices and might choose another width."""
     if checkpointing is not None and checkpointing.resume != "never":
         folder = checkpointing.folder
         process = (jax.process_index(), jax.process_count())
@@ -238,7 +239,8 @@ def resolve_seed_block(
         if isinstance(saved, int):
             return saved
     platform = next(iter(mesh.devices.flat)).platform
-    if platform != "cpu" or estimated_single_device_s(cfg) < calibrate.CALIBRATE_AT_S:
+    short = estimated_single_device_s(cfg) < calibrate.CALIBRATE_AT_S
+    if platform != "cpu" or short or jax.process_count() > 1:
         return None
     return calibrate.choose_seed_block(cfg, task.env_params, mesh, per_device, log=log)
 
