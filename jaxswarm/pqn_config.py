@@ -73,6 +73,9 @@ class PQNConfig:
     epsilon_end: float = 0.05
     epsilon_decay_fraction: float = 0.5  # of the run's env steps
     mask_invalid: bool = True  # mask invalid moves when acting and in the targets' max
+    # "simultaneous": every UAV chooses on the start-of-step state; "sequential": UAV i also sees
+    # the cells UAVs 0..i-1 chose this step, as visited and occupied (pqn.decide_in_turn)
+    decisions: Literal["simultaneous", "sequential"] = "simultaneous"
     # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
     reward: Literal["shaped", "paper"] = "shaped"
     credit: Literal["every", "once", "team", "mixed"] = (

@@ -242,3 +242,111 @@ def test_greedy_episode_by_hand_a_looping_policy_is_not_finished():
     ep = pqn.greedy_episode(lambda obs: rightwards, view, True, direct, 9)
     assert bool(ep.finished) and int(ep.steps) == 2
     np.testing.assert_array_equal(ep.positions[:, 0, 1], [0, 1, 2] + [2] * 7)  # frozen after
+
+
+# --------------------------------------------------------------------------- deciding in turn
+
+
+def _unvisited_side(obs: jax.Array) -> jax.Array:
+    """A hand policy on a 1 x 3 map (full view 1 x 5): Q of left/right = is that cell unvisited
+    (read from the view's unvisited channel), up/down low (masked anyway)."""
+    unvisited = obs[:15].reshape(1, 5, 3)[0, :, 0]
+    return jnp.array([unvisited[1], -1.0, unvisited[3], -1.0])
+
+
+def _corridor(uavs: int, max_steps: int = 6):
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+
+    spec = TaskSpec(rows=1, cols=3, max_uavs=uavs)
+    return task_from_params(env.make_params(np.ones((1, 3)), (0, 1), uavs, max_steps), spec)
+
+
+def test_deciding_in_turn_by_hand_the_second_uav_sees_the_first_ones_cell():
+    from jaxswarm.core import swarm, views
+
+    view, task = views.ViewSpec(max_uavs=2), _corridor(2)
+    state = swarm.reset(task)
+    allowed = pqn.allowed_team(state, task, True)
+    one = jax.vmap(_unvisited_side)
+    # at once: both see two unvisited sides, both take the first of the tie (left)
+    at_once = pqn.greedy_actions(one(pqn.observe_team(view, state, task)), allowed)
+    np.testing.assert_array_equal(at_once, [env.LEFT, env.LEFT])
+    pick = lambda key, q, ok: pqn.greedy_actions(q, ok)  # noqa: E731
+    obs, q, actions = jax.jit(pqn.decide_in_turn, static_argnums=(0, 1, 5))(
+        one, view, state, task, allowed, pick, jax.random.key(0)
+    )
+    np.testing.assert_array_equal(actions, [env.LEFT, env.RIGHT])
+    np.testing.assert_array_equal(q[:, [0, 2]], [[1.0, 1.0], [0.0, 1.0]])
+    # slot 1's view: cell (0, 0) visited and UAV 0 on it (exactly where the step puts it)
+    visited = np.array([[True, True, False]])
+    expect = views.observe(
+        view, task.env.visitable, visited, jnp.array([[0, 0], [0, 1]]), task.active, 1
+    )
+    np.testing.assert_array_equal(obs[1], expect)
+    np.testing.assert_array_equal(obs[0], pqn.observe_team(view, state, task)[0])
+    out = swarm.step(state, actions, task, swarm.RewardParams())
+    assert bool(out.covered)  # one step, where the simultaneous choice needs two more
+
+
+@pytest.mark.parametrize("sequential, steps", [(False, 3), (True, 1)])
+def test_greedy_episode_in_turn_covers_the_corridor_in_one_step(sequential, steps):
+    from jaxswarm.core import views
+
+    ep = pqn.greedy_episode(
+        jax.vmap(_unvisited_side), views.ViewSpec(max_uavs=2), True, _corridor(2), 6, sequential
+    )
+    # at once: both go left, then both right (the tie), then right again: 3 steps
+    assert bool(ep.finished) and int(ep.steps) == steps, ep.positions[:4]
+
+
+def test_the_cells_chosen_in_turn_are_where_the_step_moves_the_uavs():
+    from jaxswarm.core import swarm, views
+    from jaxswarm.core.tasks import TaskSpec, sample_task
+
+    spec = TaskSpec(mode="sampled", rows=5, cols=6, max_uavs=3)
+    view = views.ViewSpec(max_uavs=3)
+    checked = 0
+    for seed in range(8):
+        k_task, k_act = jax.random.split(jax.random.key(seed))
+        task = sample_task(k_task, spec)
+        state = swarm.reset(task)
+        allowed = pqn.allowed_team(state, task, False)  # invalid moves too: they stay put
+        wanted = [int(a) for a in jax.random.randint(k_act, (3,), 0, 4)]
+        picks = iter(wanted)
+        obs, _, actions = pqn.decide_in_turn(
+            lambda o: o[:4],
+            view,
+            state,
+            task,
+            allowed,
+            lambda *_, p=picks: next(p),
+            jax.random.key(0),
+        )
+        np.testing.assert_array_equal(actions, wanted)
+        moved = np.asarray(swarm.step(state, actions, task, swarm.RewardParams()).state.positions)
+        # the last slot's view (9 x 11, centred on its own start-of-step cell) shows every
+        # earlier active slot on the cell the step moves it to
+        others = np.asarray(obs[2, : 9 * 11 * 3]).reshape(9, 11, 3)[..., 2]
+        here = np.asarray(state.positions[2])
+        expect = np.zeros_like(others)
+        for j in (0, 1):
+            if bool(task.active[j]):
+                expect[4 + moved[j][0] - here[0], 5 + moved[j][1] - here[1]] += 1
+                checked += int(bool(task.active[2]))
+        if bool(task.active[2]):
+            np.testing.assert_array_equal(others, expect)
+    assert checked >= 2  # some sampled tasks fly 3 UAVs
+
+
+def test_training_in_turn_is_deterministic_and_differs_from_at_once(tiny_runs):
+    cfg = TINY.replace(decisions="sequential")
+    train = jax.jit(pqn.make_train(cfg))
+    state, metrics = train(jax.random.key(0))
+    again, _ = train(jax.random.key(0))
+    chex.assert_tree_all_finite(state.params)
+    assert leaves_equal(state.params, again.params)
+    (at_once, _), _ = tiny_runs
+    assert not leaves_equal(state.params, lane(at_once.params, 0))
+    assert int(state.agent_steps) == 8 * 4 * 2 * 4
+    plan = pqn.greedy_plan(cfg, state.params, env.square_params(3, 4, 2, max_steps=30))
+    assert plan["positions"].shape == (plan["steps"] + 1, 2, 2)

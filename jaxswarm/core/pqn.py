@@ -12,6 +12,9 @@ purejaxql's ``pqn_gymnax.py``, with the hyperparameters as a pytree of leaves li
             3. ``epochs`` x ``minibatches`` gradient steps on the rollout's transitions;
         then a greedy evaluation (epsilon 0, no learning) on fixed eval tasks.
 
+With ``decisions = "sequential"`` the UAVs of a step choose in turn, each seeing the cells the
+earlier ones chose (``decide_in_turn``); the step still moves them all at once.
+
 Each UAV slot of each env is its own TD stream with its own reward (+new cell / -step cost;
 with ``credit = "once"`` a cell entered by several UAVs at once pays only one of them):
 a k-UAV env yields k transitions per step. Inactive slots (sampled tasks with fewer UAVs) carry
@@ -226,21 +229,74 @@ def allowed_team(state: env.EnvState, task: Task, mask_invalid: bool) -> jax.Arr
     return jax.vmap(swarm.allowed_moves, in_axes=(None, 0))(task.env.visitable, state.positions)
 
 
+Pick = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]  # (key, q (4,), allowed (4,))
+
+
+def decide_in_turn(
+    q_fn: Callable[[jax.Array], jax.Array],
+    spec: views.ViewSpec,
+    state: env.EnvState,
+    task: Task,
+    allowed: jax.Array,
+    pick: Pick,
+    key: jax.Array,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``decisions = "sequential"``: the slots choose one after another within a step (one env).
+
+    Slot ``i`` sees the cells that slots ``0..i-1`` have just chosen to enter as visited, and
+    those UAVs on them: exactly where ``swarm.step`` will move them (``env.judge_move`` against
+    the start-of-step state, as the step judges every move). So a UAV never heads for a cell an
+    earlier one has claimed, and the one shared network turns the team's choice into k choices
+    of one UAV each. ``q_fn`` maps ``(n, D)`` to ``(n, 4)``; ``pick(key, q, allowed)`` chooses
+    slot ``i``'s action (greedy or epsilon-greedy). Returns the observations ``(K, D)``, the
+    Q-values ``(K, 4)`` and the actions ``(K,)``; the step itself still moves all UAVs at once.
+    """
+    params, active = task.env, task.active
+    visited, positions = state.visited, state.positions
+    unvisited = env.num_unvisited(state.visited, params)
+    observations, qs, actions = [], [], []
+    for slot, slot_key in enumerate(jax.random.split(key, active.shape[-1])):
+        obs = views.observe(spec, params.visitable, visited, positions, active, slot)
+        q = q_fn(obs[None])[0]
+        action = pick(slot_key, q, allowed[slot])
+        move = env.judge_move(
+            state.visited, state.positions[slot], action, state.revisits[slot], unvisited, params
+        )
+        cell = jnp.where(active[slot], move.position, positions[slot])
+        positions = positions.at[slot].set(cell)
+        visited = visited.at[cell[0], cell[1]].set(True)  # an inactive slot's start: visited
+        observations.append(obs)
+        qs.append(q)
+        actions.append(action)
+    return jnp.stack(observations), jnp.stack(qs), jnp.stack(actions)
+
+
+def _greedy_pick(key: jax.Array, q: jax.Array, allowed: jax.Array) -> jax.Array:
+    del key
+    return greedy_actions(q, allowed)
+
+
 def greedy_episode(
     q_fn: Callable[[jax.Array], jax.Array],
     spec: views.ViewSpec,
     mask_invalid: bool,
     task: Task,
     length: int,
+    sequential: bool = False,
 ) -> GreedyEpisode:
     """One epsilon-0 episode of ``q_fn`` ((K, D) -> (K, 4)) on ``task``, ``length`` steps at most
-    (static; the task's ``max_steps`` ends it earlier). A looping policy is "not finished"."""
+    (static; the task's ``max_steps`` ends it earlier). A looping policy is "not finished".
+    ``sequential``: the slots decide in turn (``decide_in_turn``)."""
     first = swarm.reset(task)
+    no_key = jax.random.key(0)  # greedy picks draw nothing
 
     def body(carry, _):
         state, done = carry
-        q = q_fn(observe_team(spec, state, task))
-        actions = greedy_actions(q, allowed_team(state, task, mask_invalid))
+        allowed = allowed_team(state, task, mask_invalid)
+        if sequential:
+            _, _, actions = decide_in_turn(q_fn, spec, state, task, allowed, _greedy_pick, no_key)
+        else:
+            actions = greedy_actions(q_fn(observe_team(spec, state, task)), allowed)
         out = swarm.step(state, actions, task, RewardParams())
         state = tree_where(done, state, out.state)
         return (state, done | out.done), state.positions
@@ -301,7 +357,16 @@ def make_stages(
     _, eval_set = eval_tasks(cfg)
     eval_length = int(np.max(np.asarray(eval_set.env.max_steps)))
 
+    sequential = cfg.decisions == "sequential"
     observe_envs = jax.vmap(lambda s, t: observe_team(view_spec, s, t))
+
+    def in_turn_envs(params, states, tasks, allowed, pick, keys):
+        def one(state, task, allowed, key):
+            q_fn = lambda obs: network.apply(params, obs)  # noqa: E731
+            return decide_in_turn(q_fn, view_spec, state, task, allowed, pick, key)
+
+        return jax.vmap(one)(states, tasks, allowed, keys)
+
     allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, cfg.mask_invalid))
     step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None, None))
     sample_envs = jax.vmap(sample_task, in_axes=(0, None))
@@ -352,12 +417,19 @@ def make_stages(
             params = runner.train.params
             epsilon = epsilon_at(runner.train.env_steps)
 
+            def explore(key, q, allowed):
+                return epsilon_greedy(key, q, allowed, epsilon)
+
             def env_step(carry, step_key):
                 env_state, task, ep_return = carry
-                obs = observe_envs(env_state, task)  # (E, K, D)
                 allowed = allowed_envs(env_state, task)  # (E, K, 4)
-                q = network.apply(params, obs)  # (E, K, 4)
-                actions = epsilon_greedy(step_key, q, allowed, epsilon)
+                if sequential:
+                    keys = jax.random.split(step_key, num_envs)
+                    obs, q, actions = in_turn_envs(params, env_state, task, allowed, explore, keys)
+                else:
+                    obs = observe_envs(env_state, task)  # (E, K, D)
+                    q = network.apply(params, obs)  # (E, K, 4)
+                    actions = epsilon_greedy(step_key, q, allowed, epsilon)
                 out = step_envs(env_state, actions, task, hp.reward, cfg.reward, cfg.credit)
                 ep_return = ep_return + out.reward.sum(-1)
                 stats = (
@@ -376,8 +448,14 @@ def make_stages(
             carry = (runner.env_state, runner.task, runner.ep_return)
             carry, (traj, stats) = jax.lax.scan(env_step, carry, jax.random.split(k_steps, horizon))
             env_state, task, ep_return = carry
-            last_q = network.apply(params, observe_envs(env_state, task))
             last_allowed = allowed_envs(env_state, task)
+            if sequential:  # Q(s_T) of each slot after the earlier slots' greedy choices
+                keys = jax.random.split(k_next, num_envs)  # unused by the greedy pick
+                _, last_q, _ = in_turn_envs(
+                    params, env_state, task, last_allowed, _greedy_pick, keys
+                )
+            else:
+                last_q = network.apply(params, observe_envs(env_state, task))
             runner = runner.replace(env_state=env_state, task=task, ep_return=ep_return)
             return runner, traj, (last_q, last_allowed), stats, epsilon
 
@@ -457,7 +535,9 @@ def make_stages(
                 return network.apply(params, obs)
 
             play = jax.vmap(
-                lambda t: greedy_episode(q_fn, view_spec, cfg.mask_invalid, t, eval_length)
+                lambda t: greedy_episode(
+                    q_fn, view_spec, cfg.mask_invalid, t, eval_length, sequential
+                )
             )
             ep = play(eval_set)
             return ep.steps, ep.finished, ep.coverage
@@ -519,7 +599,8 @@ def greedy_plan(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> dict
         def q_fn(obs):
             return network.apply(params, obs)
 
-        return greedy_episode(q_fn, cfg.view_spec, cfg.mask_invalid, task, length)
+        sequential = cfg.decisions == "sequential"
+        return greedy_episode(q_fn, cfg.view_spec, cfg.mask_invalid, task, length, sequential)
 
     ep = run(params, task)
     k, steps = env_params.num_uavs, int(ep.steps)
