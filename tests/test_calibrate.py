@@ -75,6 +75,19 @@ def test_one_seed_per_device_and_an_unreadable_cache(cache_dir):
     assert json.loads((cache_dir / calibrate.CACHE_NAME).read_text())  # rewritten, valid
 
 
+def test_a_width_within_the_margin_of_the_default_is_noise_and_the_default_is_kept(cache_dir):
+    params, mesh = square_task(TINY).env_params, dist.seed_mesh(1)
+    lines = []
+    close = lambda cfg, params, mesh, blocks: {1: 100.0, 4: 109.0, 16: 90.0}  # noqa: E731
+    assert (
+        calibrate.choose_seed_block(TINY, params, mesh, 16, log=lines.append, measure_fn=close) == 1
+    )
+    assert "none beats 1 by 10%" in lines[-1] and "4: 109" in lines[-1]
+    clear = lambda cfg, params, mesh, blocks: {1: 100.0, 4: 111.0, 16: 90.0}  # noqa: E731
+    wider = TINY.replace(hidden=16)  # another shape: measured, not read from the cache
+    assert calibrate.choose_seed_block(wider, params, mesh, 16, measure_fn=clear) == 4
+
+
 def test_the_real_measurement_times_every_candidate():
     params, mesh = square_task(TINY).env_params, dist.seed_mesh(1)
     rates = calibrate.measure(TINY, params, mesh, [1, 4], steps=4, repeats=1)

@@ -12,7 +12,10 @@ network), and on this project's noisy 2-core machine no fixed width won every me
 - each is compiled as the run will use it (the same ``SeedRunner``, every device busy) and
   plays ``steps`` steps of the same seeds, ``repeats`` times, interleaved, so that the
   machine's drift hits every candidate alike; the widest candidate's seeds serve all of them;
-- the fastest median useful throughput (agent-steps of real seeds per second) wins.
+- the fastest median useful throughput (agent-steps of real seeds per second) wins, but only
+  by a margin (``MARGIN``): a width within it of the default's is noise, and the default is kept
+  (on the quiet 2-core AMD EPYC at 9x9 with 3 UAVs and 64 seeds, widths 1 and 4 measured 5,579
+  and 5,631 agent-steps/s, and the headline run at width 4 was then 3% slower than at 1).
 
 The choice is cached on disk per machine (backend, device kind, CPU model, cores, jax version)
 and shape (every config field that shapes the compiled program, the devices and the seeds per
@@ -49,6 +52,8 @@ CACHE_NAME = "seed_blocks.json"
 MAX_BLOCK = 16
 STEPS = 24  # simultaneous steps per timed call
 REPEATS = 3
+# another width must beat the default's rate by this factor to be chosen (see the docstring)
+MARGIN = 1.10
 # Below this many seconds of estimated single-device work, ``auto`` keeps the default: the
 # calibration's compilations (one per candidate) would cost more than any width can save.
 CALIBRATE_AT_S = 120.0
@@ -176,9 +181,13 @@ def choose_seed_block(
         return int(entry["block"])
     log(f"seed block: calibrating widths {', '.join(map(str, blocks))} on {mesh.size} device(s)")
     rates = (measure_fn or measure)(cfg, params, mesh, blocks)
+    default = blocks[0]  # 1: the CPU default (accelerators never calibrate)
     best = max(blocks, key=lambda b: rates[b])
+    kept = best != default and rates[best] < MARGIN * rates[default]
+    best = default if kept else best
     shown = ", ".join(f"{b}: {rates[b]:,.0f}" for b in blocks)
-    log(f"seed block: {best} (agent-steps/s by width: {shown}; cached in {path})")
+    why = f"; none beats {default} by {MARGIN - 1:.0%}" if kept else ""
+    log(f"seed block: {best} (agent-steps/s by width: {shown}{why}; cached in {path})")
     entry = {
         "block": best,
         "rates": {str(b): rates[b] for b in blocks},
