@@ -30,4 +30,4 @@ for preset in paper-6x6-2uav original-code paper improved; do  # the ablation's 
 done
 jaxswarm-sweep --table "$S" --table-out "$OUT/paper_table3"
 python results/defect_ablation/make_table.py
-python results/paper_table3/compare_issue14.py
+python results/paper_table3/compare_issue14.py > "$OUT/paper_table3/compare_issue14.md"
