@@ -120,6 +120,8 @@ def test_bad_values_give_one_line_errors(change, key):
 def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
     cfg = load_pqn_config()
     assert cfg.reward == "shaped" and cfg.mask_invalid and cfg.num_envs == 128
+    # the preset decides in turn; a config without the key (older run folders) at once
+    assert cfg.decisions == "sequential" and PQNConfig().decisions == "simultaneous"
     assert cfg.replace(num_uavs=3).slots == 3
     with pytest.raises(ConfigError, match="unknown pqn config key"):
         pqn_config_from_dict({"learner": {"gama": 0.9}})
