@@ -73,6 +73,14 @@ class Data:
     def done(self, preset, name, controller, uavs):
         return self.row(preset, name, controller, uavs)["status"] == "done"
 
+    def done_rows(self, preset):
+        """(map, controller, uavs, table row) of every finished experiment of ``preset``."""
+        for name in MAPS:
+            for c, u in ROWS:
+                r = self.row(preset, name, c, u)
+                if r["status"] == "done":
+                    yield name, c, u, r
+
     def val(self, preset, name, controller, uavs, column, fmt=f2):
         r = self.row(preset, name, controller, uavs)
         if r["status"] != "done":
@@ -185,14 +193,10 @@ def b1_walk(d: Data):
     # how many finished rows have a shorter best / median makespan than the walk
     for preset in PRESETS:
         best = med = n_done = 0
-        for name in MAPS:
-            for c, u in ROWS:
-                r = d.row(preset, name, c, u)
-                if r["status"] != "done":
-                    continue
-                n_done += 1
-                best += float(r["best_makespan"]) < float(r["walk_best_makespan"])
-                med += float(r["median_makespan"]) < float(r["walk_median_makespan"])
+        for _, _, _, r in d.done_rows(preset):
+            n_done += 1
+            best += float(r["best_makespan"]) < float(r["walk_best_makespan"])
+            med += float(r["median_makespan"]) < float(r["walk_median_makespan"])
         worse = [
             f"{n} {label(c, u)}"
             for n in MAPS
@@ -489,28 +493,22 @@ def b9_greedy(d: Data):
     n_done = 0
     for preset in PRESETS:
         covs = {"per-uav": [], "global": [], "baseline": []}
-        for name in MAPS:
-            for c, u in ROWS:
-                r = d.row(preset, name, c, u)
-                if r["status"] != "done":
-                    continue
-                n_done += 1
-                covs[c].append((float(r["greedy_coverage_median"]), name, u))
-                if int(r["greedy_finished"]) > 0:
-                    gr = d.summary(preset, name, c, u)["greedy"]
-                    spans = [s for s, ok in zip(gr["makespan"], gr["finished"], strict=True) if ok]
-                    print(
-                        f"{preset} {name} {label(c, u)}: {r['greedy_finished']}/32 finished, "
-                        f"makespans "
-                        f"{sorted(spans)} (bound {r['lower_bound']}); median coverage "
-                        f"{100 * float(r['greedy_coverage_median']):.0f}%; "
-                        f"note: {r['greedy_note'] or '-'}"
-                    )
-                span = float(r["greedy_makespan_median"])
-                if math.isfinite(span):
-                    print(
-                        f"   finite greedy median makespan {span} in {preset} {name} {label(c, u)}"
-                    )
+        for name, c, u, r in d.done_rows(preset):
+            n_done += 1
+            covs[c].append((float(r["greedy_coverage_median"]), name, u))
+            if int(r["greedy_finished"]) > 0:
+                gr = d.summary(preset, name, c, u)["greedy"]
+                spans = [s for s, ok in zip(gr["makespan"], gr["finished"], strict=True) if ok]
+                print(
+                    f"{preset} {name} {label(c, u)}: {r['greedy_finished']}/32 finished, "
+                    f"makespans "
+                    f"{sorted(spans)} (bound {r['lower_bound']}); median coverage "
+                    f"{100 * float(r['greedy_coverage_median']):.0f}%; "
+                    f"note: {r['greedy_note'] or '-'}"
+                )
+            span = float(r["greedy_makespan_median"])
+            if math.isfinite(span):
+                print(f"   finite greedy median makespan {span} in {preset} {name} {label(c, u)}")
         for c, v in covs.items():
             if v:
                 lo, hi = min(v), max(v)
