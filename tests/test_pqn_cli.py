@@ -213,3 +213,87 @@ def test_paper_preset_column_shows_greedy_where_table3_has_it(tmp_path):
         ("6x6", 2): "greedy not finished (3/32 finish); 159 (training, solved only)",
         ("7x7", 1): "300 (training, solved only)",  # a Table 3 from before the greedy column
     }
+
+
+def _coverage_experiment(name: str, uavs: int, spans) -> dict:
+    """A pqn sweep experiment as ``learned.pqn_experiments`` returns it (only what the table
+    reads)."""
+    rows, cols = map(int, name.split("x"))
+    row = {
+        "task": f"{name}/{uavs}",
+        "cells": rows * cols,
+        "uavs": uavs,
+        "seeds": len(spans),
+        "greedy_median": float(np.median(spans)),
+        "greedy_ci_low": float(np.min(spans)),
+        "greedy_ci_high": float(np.max(spans)),
+        "finished_share": float(np.mean(np.isfinite(spans))),
+        "bound": 8,
+        "classic": 9,
+        "walk_median": 64.0,
+        "walk_finished_share": 0.1,
+        "p_vs_walk": 1e-6,
+        "p_shorter_than_walk": 1.0,
+    }
+    meta = {"map": name}
+    summary = {"rows": [row], "agent_steps_per_seed": 1000}
+    return {"meta": meta, "summary": summary, "spans": np.asarray(spans, float)}
+
+
+def test_l1b_tests_each_paper_network_and_shows_the_weaker_result_with_holm():
+    from jaxswarm.analysis.stats import holm, mann_whitney
+
+    better = np.array([12.0] * 8 + [13.0] * 8)
+    mixed = np.full(16, 20.0)
+    paper = {
+        ("5x5", 2): {"global": np.full(32, np.inf), "per-uav": np.full(32, 30.0)},
+        ("6x6", 2): {"global": np.full(32, 10.0), "per-uav": np.full(32, np.inf)},
+    }
+    experiments = [
+        _coverage_experiment("5x5", 2, better),
+        _coverage_experiment("6x6", 2, mixed),
+        _coverage_experiment("7x7", 1, better),  # no paper row: not tested
+    ]
+    rows = {(r["map"], r["uavs"]): r for r in coverage.coverage_rows(experiments, {}, paper)}
+    a, b, c = rows["5x5", 2], rows["6x6", 2], rows["7x7", 1]
+    # the larger p of the two networks' tests, the weaker direction
+    want_a = max(mann_whitney(better, other).p for other in paper["5x5", 2].values())
+    assert a["p_vs_paper"] == pytest.approx(want_a) and a["p_shorter_than_paper"] == 1.0
+    assert b["p_shorter_than_paper"] == 0.0  # longer than the paper's global network
+    assert c["p_vs_paper"] is None and c["p_vs_paper_holm"] is None
+    np.testing.assert_allclose(
+        [a["p_vs_paper_holm"], b["p_vs_paper_holm"]], holm([a["p_vs_paper"], b["p_vs_paper"]])
+    )
+    table = coverage.coverage_markdown(list(rows.values()), "t")
+    lines = {line.split(" | ")[0]: line for line in table.splitlines() if line.startswith("| ")}
+    assert lines["| 5x5"].rstrip(" |").split(" | ")[-1].startswith("shorter (")
+    assert lines["| 6x6"].rstrip(" |").split(" | ")[-1].startswith("longer (")
+    assert lines["| 7x7"].rstrip(" |").split(" | ")[-1] == "-"
+
+
+def test_the_paper_spans_and_the_final_spans_are_read_from_the_run_folders(tmp_path):
+    from jaxswarm.analysis.learned import final_spans, paper_preset_spans
+    from jaxswarm.runtime.runs import EXPERIMENT_FILE
+
+    sweep = tmp_path / "sweep"
+    for preset, controller in (("paper", "global"), ("paper", "per-uav"), ("improved", "global")):
+        folder = sweep / f"{preset}-5x5-2uav-{controller}"
+        folder.mkdir(parents=True)
+        meta = {"preset": preset, "map": "5x5", "num_uavs": 2, "controller": controller}
+        (folder / EXPERIMENT_FILE).write_text(json.dumps(meta))
+        greedy = {"makespan": [10, 20, 30], "finished": [True, False, controller == "global"]}
+        (folder / "summary.json").write_text(json.dumps({"greedy": greedy}))
+    spans = paper_preset_spans(sweep)
+    assert list(spans) == [("5x5", 2)] and sorted(spans["5x5", 2]) == ["global", "per-uav"]
+    np.testing.assert_array_equal(spans["5x5", 2]["global"], [10, np.inf, 30])
+    np.testing.assert_array_equal(spans["5x5", 2]["per-uav"], [10, np.inf, np.inf])
+    assert paper_preset_spans(tmp_path / "nothing") == {}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "learning_curve.csv").write_text(
+        "seed,eval,agent_steps,task,makespan,finished,coverage\n"
+        "1,0,100,5x5/2,30,0,0.5\n0,0,100,5x5/2,20,1,1\n"
+        "1,1,200,5x5/2,14,1,1\n0,1,200,5x5/2,32,0,0.9\n"
+    )
+    np.testing.assert_array_equal(final_spans(run, "5x5/2"), [np.inf, 14])  # seed order
+    assert final_spans(run, "9x9/3") is None and final_spans(tmp_path, "5x5/2") is None

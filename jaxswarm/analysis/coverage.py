@@ -133,9 +133,9 @@ def format_table(rows: list[dict], title: str) -> str:
     return "\n".join(lines)
 
 
-def _versus_walk(row: dict) -> str:
+def _versus(row: dict, against: str = "walk") -> str:
     """ "shorter" / "longer" where Holm's p < 0.05, else "no difference", with p."""
-    p, shorter = row["p_vs_walk_holm"], row.get("p_shorter_than_walk")
+    p, shorter = row.get(f"p_vs_{against}_holm"), row.get(f"p_shorter_than_{against}")
     if p is None or shorter is None:
         return "-"
     word = "no difference" if p >= 0.05 else ("shorter" if shorter > 0.5 else "longer")
@@ -190,14 +190,44 @@ TABLE_COLUMNS = (
     "p_vs_walk_holm",
     "l1_met",
     "paper_preset",
+    "p_vs_paper_holm",
 )
 
 
-def coverage_rows(experiments: list[dict[str, Any]], paper: dict | None = None) -> list[dict]:
+def _against_paper(spans: np.ndarray | None, paper: dict[str, np.ndarray] | None) -> dict:
+    """L1b's test against the paper preset: two-sided Mann-Whitney of the seeds' greedy
+    makespans against each of the paper preset's networks (its controllers); the largest p and
+    the weakest direction, so that "shorter" means shorter than every one of them."""
+    if spans is None or not paper:
+        return {"p_vs_paper": None, "p_shorter_than_paper": None}
+    tests = [mann_whitney(spans, other) for other in paper.values()]
+    return {
+        "p_vs_paper": max(t.p for t in tests),
+        "p_shorter_than_paper": min(1.0 - t.effect for t in tests),
+    }
+
+
+def _holm_column(rows: list[dict], key: str) -> None:
+    """``key + "_holm"``: Holm over the rows that have ``key`` (None elsewhere)."""
+    tested = [i for i, row in enumerate(rows) if row[key] is not None]
+    adjusted = holm([rows[i][key] for i in tested])
+    for i, p in zip(tested, adjusted, strict=True):
+        rows[i][f"{key}_holm"] = p
+    for row in rows:
+        row.setdefault(f"{key}_holm", None)
+
+
+def coverage_rows(
+    experiments: list[dict[str, Any]],
+    paper: dict | None = None,
+    paper_spans: dict[tuple[str, int], dict[str, np.ndarray]] | None = None,
+) -> list[dict]:
     """One row per (map, UAVs) from pqn experiment summaries (``experiment.json`` meta plus
     ``summary.json``), with Holm over the rows' tests against the walk and the L1 target:
     median greedy makespan <= 1.25 x ceil((N - 1) / k) with >= 95% of episodes finished.
-    ``paper``: (map, uavs) -> the paper preset's figure to show beside it (a text)."""
+    ``paper``: (map, uavs) -> the paper preset's figure to show beside it (a text).
+    ``paper_spans``: (map, uavs) -> {controller: the paper preset's per-seed greedy makespans}
+    for L1b's test, against each experiment's per-seed makespans (``e["spans"]``)."""
     rows = []
     for e in experiments:
         r = e["summary"]["rows"][0]
@@ -223,14 +253,13 @@ def coverage_rows(experiments: list[dict[str, Any]], paper: dict | None = None) 
                 "p_shorter_than_walk": r.get("p_shorter_than_walk"),
                 "l1_met": bool(median <= 1.25 * counting and r["finished_share"] >= 0.95),
                 "paper_preset": (paper or {}).get((e["meta"]["map"], r["uavs"]), "not measured"),
+                **_against_paper(
+                    e.get("spans"), (paper_spans or {}).get((e["meta"]["map"], r["uavs"]))
+                ),
             }
         )
-    tested = [i for i, row in enumerate(rows) if row["p_vs_walk"] is not None]
-    adjusted = holm([rows[i]["p_vs_walk"] for i in tested])
-    for i, p in zip(tested, adjusted, strict=True):
-        rows[i]["p_vs_walk_holm"] = p
-    for row in rows:
-        row.setdefault("p_vs_walk_holm", None)
+    _holm_column(rows, "p_vs_walk")
+    _holm_column(rows, "p_vs_paper")
     return sorted(rows, key=lambda row: (*map(int, row["map"].split("x")), row["uavs"]))
 
 
@@ -241,19 +270,20 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
         "",
         "| map | UAVs | seeds | agent-steps/seed | greedy median [95% CI] | finished | "
         "ceil((N-1)/k) | x | tight bound | classic | walk median | walk finished | "
-        "vs walk (Holm p) | L1 | paper preset |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "vs walk (Holm p) | L1 | paper preset | vs paper preset (Holm p) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ci = f"{_steps(r['greedy_median'])} [{_steps(r['greedy_ci_low'])}, "
         ci += f"{_steps(r['greedy_ci_high'])}]"
-        p = _versus_walk(r)
+        p = _versus(r)
         lines.append(
             f"| {r['map']} | {r['uavs']} | {r['seeds']} | {r['agent_steps']:,} | {ci} | "
             f"{r['finished_share']:.0%} | {r['counting_bound']} | "
             f"{_ratio(r['ratio_to_counting_bound'])} | {r['bound']} | {r['classic']} | "
             f"{_steps(r['walk_median'])} | {r['walk_finished_share']:.0%} | {p} | "
-            f"{'met' if r['l1_met'] else 'not met'} | {r['paper_preset']} |"
+            f"{'met' if r['l1_met'] else 'not met'} | {r['paper_preset']} | "
+            f"{_versus(r, 'paper')} |"
         )
     met = sum(r["l1_met"] for r in rows)
     lines += [
@@ -262,6 +292,9 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
         f"{len(rows)} rows. Greedy: epsilon 0, one episode per seed; an unfinished episode counts "
         "as an infinite makespan. Walk: uniform random moves, 64 episodes, median makespan with "
         f"{WALK_LONG_FACTOR} x the bound, finished share within the learner's budget; p: two-sided "
-        "Mann-Whitney of the seeds' greedy makespans against the walk's, Holm over the rows.",
+        "Mann-Whitney of the seeds' greedy makespans against the walk's, Holm over the rows. "
+        "Vs paper preset (L1b): the same test against the paper preset's greedy makespans (each "
+        "of its 32 seeds' final network flown once, Table 3), for each of its networks (global "
+        "and per-uav); the larger p and the weaker direction are shown, Holm over the rows.",
     ]
     return "\n".join(lines) + "\n"

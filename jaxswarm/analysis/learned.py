@@ -6,7 +6,8 @@ for its global network. Its greedy figure is each seed's final network flown onc
 exploration: the median makespan (unfinished seeds count as longest) and the seeds that finish.
 Beside it is the median makespan of its *solved training* episodes, with exploration. A Table 3
 made before the runs recorded greedy outcomes has only that second figure, and the column says
-so.
+so. L1b's test against the paper preset takes the per-seed greedy makespans of both its networks
+(global and per-uav) from the Table 3 sweep folder (``results/paper_table3/sweep``).
 """
 
 from __future__ import annotations
@@ -18,12 +19,20 @@ import math
 from pathlib import Path
 from typing import Any
 
-from jaxswarm.analysis.coverage import TABLE_COLUMNS, coverage_markdown, coverage_rows
+import numpy as np
+
+from jaxswarm.analysis.coverage import (
+    TABLE_COLUMNS,
+    coverage_markdown,
+    coverage_rows,
+    finish_makespans,
+)
 from jaxswarm.analysis.metrics import makespan_text
 from jaxswarm.runtime.files import atomic_write_text
 from jaxswarm.runtime.runs import EXPERIMENT_FILE, finished_experiments
 
 PAPER_TABLE3 = Path("results") / "paper_table3" / "table3.csv"
+PAPER_SWEEP = Path("results") / "paper_table3" / "sweep"
 
 
 def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], str]:
@@ -47,20 +56,59 @@ def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], st
     return column
 
 
+def paper_preset_spans(sweep: Path = PAPER_SWEEP) -> dict[tuple[str, int], dict[str, np.ndarray]]:
+    """(map, uavs) -> {controller: per-seed greedy makespans, +inf where the seed's final network
+    did not finish} of the paper preset's Table 3 experiments that recorded greedy outcomes."""
+    spans: dict[tuple[str, int], dict[str, np.ndarray]] = {}
+    for folder in finished_experiments(sweep) if sweep.is_dir() else []:
+        meta = json.loads((folder / EXPERIMENT_FILE).read_text())
+        if meta.get("preset") != "paper":
+            continue
+        greedy = json.loads((folder / "summary.json").read_text()).get("greedy")
+        if greedy:
+            key = (meta["map"], int(meta["num_uavs"]))
+            spans.setdefault(key, {})[meta["controller"]] = finish_makespans(
+                greedy["makespan"], greedy["finished"]
+            )
+    return spans
+
+
+def final_spans(folder: Path, task: str) -> np.ndarray | None:
+    """Per-seed greedy makespans (+inf: not finished) at a pqn run's last evaluation of ``task``,
+    from its ``learning_curve.csv`` (None without one)."""
+    path = folder / "learning_curve.csv"
+    if not path.is_file():
+        return None
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["task"] == task]
+    if not rows:
+        return None
+    last = max(int(r["eval"]) for r in rows)
+    rows = sorted((r for r in rows if int(r["eval"]) == last), key=lambda r: int(r["seed"]))
+    return finish_makespans(
+        [float(r["makespan"]) for r in rows], [r["finished"] == "1" for r in rows]
+    )
+
+
 def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
-    """The finished pqn experiments of a sweep folder: their ``experiment.json`` and summary."""
+    """The finished pqn experiments of a sweep folder: their ``experiment.json``, summary and
+    per-seed final greedy makespans (``spans``)."""
     found = []
     for folder in finished_experiments(sweep_dir):
         summary = json.loads((folder / "summary.json").read_text())
         if summary.get("learner") != "pqn":
             continue
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
-        found.append({"meta": meta, "summary": summary, "folder": folder})
+        spans = final_spans(folder, summary["rows"][0]["task"])
+        found.append({"meta": meta, "summary": summary, "folder": folder, "spans": spans})
     return found
 
 
 def write_coverage_table(
-    sweep_dir: str | Path, dest: str | Path | None = None, table3: Path = PAPER_TABLE3
+    sweep_dir: str | Path,
+    dest: str | Path | None = None,
+    table3: Path = PAPER_TABLE3,
+    paper_sweep: Path = PAPER_SWEEP,
 ) -> tuple[Path, Path]:
     """``coverage.md`` and ``coverage.csv`` of a pqn sweep folder into ``dest`` (default: it)."""
     sweep_dir = Path(sweep_dir)
@@ -68,7 +116,9 @@ def write_coverage_table(
         raise ValueError(f"sweep folder {sweep_dir} does not exist")
     dest = Path(dest) if dest is not None else sweep_dir
     dest.mkdir(parents=True, exist_ok=True)
-    rows = coverage_rows(pqn_experiments(sweep_dir), paper_preset_column(table3))
+    rows = coverage_rows(
+        pqn_experiments(sweep_dir), paper_preset_column(table3), paper_preset_spans(paper_sweep)
+    )
     md = atomic_write_text(
         dest / "coverage.md",
         coverage_markdown(rows, f"Learned coverage, greedy ({sweep_dir.name})"),
