@@ -50,6 +50,7 @@ class PQNConfig:
     view: Literal["full", "crop+pooled"] = "full"
     view_radius: int = 4
     pooled_size: int = 5
+    pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
     # network
     width: int = 256
     depth: int = 2
@@ -179,7 +180,9 @@ class PQNConfig:
 
     @property
     def view_spec(self) -> ViewSpec:
-        return ViewSpec(self.view, self.view_radius, self.pooled_size, self.max_uavs)
+        return ViewSpec(
+            self.view, self.view_radius, self.pooled_size, self.max_uavs, pooled=self.pooled
+        )
 
     def replace(self, **changes: Any) -> PQNConfig:
         return dataclasses.replace(self, **changes)

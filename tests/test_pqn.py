@@ -106,6 +106,7 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"num_uavs": 4}, "num_uavs"),
         ({"minibatches": 3}, "minibatches"),
         ({"pooled_size": 4}, "pooled_size"),
+        ({"pooled": "max"}, "pooled"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
     ],

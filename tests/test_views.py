@@ -116,6 +116,24 @@ def test_crop_and_pooled_map_by_hand():
     np.testing.assert_array_equal(obs[-2:], [1, 0])
 
 
+def test_pooled_mean_and_max_by_hand():
+    spec = ViewSpec(mode="crop+pooled", view_radius=1, pooled_size=3, max_uavs=2, pooled="mean+max")
+    obs = np.asarray(views.observe(spec, VISITABLE, VISITED, POSITIONS, ACTIVE, 0))
+    assert obs.shape == (views.obs_size(spec, 3, 4),) == (9 * 3 + 9 * 4 + 2,)
+    mean_only = ViewSpec(mode="crop+pooled", view_radius=1, pooled_size=3, max_uavs=2)
+    plain = np.asarray(views.observe(mean_only, VISITABLE, VISITED, POSITIONS, ACTIVE, 0))
+    np.testing.assert_array_equal(obs[:27], plain[:27])  # the crop is unchanged
+    pooled = obs[27:63].reshape(3, 3, 4)
+    np.testing.assert_array_equal(pooled[..., :3], plain[27:54].reshape(3, 3, 3))
+    # UAV 0 at (0, 0): block (i, j) covers grid rows 3i-4..3i-2 and cols 3j-4..3j-2; the 8
+    # unvisited cells fall 2, 3, 2 and 1 into blocks (1, 1), (1, 2), (2, 1) and (2, 2)
+    np.testing.assert_allclose(pooled[..., UNVISITED] * 9, [[0, 0, 0], [0, 2, 3], [0, 2, 1]])
+    np.testing.assert_array_equal(pooled[..., 3], [[0, 0, 0], [0, 1, 1], [0, 1, 1]])
+    np.testing.assert_array_equal(obs[-2:], [1, 0])
+    with pytest.raises(ValueError, match="pooled must be mean or mean"):
+        ViewSpec(mode="crop+pooled", pooled="max")
+
+
 @pytest.mark.parametrize("rows,cols", [(3, 4), (5, 2), (1, 6)])
 def test_views_vmap_over_uavs_and_the_centre_cell_is_the_uav(rows, cols):
     spec = ViewSpec(mode="full", max_uavs=3)

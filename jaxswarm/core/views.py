@@ -9,7 +9,10 @@ Each UAV sees the grid shifted so that its own cell sits at the centre of the ca
 ``"full"``: a ``(2 rows - 1, 2 cols - 1, 3)`` canvas shows the whole field from any cell.
 ``"crop+pooled"``: a ``(2 r + 1, 2 r + 1, 3)`` crop of radius ``view_radius`` around the UAV, plus
 the UAV-centred canvas of the whole field mean-pooled to ``(pooled_size, pooled_size, 3)``, so the
-far frontier stays visible at a fixed input size whatever the field's size.
+far frontier stays visible at a fixed input size whatever the field's size. With
+``pooled = "mean+max"`` the pooled map gains a fourth channel, the block's maximum of channel 0:
+1.0 wherever a block holds any unvisited cell, so the last few cells of a large field do not fade
+to a mean of a few hundredths.
 
 The observation vector is the flattened view(s) followed by a one-hot of the UAV's index
 (``max_uavs`` wide): UAVs that start on one cell see identical views, and without it a shared
@@ -39,10 +42,13 @@ class ViewSpec:
     view_radius: int = 4  # crop+pooled: crop of (2 r + 1) x (2 r + 1) cells
     pooled_size: int = 5  # crop+pooled: pooled map of P x P blocks (P odd keeps the UAV central)
     max_uavs: int = 3  # width of the UAV-index one-hot
+    pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
 
     def __post_init__(self) -> None:
         if self.mode not in ("full", "crop+pooled"):
             raise ValueError(f"view mode must be full or crop+pooled, got {self.mode!r}")
+        if self.pooled not in ("mean", "mean+max"):
+            raise ValueError(f"pooled must be mean or mean+max, got {self.pooled!r}")
         if self.view_radius < 1 or self.pooled_size < 1 or self.pooled_size % 2 == 0:
             raise ValueError("view_radius must be >= 1 and pooled_size odd and >= 1")
         if self.max_uavs < 1:
@@ -99,8 +105,11 @@ def full_view(maps: jax.Array, position: jax.Array) -> jax.Array:
     return centred_window(maps, position, rows - 1, cols - 1)
 
 
-def pooled_view(maps: jax.Array, position: jax.Array, pooled_size: int) -> jax.Array:
-    """``(P, P, 3)``: the centred canvas of the whole field, mean-pooled in odd blocks."""
+def pooled_view(
+    maps: jax.Array, position: jax.Array, pooled_size: int, pooled: str = "mean"
+) -> jax.Array:
+    """``(P, P, 3)``: the centred canvas of the whole field, mean-pooled in odd blocks;
+    ``(P, P, 4)`` with ``pooled = "mean+max"``: channel 3 is the block maximum of channel 0."""
     rows, cols = maps.shape[:2]
     block_r, block_c = pool_blocks(rows, cols, pooled_size)
     # odd * odd blocks: the centre cell is the centre of the central block
@@ -108,7 +117,10 @@ def pooled_view(maps: jax.Array, position: jax.Array, pooled_size: int) -> jax.A
         maps, position, (pooled_size * block_r - 1) // 2, (pooled_size * block_c - 1) // 2
     )
     blocks = window.reshape(pooled_size, block_r, pooled_size, block_c, maps.shape[-1])
-    return blocks.mean(axis=(1, 3))
+    mean = blocks.mean(axis=(1, 3))
+    if pooled == "mean":
+        return mean
+    return jnp.concatenate([mean, blocks[..., UNVISITED : UNVISITED + 1].max(axis=(1, 3))], -1)
 
 
 def observe(
@@ -126,7 +138,7 @@ def observe(
         parts = [full_view(maps, position)]
     else:
         crop = centred_window(maps, position, spec.view_radius, spec.view_radius)
-        parts = [crop, pooled_view(maps, position, spec.pooled_size)]
+        parts = [crop, pooled_view(maps, position, spec.pooled_size, spec.pooled)]
     one_hot = jax.nn.one_hot(uav, spec.max_uavs, dtype=jnp.float32)
     return jnp.concatenate([p.reshape(-1) for p in parts] + [one_hot])
 
@@ -134,7 +146,9 @@ def observe(
 def obs_size(spec: ViewSpec, rows: int, cols: int) -> int:
     """Length of ``observe``'s vector on a ``rows x cols`` grid."""
     if spec.mode == "full":
-        cells = (2 * rows - 1) * (2 * cols - 1)
+        size = (2 * rows - 1) * (2 * cols - 1) * NUM_CHANNELS
     else:
-        cells = (2 * spec.view_radius + 1) ** 2 + spec.pooled_size**2
-    return cells * NUM_CHANNELS + spec.max_uavs
+        pooled_channels = NUM_CHANNELS + (spec.pooled == "mean+max")
+        size = (2 * spec.view_radius + 1) ** 2 * NUM_CHANNELS
+        size += spec.pooled_size**2 * pooled_channels
+    return size + spec.max_uavs

@@ -351,6 +351,7 @@ ADDED_KEYS: dict[str, Any] = {
     "stop_at_coverage": False,  # TrainConfig, issue 14
     "team_share": 0.5,  # PQNConfig, with credit = "mixed" (unused by the other credits)
     "decisions": "simultaneous",  # PQNConfig, before the UAVs could decide in turn
+    "pooled": "mean",  # PQNConfig, before the pooled map could add max(unvisited)
 }
 
 
