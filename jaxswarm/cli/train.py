@@ -168,9 +168,12 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     cfg, task = build_task(cfg, fld, prepared)
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
     print(f"step budget: {cfg.step_budget} steps per episode, from {task.budget_note}")
+    run_devices = args.devices
     if jax.default_backend() == "cpu" and single_process:
-        used = min(len(jax.local_devices()), cfg.seeds, args.devices or cfg.seeds)
-        print(cpu_layout_note(used, cfg, chosen=args.devices is None))
+        # the layout chosen above, also where this process's JAX already had more CPU devices
+        # (a library caller, a test session): claim_cpu_cores only works before JAX starts
+        run_devices = min(len(jax.local_devices()), cfg.seeds, devices or cfg.seeds)
+        print(cpu_layout_note(run_devices, cfg, chosen=args.devices is None))
     out = Path(args.out) if args.out else default_run_folder(cfg)
     try:  # a bad output folder must fail now, not after the training
         out.mkdir(parents=True, exist_ok=True)
@@ -187,7 +190,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         result = run_training(
             cfg,
             task,
-            devices=args.devices,
+            devices=run_devices,
             seed_block=args.seed_block or "auto",
             seed_chunk=args.seed_chunk,
             chunk_steps=args.chunk,
