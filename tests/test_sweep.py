@@ -636,7 +636,7 @@ eval_every = 16
 """
 
 
-def test_pqn_sweep_file_resolves_fixed_maps(tmp_path):
+def test_pqn_sweep_file_resolves_fixed_maps(tmp_path, capsys):
     path = tmp_path / "pqn.toml"
     path.write_text(PQN_SWEEP)
     s = sw.load_sweep(path)
@@ -644,6 +644,9 @@ def test_pqn_sweep_file_resolves_fixed_maps(tmp_path):
     cfg = s.experiments[1].cfg
     assert (cfg.task, cfg.rows, cfg.cols, cfg.num_uavs, cfg.seeds) == ("fixed", 3, 3, 2, 2)
     assert s.experiments[0].meta()["controller"] == "shared"
+    # --dry-run lists a pqn experiment by its agent-steps (it has no episodes)
+    assert sweep_cli.main([str(path), "--dry-run", "--out", str(tmp_path / "out")]) == 0
+    assert "todo  pqn-3x3-2uav-shared  (2 seeds x 4,096 agent-steps)" in capsys.readouterr().out
     path.write_text(PQN_SWEEP.replace("num_uavs = [1, 2]", "num_uavs = [1]\nepisodes = [3]"))
     with pytest.raises(sw.SweepError, match="episodes: the pqn learner counts"):
         sw.load_sweep(path)

@@ -106,7 +106,9 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         chosen = select(sweep.experiments, args.only)
         for e in chosen:
             state = experiment_status(out, e)
-            print(f"{state:4}  {e.id}  ({e.cfg.seeds} seeds x {e.cfg.episodes} episodes)")
+            length = getattr(e.cfg, "episodes", None)
+            length = f"{length} episodes" if length else f"{e.cfg.total_agent_steps:,} agent-steps"
+            print(f"{state:4}  {e.id}  ({e.cfg.seeds} seeds x {length})")
         todo = sum(experiment_status(out, e) == "todo" for e in chosen)
         print(f"{len(chosen)} experiment(s), {todo} to run, out {out}")
         return 0
