@@ -109,6 +109,10 @@ class PQNConfig:
             raise ConfigError("min_rows/min_cols must not exceed rows/cols")
         if self.pooled_size % 2 == 0:
             raise ConfigError(f"pooled_size must be odd, got {self.pooled_size}")
+        if self.pooled != "mean" and self.view != "crop+pooled":
+            raise ConfigError(
+                f"pooled = {self.pooled!r} needs view = 'crop+pooled' (full has no pool)"
+            )
         for name in ("gamma", "lam", "epsilon_start", "epsilon_end", "epsilon_decay_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")

@@ -107,6 +107,7 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"minibatches": 3}, "minibatches"),
         ({"pooled_size": 4}, "pooled_size"),
         ({"pooled": "max"}, "pooled"),
+        ({"pooled": "mean+max"}, "pooled"),  # the full view has no pooled map
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
     ],
