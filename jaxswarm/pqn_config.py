@@ -51,6 +51,8 @@ class PQNConfig:
     view_radius: int = 4
     pooled_size: int = 5
     pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
+    # "frontier": 4 more inputs, the moves that shorten the path to the nearest unvisited cell
+    guide: Literal["none", "frontier"] = "none"
     # network
     width: int = 256
     depth: int = 2
@@ -185,7 +187,12 @@ class PQNConfig:
     @property
     def view_spec(self) -> ViewSpec:
         return ViewSpec(
-            self.view, self.view_radius, self.pooled_size, self.max_uavs, pooled=self.pooled
+            self.view,
+            self.view_radius,
+            self.pooled_size,
+            self.max_uavs,
+            pooled=self.pooled,
+            guide=self.guide,
         )
 
     def replace(self, **changes: Any) -> PQNConfig:

@@ -28,13 +28,16 @@ TINY = PQNConfig(
     total_agent_steps=8 * 4 * 2 * 4,
     eval_every=2,
 )
-# the other side of every switch: sampled maps, crop+pooled views, paper rewards, no masking
+# the other side of every switch: sampled maps, crop+pooled views with max pooling and the
+# frontier guide, paper rewards, no masking
 TINY_SAMPLED = TINY.replace(
     task="sampled",
     rows=4,
     cols=5,
     max_uavs=3,
     view="crop+pooled",
+    pooled="mean+max",
+    guide="frontier",
     reward="paper",
     credit="every",
     mask_invalid=False,
@@ -108,6 +111,7 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"pooled_size": 4}, "pooled_size"),
         ({"pooled": "max"}, "pooled"),
         ({"pooled": "mean+max"}, "pooled"),  # the full view has no pooled map
+        ({"guide": "nearest"}, "guide"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
     ],
@@ -354,3 +358,31 @@ def test_training_in_turn_is_deterministic_and_differs_from_at_once(tiny_runs):
     assert int(state.agent_steps) == 8 * 4 * 2 * 4
     plan = pqn.greedy_plan(cfg, state.params, env.square_params(3, 4, 2, max_steps=30))
     assert plan["positions"].shape == (plan["steps"] + 1, 2, 2)
+
+
+@pytest.mark.parametrize("uavs,sequential", [(1, False), (3, False), (3, True)])
+def test_following_the_frontier_guide_covers_a_map_with_holes(uavs, sequential):
+    """The guide's greedy policy (the nearest-frontier heuristic, ``views.guide_q``) never loops:
+    every move it flags shortens the path to an unvisited cell, so each UAV keeps reaching new
+    cells until none is left. An unguided policy that prefers "left" loops at once."""
+    from jaxswarm.core import views
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+
+    mask = np.ones((6, 7), bool)
+    mask[1:4, 2] = mask[4, 4:6] = False  # a wall and a block
+    params = env.make_params(mask, (5, 0), uavs, max_steps=120)
+    task = task_from_params(params, TaskSpec(rows=6, cols=7, max_uavs=uavs))
+    spec = views.ViewSpec(max_uavs=uavs, guide="frontier")
+    ep = jax.jit(
+        lambda t: pqn.greedy_episode(
+            lambda obs: views.guide_q(spec, obs), spec, True, t, 120, sequential
+        )
+    )(task)
+    assert bool(ep.finished) and float(ep.coverage) == 1.0
+    bound = -(-(int(mask.sum()) - 1) // uavs)
+    assert bound <= int(ep.steps) < 120
+    left = jnp.array([1.0, 0.0, 0.0, 0.0])
+    loop = pqn.greedy_episode(
+        lambda obs: jnp.broadcast_to(left, obs.shape[:-1] + (4,)), spec, True, task, 120
+    )
+    assert not bool(loop.finished)

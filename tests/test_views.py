@@ -148,3 +148,70 @@ def test_views_vmap_over_uavs_and_the_centre_cell_is_the_uav(rows, cols):
     # every UAV sees exactly the R x C grid as not blocked, whatever its cell
     assert np.all((1 - canvas[..., BLOCKED]).sum(axis=(1, 2)) == rows * cols)
     assert np.all(canvas[:, rows - 1, cols - 1, BLOCKED] == 0)
+
+
+# --------------------------------------------------------------------------- frontier guide
+
+FAR = 12  # rows * cols of the 3x4 map: unreachable
+
+
+class FrontierGuide(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_distances_and_flags_by_hand_around_the_hole(self):
+        # only (1, 3) unvisited: the path from the left half goes round the hole at (1, 2)
+        visited = VISITABLE.copy()
+        visited[1, 3] = False
+        dist = self.variant(views.frontier_distance)(VISITABLE, visited)
+        expect = [[4, 3, 2, 1], [5, 4, FAR, 0], [4, 3, 2, 1]]
+        np.testing.assert_array_equal(dist, expect)
+        guide = self.variant(views.frontier_guide)
+        # flags in MOVES order (left, up, right, down)
+        cases = {
+            (1, 1): [0, 1, 0, 1],
+            (0, 0): [0, 0, 1, 0],
+            (0, 3): [0, 0, 0, 1],
+            (1, 0): [0, 1, 1, 1],
+        }
+        for cell, flags in cases.items():
+            np.testing.assert_array_equal(guide(VISITABLE, visited, jnp.array(cell)), flags)
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_all_visited_or_cut_off_flags_nothing(self):
+        guide = self.variant(views.frontier_guide)
+        np.testing.assert_array_equal(guide(VISITABLE, VISITABLE, jnp.array([0, 0])), [0] * 4)
+        # 1x3 corridor with its middle blocked: (0, 2) is unvisited but cannot be reached
+        visitable, visited = np.array([[True, False, True]]), np.array([[True, False, False]])
+        dist = views.frontier_distance(visitable, visited)
+        np.testing.assert_array_equal(dist, [[3, 3, 0]])
+        np.testing.assert_array_equal(guide(visitable, visited, jnp.array([0, 0])), [0] * 4)
+
+
+def test_guide_in_the_observation_by_hand():
+    spec = ViewSpec(mode="full", max_uavs=2, guide="frontier")
+    plain = ViewSpec(mode="full", max_uavs=2)
+    assert views.obs_size(spec, 3, 4) == views.obs_size(plain, 3, 4) + 4
+    for uav, flags in ((0, [0, 0, 0, 1]), (1, [1, 1, 0, 0])):
+        # UAV 0 at (0, 0): (1, 0) is unvisited, (0, 1) is visited and 1 from (0, 2) like
+        # (0, 0) itself; UAV 1 at (2, 3): (2, 2) and (1, 3) are unvisited
+        obs = np.asarray(views.observe(spec, VISITABLE, VISITED, POSITIONS, ACTIVE, uav))
+        without = np.asarray(views.observe(plain, VISITABLE, VISITED, POSITIONS, ACTIVE, uav))
+        np.testing.assert_array_equal(obs[:-6], without[:-2])  # the view is unchanged
+        np.testing.assert_array_equal(obs[-6:-2], flags)
+        np.testing.assert_array_equal(obs[-2:], np.eye(2)[uav])
+        np.testing.assert_array_equal(views.guide_q(spec, jnp.asarray(obs)), flags)
+    with pytest.raises(ValueError, match="guide_q needs guide"):
+        views.guide_q(plain, jnp.zeros(5))
+    with pytest.raises(ValueError, match="guide must be none or frontier"):
+        ViewSpec(guide="nearest")
+
+
+def test_guide_under_vmap_equals_one_map_at_a_time():
+    # the relaxation runs as many rounds as the slowest map needs; each result stays its own
+    key = jax.random.key(3)
+    visitable = jax.random.uniform(key, (6, 5, 7)) > 0.2
+    visited = jax.random.uniform(jax.random.key(4), (6, 5, 7)) > 0.1 * jnp.arange(6)[:, None, None]
+    batched = jax.vmap(views.frontier_distance)(visitable, visited)
+    for i in range(6):
+        np.testing.assert_array_equal(batched[i], views.frontier_distance(visitable[i], visited[i]))
+    reached = np.where(np.asarray(batched) < 35, np.asarray(batched), 0)
+    assert len(np.unique(reached.max(axis=(1, 2)))) > 2  # the maps need different rounds

@@ -14,9 +14,15 @@ far frontier stays visible at a fixed input size whatever the field's size. With
 1.0 wherever a block holds any unvisited cell, so the last few cells of a large field do not fade
 to a mean of a few hundredths.
 
-The observation vector is the flattened view(s) followed by a one-hot of the UAV's index
-(``max_uavs`` wide): UAVs that start on one cell see identical views, and without it a shared
-greedy policy never separates them.
+With ``guide = "frontier"`` the observation also carries four flags, one per move (left, up,
+right, down): 1.0 where the move enters a visitable cell whose path distance (through visitable
+cells) to the nearest unvisited cell is shorter than the UAV's own (``frontier_guide``). It is a
+hand-made input: following its first flag is the nearest-frontier heuristic, so a learner that
+uses it must be judged beside that heuristic (``guide_q``) as well as the classic planner.
+
+The observation vector is the flattened view(s), then the guide's four flags if any, then a
+one-hot of the UAV's index (``max_uavs`` wide): UAVs that start on one cell see identical views,
+and without it a shared greedy policy never separates them.
 """
 
 from __future__ import annotations
@@ -43,12 +49,15 @@ class ViewSpec:
     pooled_size: int = 5  # crop+pooled: pooled map of P x P blocks (P odd keeps the UAV central)
     max_uavs: int = 3  # width of the UAV-index one-hot
     pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
+    guide: Literal["none", "frontier"] = "none"  # "frontier": 4 flags, moves toward the frontier
 
     def __post_init__(self) -> None:
         if self.mode not in ("full", "crop+pooled"):
             raise ValueError(f"view mode must be full or crop+pooled, got {self.mode!r}")
         if self.pooled not in ("mean", "mean+max"):
             raise ValueError(f"pooled must be mean or mean+max, got {self.pooled!r}")
+        if self.guide not in ("none", "frontier"):
+            raise ValueError(f"guide must be none or frontier, got {self.guide!r}")
         if self.view_radius < 1 or self.pooled_size < 1 or self.pooled_size % 2 == 0:
             raise ValueError("view_radius must be >= 1 and pooled_size odd and >= 1")
         if self.max_uavs < 1:
@@ -123,6 +132,53 @@ def pooled_view(
     return jnp.concatenate([mean, blocks[..., UNVISITED : UNVISITED + 1].max(axis=(1, 3))], -1)
 
 
+def frontier_distance(visitable: jax.Array, visited: jax.Array) -> jax.Array:
+    """``(rows, cols)`` int32: each visitable cell's path distance to the nearest unvisited
+    visitable cell, in moves through visitable cells; ``rows * cols`` (unreachable) on blocked
+    cells, on cells cut off from every unvisited one, and everywhere once all are visited.
+
+    A multi-source breadth-first search as repeated relaxation until nothing changes (at most
+    ``rows * cols`` rounds; under vmap, as many as the slowest map needs).
+    """
+    visitable, visited = jnp.asarray(visitable), jnp.asarray(visited)
+    rows, cols = visitable.shape
+    far = rows * cols
+    start = jnp.where(visitable & ~visited, 0, far).astype(jnp.int32)
+
+    def relax(carry):
+        dist, _, rounds = carry
+        padded = jnp.pad(dist, 1, constant_values=far)
+        near = jnp.minimum(
+            jnp.minimum(padded[:-2, 1:-1], padded[2:, 1:-1]),
+            jnp.minimum(padded[1:-1, :-2], padded[1:-1, 2:]),
+        )
+        new = jnp.where(visitable, jnp.minimum(dist, jnp.minimum(near + 1, far)), far)
+        return new, jnp.any(new != dist), rounds + 1
+
+    def go_on(carry):
+        _, changed, rounds = carry
+        return changed & (rounds < far)
+
+    dist, _, _ = jax.lax.while_loop(go_on, relax, (start, jnp.array(True), jnp.array(0)))
+    return dist
+
+
+def frontier_guide(visitable: jax.Array, visited: jax.Array, position: jax.Array) -> jax.Array:
+    """``(4,)`` float32, moves in ``env.MOVES`` order (left, up, right, down): 1.0 where the move
+    enters a visitable cell nearer (``frontier_distance``) to an unvisited cell than
+    ``position``; all 0.0 once every reachable cell is visited."""
+    visitable = jnp.asarray(visitable)
+    rows, cols = visitable.shape
+    dist = frontier_distance(visitable, visited)
+    # the four neighbours in MOVES order; off the grid reads unreachable
+    padded = jnp.pad(dist, 1, constant_values=rows * cols)
+    row, col = position[0] + 1, position[1] + 1
+    neighbours = jnp.stack(
+        [padded[row, col - 1], padded[row - 1, col], padded[row, col + 1], padded[row + 1, col]]
+    )
+    return (neighbours < padded[row, col]).astype(jnp.float32)
+
+
 def observe(
     spec: ViewSpec,
     visitable: jax.Array,
@@ -139,6 +195,8 @@ def observe(
     else:
         crop = centred_window(maps, position, spec.view_radius, spec.view_radius)
         parts = [crop, pooled_view(maps, position, spec.pooled_size, spec.pooled)]
+    if spec.guide == "frontier":
+        parts.append(frontier_guide(visitable, visited, position))
     one_hot = jax.nn.one_hot(uav, spec.max_uavs, dtype=jnp.float32)
     return jnp.concatenate([p.reshape(-1) for p in parts] + [one_hot])
 
@@ -151,4 +209,17 @@ def obs_size(spec: ViewSpec, rows: int, cols: int) -> int:
         pooled_channels = NUM_CHANNELS + (spec.pooled == "mean+max")
         size = (2 * spec.view_radius + 1) ** 2 * NUM_CHANNELS
         size += spec.pooled_size**2 * pooled_channels
-    return size + spec.max_uavs
+    return size + GUIDE_SIZE * (spec.guide == "frontier") + spec.max_uavs
+
+
+GUIDE_SIZE = 4  # one flag per move
+
+
+def guide_q(spec: ViewSpec, obs: jax.Array) -> jax.Array:
+    """``(..., 4)``: the guide's flags read back from observations ``(..., D)``, as Q-values: the
+    greedy policy on them is the nearest-frontier heuristic (its first flagged move; a UAV with
+    none flagged takes the first allowed move). ``spec.guide`` must be ``"frontier"``."""
+    if spec.guide != "frontier":
+        raise ValueError("guide_q needs guide = frontier")
+    end = obs.shape[-1] - spec.max_uavs
+    return obs[..., end - GUIDE_SIZE : end]

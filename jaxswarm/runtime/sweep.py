@@ -352,6 +352,7 @@ ADDED_KEYS: dict[str, Any] = {
     "team_share": 0.5,  # PQNConfig, with credit = "mixed" (unused by the other credits)
     "decisions": "simultaneous",  # PQNConfig, before the UAVs could decide in turn
     "pooled": "mean",  # PQNConfig, before the pooled map could add max(unvisited)
+    "guide": "none",  # PQNConfig, before the frontier guide
 }
 
 
