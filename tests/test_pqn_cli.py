@@ -91,10 +91,15 @@ def test_judge_counts_unfinished_as_infinite():
 
 def test_baselines_on_a_row_by_hand():
     base = coverage.baselines(np.ones((1, 4), bool), np.array([[0, 0]]), budget=3)
-    assert base.bound == 3 and base.classic == 3
+    assert base.bound == 3 and base.classic == 3 and base.frontier == 3.0
     # the walk finishes a 1x4 row within 3 steps only by going right three times: (1/4)^3
     assert 0.0 <= base.walk_finished <= 0.2
     assert base.walk_median > 3
+    # the heuristic too needs the budget: 3 steps, not 2
+    assert coverage.frontier_makespan(np.ones((1, 4), bool), np.array([[0, 0]]), 2) == math.inf
+    # two UAVs from the middle of a 1x5 row: in turn, the second one goes the other way
+    two = coverage.frontier_makespan(np.ones((1, 5), bool), np.array([[0, 2], [0, 2]]), 9)
+    assert two == 2.0
 
 
 def test_eval_collector_waits_for_every_seed_in_any_order():

@@ -669,6 +669,16 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
         ("3x3", "2", "4"),
     ]
     assert "L1 (median greedy makespan" in (out / "coverage.md").read_text()
+    # the nearest-frontier heuristic stands beside every row; rows summarised before it was a
+    # baseline get it from their run's config
+    assert all(int(r["counting_bound"]) <= float(r["frontier"]) < 40 for r in rows)
+    summary_file = out / "pqn-3x3-2uav-shared" / "summary.json"
+    summary = json.loads(summary_file.read_text())
+    del summary["rows"][0]["frontier"]
+    summary_file.write_text(json.dumps(summary))
+    before = (out / "coverage.csv").read_text()
+    assert sweep_cli.main(["--coverage", str(out)]) == 0
+    assert (out / "coverage.csv").read_text() == before
     # Table 3 skips the pqn experiments instead of failing on them
     assert "No finished experiments" in table3.write_table3(out)[0].read_text()
     dest = tmp_path / "dest"

@@ -1,5 +1,6 @@
-"""Greedy coverage beside its baselines (host only): the lower bound, the classic planner and the
-random walk on the same task, and the statistics across seeds of a learned policy's makespan.
+"""Greedy coverage beside its baselines (host only): the lower bound, the classic planner, the
+nearest-frontier heuristic and the random walk on the same task, and the statistics across seeds
+of a learned policy's makespan.
 
 A learned result is judged greedily (epsilon 0, no learning). An episode that does not cover
 the map within its budget is "not finished": its makespan counts as +inf in medians and rank
@@ -21,6 +22,7 @@ from jaxswarm.classic.bounds import lower_bound
 from jaxswarm.classic.planner import plan_classic
 from jaxswarm.core import env, pqn
 from jaxswarm.core.rollout import make_random_walk
+from jaxswarm.core.tasks import TaskSpec, task_from_params
 from jaxswarm.pqn_config import PQNConfig
 
 WALK_EPISODES = 64  # random-walk episodes per task
@@ -38,6 +40,9 @@ class Baselines:
     walk_median: float  # median makespan of the walk given WALK_LONG_FACTOR x the bound (inf: >half
     # unfinished)
     walk_makespans: tuple[float, ...] = ()  # those episodes' makespans (inf: not finished)
+    # the nearest-frontier heuristic's makespan within the learner's budget (pqn.frontier_episode;
+    # inf: not finished, None: not measured)
+    frontier: float | None = None
 
 
 def baselines(visitable: np.ndarray, start: np.ndarray, budget: int, seed: int = 1) -> Baselines:
@@ -54,7 +59,24 @@ def baselines(visitable: np.ndarray, start: np.ndarray, budget: int, seed: int =
     walk = jax.device_get(jax.jit(long)(key_long))
     steps = np.where(walk.solved, walk.steps, np.inf)
     median = float(np.median(steps))
-    return Baselines(bound, plan.makespan, plan.method, finished, median, tuple(steps.tolist()))
+    frontier = frontier_makespan(visitable, start, budget)
+    return Baselines(
+        bound, plan.makespan, plan.method, finished, median, tuple(steps.tolist()), frontier
+    )
+
+
+def frontier_makespan(visitable: np.ndarray, start: np.ndarray, budget: int) -> float:
+    """The nearest-frontier heuristic's makespan (``pqn.frontier_episode``) within ``budget``
+    steps; inf when it does not finish (a budget too short, or cells it cannot reach)."""
+    visitable, start = np.asarray(visitable, bool), np.asarray(start)
+    params = env.make_params(visitable, start, start.shape[0], max_steps=budget)
+    spec = TaskSpec(rows=visitable.shape[0], cols=visitable.shape[1], max_uavs=start.shape[0])
+    task = task_from_params(params, spec)
+    ep = jax.device_get(_frontier_run(task, int(budget)))
+    return float(ep.steps) if bool(ep.finished) else math.inf
+
+
+_frontier_run = jax.jit(pqn.frontier_episode, static_argnums=1)
 
 
 def median_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
@@ -95,6 +117,7 @@ def judge(makespan: np.ndarray, finished: np.ndarray, base: Baselines) -> dict:
         "ratio_to_bound": median / base.bound if base.bound > 0 else math.nan,
         "classic": base.classic,
         "classic_method": base.classic_method,
+        "frontier": base.frontier,
         "walk_finished_share": base.walk_finished,
         "walk_median": base.walk_median,
         # two-sided Mann-Whitney of the seeds' greedy makespans against the walk's episodes, and
@@ -114,7 +137,7 @@ def format_table(rows: list[dict], title: str) -> str:
     """The summary table of ``jaxswarm-train --config pqn``."""
     head = (
         f"{'task':<14} {'greedy median [95% CI]':>24} {'finished':>9} {'bound':>6} "
-        f"{'x bound':>8} {'classic':>8} {'walk':>8} {'walk fin.':>10}"
+        f"{'x bound':>8} {'classic':>8} {'frontier':>9} {'walk':>8} {'walk fin.':>10}"
     )
     lines = [title, "-" * len(head), head]
     for r in rows:
@@ -122,11 +145,13 @@ def format_table(rows: list[dict], title: str) -> str:
         ci += f"{_steps(r['greedy_ci_high'])}]"
         lines.append(
             f"{r['task']:<14} {ci:>24} {r['finished_share']:>9.0%} {r['bound']:>6} "
-            f"{_ratio(r['ratio_to_bound']):>8} {r['classic']:>8} {_steps(r['walk_median']):>8} "
+            f"{_ratio(r['ratio_to_bound']):>8} {r['classic']:>8} "
+            f"{_steps(r.get('frontier')):>9} {_steps(r['walk_median']):>8} "
             f"{r['walk_finished_share']:>10.0%}"
         )
     lines.append(
-        "greedy: epsilon 0, one episode per seed (unfinished = inf); walk: uniform random moves, "
+        "greedy: epsilon 0, one episode per seed (unfinished = inf); frontier: the nearest-"
+        "frontier heuristic (no learning); walk: uniform random moves, "
         f"median makespan with {WALK_LONG_FACTOR} x the bound, finished share within the "
         "learner's budget"
     )
@@ -185,6 +210,7 @@ TABLE_COLUMNS = (
     "bound",
     "ratio_to_counting_bound",
     "classic",
+    "frontier",
     "walk_median",
     "walk_finished_share",
     "p_vs_walk_holm",
@@ -247,6 +273,7 @@ def coverage_rows(
                 "bound": r["bound"],
                 "ratio_to_counting_bound": median / counting,
                 "classic": r["classic"],
+                "frontier": r.get("frontier"),
                 "walk_median": math.inf if r["walk_median"] is None else r["walk_median"],
                 "walk_finished_share": r["walk_finished_share"],
                 "p_vs_walk": r.get("p_vs_walk"),
@@ -269,9 +296,9 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
         f"# {title}",
         "",
         "| map | UAVs | seeds | agent-steps/seed | greedy median [95% CI] | finished | "
-        "ceil((N-1)/k) | x | tight bound | classic | walk median | walk finished | "
+        "ceil((N-1)/k) | x | tight bound | classic | frontier | walk median | walk finished | "
         "vs walk (Holm p) | L1 | paper preset | vs paper preset (Holm p) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ci = f"{_steps(r['greedy_median'])} [{_steps(r['greedy_ci_low'])}, "
@@ -281,7 +308,8 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
             f"| {r['map']} | {r['uavs']} | {r['seeds']} | {r['agent_steps']:,} | {ci} | "
             f"{r['finished_share']:.0%} | {r['counting_bound']} | "
             f"{_ratio(r['ratio_to_counting_bound'])} | {r['bound']} | {r['classic']} | "
-            f"{_steps(r['walk_median'])} | {r['walk_finished_share']:.0%} | {p} | "
+            f"{_steps(r['frontier'])} | {_steps(r['walk_median'])} | "
+            f"{r['walk_finished_share']:.0%} | {p} | "
             f"{'met' if r['l1_met'] else 'not met'} | {r['paper_preset']} | "
             f"{_versus(r, 'paper')} |"
         )
@@ -290,7 +318,9 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
         "",
         f"L1 (median greedy makespan <= 1.25 x ceil((N-1)/k), >= 95% finished): met on {met} of "
         f"{len(rows)} rows. Greedy: epsilon 0, one episode per seed; an unfinished episode counts "
-        "as an infinite makespan. Walk: uniform random moves, 64 episodes, median makespan with "
+        "as an infinite makespan. Frontier: the nearest-frontier heuristic (each UAV in turn "
+        "takes the first move that shortens its path to the nearest unvisited cell; no "
+        "learning). Walk: uniform random moves, 64 episodes, median makespan with "
         f"{WALK_LONG_FACTOR} x the bound, finished share within the learner's budget; p: two-sided "
         "Mann-Whitney of the seeds' greedy makespans against the walk's, Holm over the rows. "
         "Vs paper preset (L1b): the same test against the paper preset's greedy makespans (each "

@@ -26,8 +26,11 @@ from jaxswarm.analysis.coverage import (
     coverage_markdown,
     coverage_rows,
     finish_makespans,
+    frontier_makespan,
 )
 from jaxswarm.analysis.metrics import makespan_text
+from jaxswarm.core import pqn
+from jaxswarm.pqn_config import load_pqn_config
 from jaxswarm.runtime.files import atomic_write_text
 from jaxswarm.runtime.runs import EXPERIMENT_FILE, finished_experiments
 
@@ -90,6 +93,19 @@ def final_spans(folder: Path, task: str) -> np.ndarray | None:
     )
 
 
+def _frontier_of(folder: Path, name: str) -> float:
+    """The nearest-frontier heuristic on the eval task ``name`` of the run in ``folder``."""
+    cfg = load_pqn_config(folder / "config.toml")
+    names, tasks = pqn.eval_tasks(cfg)
+    j = names.index(name)
+    k = int(np.asarray(tasks.active[j]).sum())
+    return frontier_makespan(
+        np.asarray(tasks.env.visitable[j]),
+        np.asarray(tasks.env.start[j, :k]),
+        int(np.asarray(tasks.env.max_steps[j])),
+    )
+
+
 def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
     """The finished pqn experiments of a sweep folder: their ``experiment.json``, summary and
     per-seed final greedy makespans (``spans``)."""
@@ -100,6 +116,8 @@ def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
             continue
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         spans = final_spans(folder, summary["rows"][0]["task"])
+        if "frontier" not in summary["rows"][0]:  # rows made before the heuristic was a baseline
+            summary["rows"][0]["frontier"] = _frontier_of(folder, summary["rows"][0]["task"])
         found.append({"meta": meta, "summary": summary, "folder": folder, "spans": spans})
     return found
 

@@ -310,6 +310,15 @@ def greedy_episode(
     )
 
 
+def frontier_episode(task: Task, length: int) -> GreedyEpisode:
+    """The nearest-frontier heuristic on ``task`` (a baseline, no learning): each UAV in turn
+    (``decide_in_turn``) takes the first move, in ``env.MOVES`` order, that shortens its path to
+    the nearest unvisited cell (``views.frontier_guide``), seeing the cells earlier UAVs just
+    chose as visited. It cannot loop: every such move brings an unvisited cell nearer."""
+    spec = views.ViewSpec(max_uavs=task.active.shape[-1], guide="frontier")
+    return greedy_episode(lambda obs: views.guide_q(spec, obs), spec, True, task, length, True)
+
+
 # --------------------------------------------------------------------------- eval tasks
 
 _sample_batch = jax.jit(jax.vmap(sample_task, in_axes=(0, None)), static_argnums=1)
