@@ -93,8 +93,9 @@ def final_spans(folder: Path, task: str) -> np.ndarray | None:
     )
 
 
-def _frontier_of(folder: Path, name: str) -> float:
-    """The nearest-frontier heuristic on the eval task ``name`` of the run in ``folder``."""
+def frontier_of_run(folder: Path, name: str) -> float:
+    """The nearest-frontier heuristic on the eval task ``name`` of the pqn run in ``folder``
+    (for summaries written before it was a baseline)."""
     cfg = load_pqn_config(folder / "config.toml")
     names, tasks = pqn.eval_tasks(cfg)
     j = names.index(name)
@@ -117,7 +118,7 @@ def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         spans = final_spans(folder, summary["rows"][0]["task"])
         if "frontier" not in summary["rows"][0]:  # rows made before the heuristic was a baseline
-            summary["rows"][0]["frontier"] = _frontier_of(folder, summary["rows"][0]["task"])
+            summary["rows"][0]["frontier"] = frontier_of_run(folder, summary["rows"][0]["task"])
         found.append({"meta": meta, "summary": summary, "folder": folder, "spans": spans})
     return found
 

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
+from jaxswarm.analysis.learned import frontier_of_run
 from jaxswarm.analysis.metrics import forward_fill_curves, mean_ci
 from jaxswarm.analysis.table3 import paper_table3, random_walk, seconds_per_step
 from jaxswarm.classic.bounds import makespan_lower_bound
@@ -366,8 +367,8 @@ def read_learning_curve(run_dir: Path) -> dict[str, dict[str, np.ndarray]]:
 
 def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
     """Greedy makespan (median over seeds, interquartile band; unfinished episodes at the top
-    edge) against agent-steps per seed, per eval task, with the lower bound, the classic planner
-    and the random walk as lines."""
+    edge) against agent-steps per seed, per eval task, with the lower bound, the classic planner,
+    the nearest-frontier heuristic and the random walk as lines."""
     run_dir = Path(run_dir)
     curves = read_learning_curve(run_dir)
     rows = {r["task"]: r for r in json.loads((run_dir / "summary.json").read_text())["rows"]}
@@ -379,6 +380,8 @@ def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
         axes = np.atleast_1d(fig.subplots(grid_rows, cols, squeeze=False)).ravel()
         for ax, name in zip(axes, names, strict=False):
             c, r = curves[name], rows.get(name, {})
+            if r and "frontier" not in r:  # summaries written before it was a baseline
+                r["frontier"] = frontier_of_run(run_dir, name)
             top = r.get("budget") or np.nanmax(
                 np.where(np.isfinite(c["makespan"]), c["makespan"], 0)
             )
@@ -390,6 +393,7 @@ def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
             for key, style, label in (
                 ("bound", dict(color="black", linestyle="--"), "lower bound"),
                 ("classic", dict(color="tab:green", linestyle=":"), "classic planner"),
+                ("frontier", dict(color="tab:purple", linestyle=":"), "nearest frontier"),
                 ("walk_median", dict(color="grey", linestyle="-."), "random walk (median)"),
             ):
                 if r.get(key) is not None and math.isfinite(r[key]):
@@ -405,7 +409,7 @@ def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
         for ax in axes[len(names) :]:
             ax.set_visible(False)
         handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside lower center", ncols=5)
+        fig.legend(handles, labels, loc="outside lower center", ncols=6)
         fig.suptitle(f"Greedy makespan while training ({_seeds_of(curves)} seeds)")
         return _save(fig, path)
 
