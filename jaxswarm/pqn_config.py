@@ -25,6 +25,7 @@ _AT_LEAST_ONE = (
 _NON_NEGATIVE = (
     *("seed", "max_blocks", "start_row", "start_col", "step_cost", "invalid_penalty"),
     "completion_bonus",
+    "guide_prior",
 )
 
 
@@ -53,6 +54,9 @@ class PQNConfig:
     pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
     # "frontier": 4 more inputs, the moves that shorten the path to the nearest unvisited cell
     guide: Literal["none", "frontier"] = "none"
+    # > 0 (with guide = "frontier"): Q = MLP + guide_prior x the guide's flags, a fixed action
+    # prior toward the nearest-frontier heuristic that learning corrects (core.qnets.QMLP)
+    guide_prior: float = 0.0
     # network
     width: int = 256
     depth: int = 2
@@ -114,6 +118,10 @@ class PQNConfig:
         if self.pooled != "mean" and self.view != "crop+pooled":
             raise ConfigError(
                 f"pooled = {self.pooled!r} needs view = 'crop+pooled' (full has no pool)"
+            )
+        if self.guide_prior > 0 and self.guide != "frontier":
+            raise ConfigError(
+                f"guide_prior = {self.guide_prior} needs guide = 'frontier' (the flags it adds)"
             )
         for name in ("gamma", "lam", "epsilon_start", "epsilon_end", "epsilon_decay_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:

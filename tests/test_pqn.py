@@ -38,6 +38,7 @@ TINY_SAMPLED = TINY.replace(
     view="crop+pooled",
     pooled="mean+max",
     guide="frontier",
+    guide_prior=0.5,
     reward="paper",
     credit="every",
     mask_invalid=False,
@@ -112,6 +113,8 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"pooled": "max"}, "pooled"),
         ({"pooled": "mean+max"}, "pooled"),  # the full view has no pooled map
         ({"guide": "nearest"}, "guide"),
+        ({"guide_prior": 1.0}, "guide_prior"),  # no guide to read the prior from
+        ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
     ],
@@ -386,3 +389,46 @@ def test_following_the_frontier_guide_covers_a_map_with_holes(uavs, sequential):
         lambda obs: jnp.broadcast_to(left, obs.shape[:-1] + (4,)), spec, True, task, 120
     )
     assert not bool(loop.finished)
+
+
+def test_a_strong_guide_prior_makes_the_untrained_network_a_nearest_frontier_policy():
+    """Q = MLP + prior x flags: with a prior far above the untrained MLP's spread, every greedy
+    move is one the guide flags (the MLP only breaks ties among them), so the flight cannot loop;
+    without the prior, the untrained network's moves ignore the flags."""
+    from jaxswarm.core import views
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+
+    mask = np.ones((5, 6), bool)
+    mask[1:4, 2] = False
+    task = task_from_params(
+        env.make_params(mask, (4, 0), 2, max_steps=60), TaskSpec(rows=5, cols=6, max_uavs=2)
+    )
+    # random states: visited maps of every density, the two UAVs anywhere visitable
+    keys = jax.random.split(jax.random.key(5), 64)
+    cells = np.argwhere(mask)
+    rng = np.random.default_rng(0)
+    states = []
+    for i, key in enumerate(keys):
+        visited = np.asarray(jax.random.uniform(key, (5, 6)) < i / 64) & mask
+        positions = cells[rng.choice(len(cells), 2)]
+        visited[positions[:, 0], positions[:, 1]] = True
+        states.append((visited, positions))
+    for prior, follows in ((1e3, True), (0.0, False)):
+        cfg = PQNConfig(
+            rows=5, cols=6, num_uavs=2, max_uavs=2, guide="frontier", guide_prior=prior,
+            decisions="sequential", width=16, depth=1,
+        )  # fmt: skip
+        spec, network = cfg.view_spec, pqn.network_of(cfg)
+        params = network.init(jax.random.key(1), jnp.zeros((1, views.obs_size(spec, 5, 6))))
+        agree = []
+        for visited, positions in states:
+            obs = views.observe(spec, mask, visited, positions, np.ones(2, bool), 0)
+            flags = np.asarray(views.guide_q(spec, obs))
+            if flags.any():
+                agree.append(flags[int(jnp.argmax(network.apply(params, obs)))] == 1)
+        assert len(agree) > 40 and all(agree) == follows
+        ep = pqn.greedy_episode(
+            lambda o, p=params, n=network: n.apply(p, o), spec, True, task, 60, True
+        )
+        if follows:
+            assert bool(ep.finished) and int(ep.steps) < 60

@@ -310,6 +310,11 @@ def greedy_episode(
     )
 
 
+def network_of(cfg: PQNConfig) -> QMLP:
+    """The run's Q-network (its parameters do not depend on ``guide_prior``)."""
+    return QMLP(cfg.width, cfg.depth, cfg.guide_prior, cfg.view_spec)
+
+
 def frontier_episode(task: Task, length: int) -> GreedyEpisode:
     """The nearest-frontier heuristic on ``task`` (a baseline, no learning): each UAV in turn
     (``decide_in_turn``) takes the first move, in ``env.MOVES`` order, that shortens its path to
@@ -359,7 +364,7 @@ def make_stages(
     ``make_train``."""
     task_spec: TaskSpec = cfg.task_spec
     view_spec = cfg.view_spec
-    network = QMLP(cfg.width, cfg.depth)
+    network = network_of(cfg)
     num_envs, horizon = cfg.num_envs, cfg.rollout_length
     obs_size = views.obs_size(view_spec, task_spec.rows, task_spec.cols)
     total_env_steps = cfg.num_evals * cfg.updates_per_eval * num_envs * horizon
@@ -600,7 +605,7 @@ def greedy_plan(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> dict
     else:
         spec = TaskSpec(rows=spec.rows, cols=spec.cols, max_uavs=cfg.max_uavs)
     task = task_from_params(env_params, spec)
-    network = QMLP(cfg.width, cfg.depth)
+    network = network_of(cfg)
     length = int(env_params.max_steps)
 
     @jax.jit

@@ -1,6 +1,11 @@
 """The PQN learner's Q-network: an MLP with LayerNorm + ReLU on a UAV's flattened view.
 
 LayerNorm is what lets PQN drop the target network (Gallici et al. 2025, section 4).
+
+With ``prior_scale > 0`` the Q-values are the MLP's plus ``prior_scale`` times the frontier
+guide's four flags read from the observation (``views.guide_q``): a fixed, documented action
+prior, so the untrained network already acts as the nearest-frontier heuristic and learning
+fits the correction to it (residual Q-learning). The targets bootstrap from the same sum.
 """
 
 from __future__ import annotations
@@ -8,12 +13,15 @@ from __future__ import annotations
 import flax.linen as nn
 import jax
 
+from jaxswarm.core import views
 from jaxswarm.core.env import NUM_ACTIONS
 
 
 class QMLP(nn.Module):
     width: int = 256
     depth: int = 2
+    prior_scale: float = 0.0  # > 0: add prior_scale x the guide's flags (needs view.guide)
+    view: views.ViewSpec | None = None  # where the guide's flags sit in the observation
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -23,4 +31,7 @@ class QMLP(nn.Module):
             x = nn.Dense(self.width)(x)
             x = nn.LayerNorm()(x)
             x = nn.relu(x)
-        return nn.Dense(NUM_ACTIONS)(x)
+        q = nn.Dense(NUM_ACTIONS)(x)
+        if self.prior_scale:
+            q = q + self.prior_scale * views.guide_q(self.view, obs)
+        return q
