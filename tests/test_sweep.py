@@ -672,6 +672,10 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
     # the nearest-frontier heuristic stands beside every row; rows summarised before it was a
     # baseline get it from their run's config
     assert all(int(r["counting_bound"]) <= float(r["frontier"]) < 40 for r in rows)
+    for r in rows:  # two seeds per row: shorter + longer + equal = 2
+        assert (
+            0 <= int(r["seeds_shorter_than_frontier"]) + int(r["seeds_longer_than_frontier"]) <= 2
+        )
     summary_file = out / "pqn-3x3-2uav-shared" / "summary.json"
     summary = json.loads(summary_file.read_text())
     del summary["rows"][0]["frontier"]

@@ -167,6 +167,11 @@ def _versus(row: dict, against: str = "walk") -> str:
     return f"{word} ({p:.1e})"
 
 
+def _seeds_against(row: dict) -> str:
+    shorter, longer = row["seeds_shorter_than_frontier"], row["seeds_longer_than_frontier"]
+    return "-" if shorter is None else f"{shorter} / {longer}"
+
+
 def _steps(value: float) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
@@ -214,6 +219,8 @@ TABLE_COLUMNS = (
     "walk_median",
     "walk_finished_share",
     "p_vs_walk_holm",
+    "seeds_shorter_than_frontier",
+    "seeds_longer_than_frontier",
     "l1_met",
     "paper_preset",
     "p_vs_paper_holm",
@@ -230,6 +237,17 @@ def _against_paper(spans: np.ndarray | None, paper: dict[str, np.ndarray] | None
     return {
         "p_vs_paper": max(t.p for t in tests),
         "p_shorter_than_paper": min(1.0 - t.effect for t in tests),
+    }
+
+
+def _against_frontier(spans: np.ndarray | None, frontier: float | None) -> dict:
+    """Seeds whose greedy makespan is shorter / longer than the (deterministic) heuristic's."""
+    if spans is None or frontier is None:
+        return {"seeds_shorter_than_frontier": None, "seeds_longer_than_frontier": None}
+    spans = np.asarray(spans, np.float64)
+    return {
+        "seeds_shorter_than_frontier": int(np.sum(spans < frontier)),
+        "seeds_longer_than_frontier": int(np.sum(spans > frontier)),
     }
 
 
@@ -278,6 +296,7 @@ def coverage_rows(
                 "walk_finished_share": r["walk_finished_share"],
                 "p_vs_walk": r.get("p_vs_walk"),
                 "p_shorter_than_walk": r.get("p_shorter_than_walk"),
+                **_against_frontier(e.get("spans"), r.get("frontier")),
                 "l1_met": bool(median <= 1.25 * counting and r["finished_share"] >= 0.95),
                 "paper_preset": (paper or {}).get((e["meta"]["map"], r["uavs"]), "not measured"),
                 **_against_paper(
@@ -296,9 +315,10 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
         f"# {title}",
         "",
         "| map | UAVs | seeds | agent-steps/seed | greedy median [95% CI] | finished | "
-        "ceil((N-1)/k) | x | tight bound | classic | frontier | walk median | walk finished | "
-        "vs walk (Holm p) | L1 | paper preset | vs paper preset (Holm p) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "ceil((N-1)/k) | x | tight bound | classic | frontier | seeds shorter / longer than "
+        "frontier | walk median | walk finished | vs walk (Holm p) | L1 | paper preset | "
+        "vs paper preset (Holm p) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ci = f"{_steps(r['greedy_median'])} [{_steps(r['greedy_ci_low'])}, "
@@ -308,7 +328,7 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
             f"| {r['map']} | {r['uavs']} | {r['seeds']} | {r['agent_steps']:,} | {ci} | "
             f"{r['finished_share']:.0%} | {r['counting_bound']} | "
             f"{_ratio(r['ratio_to_counting_bound'])} | {r['bound']} | {r['classic']} | "
-            f"{_steps(r['frontier'])} | {_steps(r['walk_median'])} | "
+            f"{_steps(r['frontier'])} | {_seeds_against(r)} | {_steps(r['walk_median'])} | "
             f"{r['walk_finished_share']:.0%} | {p} | "
             f"{'met' if r['l1_met'] else 'not met'} | {r['paper_preset']} | "
             f"{_versus(r, 'paper')} |"
@@ -320,7 +340,9 @@ def coverage_markdown(rows: list[dict], title: str) -> str:
         f"{len(rows)} rows. Greedy: epsilon 0, one episode per seed; an unfinished episode counts "
         "as an infinite makespan. Frontier: the nearest-frontier heuristic (each UAV in turn "
         "takes the first move that shortens its path to the nearest unvisited cell; no "
-        "learning). Walk: uniform random moves, 64 episodes, median makespan with "
+        "learning), and how many seeds' greedy makespans are shorter and longer than its "
+        "(unfinished counts as longer). Walk: uniform random moves, 64 episodes, median "
+        "makespan with "
         f"{WALK_LONG_FACTOR} x the bound, finished share within the learner's budget; p: two-sided "
         "Mann-Whitney of the seeds' greedy makespans against the walk's, Holm over the rows. "
         "Vs paper preset (L1b): the same test against the paper preset's greedy makespans (each "
