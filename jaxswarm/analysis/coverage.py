@@ -72,7 +72,10 @@ def frontier_makespan(visitable: np.ndarray, start: np.ndarray, budget: int) -> 
     params = env.make_params(visitable, start, start.shape[0], max_steps=budget)
     spec = TaskSpec(rows=visitable.shape[0], cols=visitable.shape[1], max_uavs=start.shape[0])
     task = task_from_params(params, spec)
-    ep = jax.device_get(_frontier_run(task, int(budget)))
+    # the env's max_steps (= budget) ends the episode; the scan's static length is rounded up to
+    # a power of two so that tasks with different budgets share a compiled program
+    length = 1 << max(int(budget) - 1, 0).bit_length()
+    ep = jax.device_get(_frontier_run(task, length))
     return float(ep.steps) if bool(ep.finished) else math.inf
 
 
