@@ -302,3 +302,25 @@ def test_the_paper_spans_and_the_final_spans_are_read_from_the_run_folders(tmp_p
     )
     np.testing.assert_array_equal(final_spans(run, "5x5/2"), [np.inf, 14])  # seed order
     assert final_spans(run, "9x9/3") is None and final_spans(tmp_path, "5x5/2") is None
+
+
+def test_coverage_rows_read_an_unfinished_heuristic_back_as_infinite():
+    """``summary.json`` stores inf as null: the table must show the heuristic as unfinished, not
+    as missing, and count every finished seed as shorter than it."""
+    row = {
+        "task": "5x5/1", "cells": 25, "uavs": 1, "seeds": 2, "greedy_median": 30.0,
+        "greedy_ci_low": 30.0, "greedy_ci_high": 30.0, "finished_share": 1.0, "bound": 24,
+        "classic": 24, "walk_median": 200.0, "walk_finished_share": 0.0,
+    }  # fmt: skip
+    experiment = {
+        "meta": {"map": "5x5"},
+        "summary": {"agent_steps_per_seed": 10, "rows": [dict(row, frontier=None)]},
+        "spans": np.array([30.0, 30.0]),
+    }
+    (got,) = coverage.coverage_rows([experiment])
+    assert got["frontier"] == math.inf
+    assert (got["seeds_shorter_than_frontier"], got["seeds_longer_than_frontier"]) == (2, 0)
+    assert "| unfin. | 2 / 0 |" in coverage.coverage_markdown([got], "t")
+    experiment["summary"]["rows"] = [row]  # no key: not measured
+    (missing,) = coverage.coverage_rows([experiment])
+    assert missing["frontier"] is None and missing["seeds_shorter_than_frontier"] is None

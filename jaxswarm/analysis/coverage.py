@@ -243,6 +243,13 @@ def _against_paper(spans: np.ndarray | None, paper: dict[str, np.ndarray] | None
     }
 
 
+def _stored_frontier(row: dict) -> float | None:
+    """A summary row's heuristic makespan: null in its JSON means it did not finish (inf)."""
+    if "frontier" not in row:
+        return None
+    return math.inf if row["frontier"] is None else float(row["frontier"])
+
+
 def _against_frontier(spans: np.ndarray | None, frontier: float | None) -> dict:
     """Seeds whose greedy makespan is shorter / longer than the (deterministic) heuristic's."""
     if spans is None or frontier is None:
@@ -294,12 +301,14 @@ def coverage_rows(
                 "bound": r["bound"],
                 "ratio_to_counting_bound": median / counting,
                 "classic": r["classic"],
-                "frontier": r.get("frontier"),
+                # stored JSON writes an unfinished heuristic (inf) as null; a missing key is
+                # "not measured"
+                "frontier": _stored_frontier(r),
                 "walk_median": math.inf if r["walk_median"] is None else r["walk_median"],
                 "walk_finished_share": r["walk_finished_share"],
                 "p_vs_walk": r.get("p_vs_walk"),
                 "p_shorter_than_walk": r.get("p_shorter_than_walk"),
-                **_against_frontier(e.get("spans"), r.get("frontier")),
+                **_against_frontier(e.get("spans"), _stored_frontier(r)),
                 "l1_met": bool(median <= 1.25 * counting and r["finished_share"] >= 0.95),
                 "paper_preset": (paper or {}).get((e["meta"]["map"], r["uavs"]), "not measured"),
                 **_against_paper(
