@@ -83,6 +83,10 @@ class PQNConfig:
     # "simultaneous": every UAV chooses on the start-of-step state; "sequential": UAV i also sees
     # the cells UAVs 0..i-1 chose this step, as visited and occupied (pqn.decide_in_turn)
     decisions: Literal["simultaneous", "sequential"] = "simultaneous"
+    # "sum": value decomposition (VDN, Sunehag et al. 2018): one TD stream per env, the team's
+    # reward (the slots' rewards summed) against the team's value, the sum over active UAVs of
+    # each one's Q(own view, own move); every UAV still acts greedily on its own Q
+    mixer: Literal["none", "sum"] = "none"
     # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
     reward: Literal["shaped", "paper"] = "shaped"
     credit: Literal["every", "once", "team", "mixed"] = (
@@ -139,6 +143,11 @@ class PQNConfig:
             )
         if not 0.0 <= self.team_share <= 1.0:
             raise ConfigError(f"team_share must be in [0, 1], got {self.team_share}")
+        if self.mixer == "sum" and (self.num_envs * self.rollout_length) % self.minibatches:
+            raise ConfigError(
+                f"minibatches ({self.minibatches}) must divide num_envs * rollout_length "
+                f"({self.num_envs * self.rollout_length}): mixer = 'sum' batches env steps"
+            )
         if self.batch_size % self.minibatches:
             raise ConfigError(
                 f"minibatches ({self.minibatches}) must divide num_envs * rollout_length * UAV "

@@ -81,6 +81,20 @@ class LambdaReturns(chex.TestCase):
         mc = [1 - 0.9 + 0.81 * 0.5 + 0.729 * 5, -1 + 0.9 * 0.5 + 0.81 * 5, 0.5 + 0.9 * 5]
         np.testing.assert_allclose(fn(rewards, dones, next_q, 0.9, 1.0), mc, rtol=1e-6)
 
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_team_returns_by_hand_sum_the_slots_and_skip_inactive_ones(self):
+        # two slots; slot 1 flies in the first episode (steps 0-1) only
+        rewards = jnp.array([[1.0, 0.5], [2.0, -0.1], [3.0, 0.0], [4.0, 0.0]])
+        active = jnp.array([[True, True], [True, True], [True, False], [True, False]])
+        dones = jnp.array([False, True, False, False])
+        next_q = jnp.array([[10.0, 1.0], [20.0, 2.0], [30.0, 99.0], [40.0, 99.0]])
+        got = self.variant(pqn.team_returns)(rewards, dones, next_q, active, 0.5, 0.5)
+        g3 = 4 + 0.5 * 40  # slot 1 inactive: its 99 is not the team's value
+        g2 = 3 + 0.5 * (0.5 * 30 + 0.5 * g3)
+        g1 = 2 - 0.1  # the episode ended: the team's summed reward, no bootstrap
+        g0 = 1.5 + 0.5 * (0.5 * (10 + 1) + 0.5 * g1)
+        np.testing.assert_allclose(got, [g0, g1, g2, g3], rtol=1e-6)
+
 
 def test_masked_max_and_greedy_ties_are_deterministic():
     q = jnp.array([[1.0, 3.0, 3.0, 9.0], [0.0, 0.0, 0.0, 0.0]])
@@ -117,6 +131,8 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
+        ({"mixer": "vdn"}, "mixer"),
+        ({"num_uavs": 3, "minibatches": 3, "mixer": "sum"}, "minibatches"),  # 4096 env steps
     ],
 )
 def test_bad_values_give_one_line_errors(change, key):
@@ -432,3 +448,21 @@ def test_a_strong_guide_prior_makes_the_untrained_network_a_nearest_frontier_pol
         )
         if follows:
             assert bool(ep.finished) and int(ep.steps) < 60
+
+
+def test_team_value_mixer_trains_and_with_one_uav_is_the_per_uav_learner():
+    # one UAV: one stream per env is one stream per slot, so the same numbers to rounding
+    one = TINY.replace(num_uavs=1, max_uavs=1)
+    state, _ = jax.jit(pqn.make_train(one))(jax.random.key(0))
+    summed, _ = jax.jit(pqn.make_train(one.replace(mixer="sum")))(jax.random.key(0))
+    chex.assert_trees_all_close(state.params, summed.params, rtol=1e-4, atol=1e-5)
+    # sampled tasks (inactive slots), in turn: finite, deterministic, and not the per-UAV learner
+    cfg = TINY_SAMPLED.replace(decisions="sequential", mixer="sum")
+    train = jax.jit(pqn.make_train(cfg))
+    state, metrics = train(jax.random.key(0))
+    again, _ = train(jax.random.key(0))
+    per_uav, _ = jax.jit(pqn.make_train(cfg.replace(mixer="none")))(jax.random.key(0))
+    chex.assert_tree_all_finite(state.params)
+    assert leaves_equal(state.params, again.params)
+    assert not leaves_equal(state.params, per_uav.params)
+    assert np.all(np.isfinite(np.asarray(metrics.train.loss)))

@@ -17,10 +17,12 @@ earlier ones chose (``decide_in_turn``); the step still moves them all at once.
 
 Each UAV slot of each env is its own TD stream with its own reward (+new cell / -step cost;
 with ``credit = "once"`` a cell entered by several UAVs at once pays only one of them):
-a k-UAV env yields k transitions per step. Inactive slots (sampled tasks with fewer UAVs) carry
-zero weight in the loss and are not counted as agent-steps. The step budget ends an episode like
-coverage does (``done``), without a bootstrap: the view has no clock, so the budget is part of
-the task as the UAV sees it.
+a k-UAV env yields k transitions per step. With ``mixer = "sum"`` (VDN) each env is one stream
+instead: the slots' rewards summed, against the sum over active slots of Q(own view, own move),
+so the TD error of the team's return reaches every UAV's Q; acting is unchanged. Inactive slots
+(sampled tasks with fewer UAVs) carry zero weight in the loss and are not counted as
+agent-steps. The step budget ends an episode like coverage does (``done``), without a
+bootstrap: the view has no clock, so the budget is part of the task as the UAV sees it.
 
 ``make_train(cfg)`` returns a pure ``train(key, hparams=None) -> (TrainState, Metrics)``; run
 seeds with ``jax.jit(jax.vmap(train))(keys)``, and sweeps by vmapping ``hparams`` leaves too.
@@ -182,6 +184,19 @@ def lambda_returns(
     xs = (rewards, dones.astype(rewards.dtype), next_q_max)
     _, returns = jax.lax.scan(backwards, next_q_max[-1], xs, reverse=True)
     return returns
+
+
+def team_returns(
+    rewards: jax.Array, dones: jax.Array, next_q_max: jax.Array, active: jax.Array, gamma, lam
+) -> jax.Array:
+    """``mixer = "sum"`` (VDN): the Q(lambda) targets ``(T,)`` of one env's team, from the
+    slots' rewards ``(T, K)`` summed and the team's next value, the sum over active slots of
+    ``next_q_max`` ``(T, K)``. ``active`` ``(T, K)`` is step t's; the next state belongs to the
+    same task unless ``dones[t]``, and then nothing is bootstrapped."""
+    chex.assert_rank([rewards, next_q_max, active], 2)
+    chex.assert_equal_shape([rewards, next_q_max, active])
+    team_next = jnp.sum(jnp.where(active, next_q_max, 0.0), axis=-1)
+    return lambda_returns(rewards.sum(-1), dones, team_next, gamma, lam)
 
 
 def masked_max(q: jax.Array, allowed: jax.Array) -> jax.Array:
@@ -372,6 +387,7 @@ def make_stages(
     eval_length = int(np.max(np.asarray(eval_set.env.max_steps)))
 
     sequential = cfg.decisions == "sequential"
+    team_value = cfg.mixer == "sum"
     observe_envs = jax.vmap(lambda s, t: observe_team(view_spec, s, t))
 
     def in_turn_envs(params, states, tasks, allowed, pick, keys):
@@ -473,11 +489,14 @@ def make_stages(
             runner = runner.replace(env_state=env_state, task=task, ep_return=ep_return)
             return runner, traj, (last_q, last_allowed), stats, epsilon
 
-        # ---- 2. Q(lambda) targets per UAV stream
+        # ---- 2. Q(lambda) targets per UAV stream, or per env (mixer "sum")
         def targets(traj: Transition, last_q, last_allowed) -> jax.Array:
             q_next = jnp.concatenate([traj.q[1:], last_q[None]])  # (T, E, K, 4)
             allowed_next = jnp.concatenate([traj.allowed[1:], last_allowed[None]])
             next_max = masked_max(q_next, allowed_next)  # (T, E, K)
+            if team_value:  # (T, E): the team's reward against the team's value
+                per_env = jax.vmap(team_returns, in_axes=(1, 1, 1, 1, None, None), out_axes=1)
+                return per_env(traj.reward, traj.done, next_max, traj.active, hp.gamma, hp.lam)
             dones = jnp.broadcast_to(traj.done[..., None], traj.reward.shape)
             per_stream = jax.vmap(lambda_returns, in_axes=(1, 1, 1, None, None), out_axes=1)
             per_stream = jax.vmap(per_stream, in_axes=(2, 2, 2, None, None), out_axes=2)
@@ -492,13 +511,33 @@ def make_stages(
             loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
             return loss, jnp.sum(weight * q_taken) / jnp.maximum(jnp.sum(weight), 1.0)
 
+        def team_loss_fn(params, batch):
+            obs, action, target, active = batch  # (B, K, D), (B, K), (B,), (B, K)
+            q = network.apply(params, obs)  # (B, K, 4)
+            q_taken = jnp.take_along_axis(q, action[..., None], axis=-1)[..., 0]
+            q_team = jnp.sum(active * q_taken, axis=-1)
+            weight = jnp.max(active, axis=-1)  # env steps with an active UAV (all of them)
+            err = q_team - jax.lax.stop_gradient(target)
+            loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
+            return loss, jnp.sum(active * q_taken) / jnp.maximum(jnp.sum(active), 1.0)
+
         def learn(train_state: TrainState, traj: Transition, returns, key):
-            flat = (
-                traj.obs.reshape(-1, obs_size),
-                traj.action.reshape(-1),
-                returns.reshape(-1),
-                traj.active.reshape(-1).astype(jnp.float32),
-            )
+            slots = traj.action.shape[-1]
+            if team_value:  # one row per env step, its K slots together
+                flat = (
+                    traj.obs.reshape(-1, slots, obs_size),
+                    traj.action.reshape(-1, slots),
+                    returns.reshape(-1),
+                    traj.active.reshape(-1, slots).astype(jnp.float32),
+                )
+            else:
+                flat = (
+                    traj.obs.reshape(-1, obs_size),
+                    traj.action.reshape(-1),
+                    returns.reshape(-1),
+                    traj.active.reshape(-1).astype(jnp.float32),
+                )
+            objective = team_loss_fn if team_value else loss_fn
 
             def epoch(ts: TrainState, epoch_key):
                 order = jax.random.permutation(epoch_key, flat[1].shape[0])
@@ -507,7 +546,7 @@ def make_stages(
                 )
 
                 def minibatch(ts: TrainState, batch):
-                    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+                    grad_fn = jax.value_and_grad(objective, has_aux=True)
                     (loss, q_mean), grads = grad_fn(ts.params, batch)
                     updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
                     params = optax.apply_updates(ts.params, updates)

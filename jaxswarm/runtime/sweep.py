@@ -354,6 +354,7 @@ ADDED_KEYS: dict[str, Any] = {
     "pooled": "mean",  # PQNConfig, before the pooled map could add max(unvisited)
     "guide": "none",  # PQNConfig, before the frontier guide
     "guide_prior": 0.0,  # PQNConfig, before the guide could be an action prior
+    "mixer": "none",  # PQNConfig, before value decomposition
 }
 
 
