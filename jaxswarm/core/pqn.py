@@ -522,21 +522,14 @@ def make_stages(
             return loss, jnp.sum(active * q_taken) / jnp.maximum(jnp.sum(active), 1.0)
 
         def learn(train_state: TrainState, traj: Transition, returns, key):
-            slots = traj.action.shape[-1]
-            if team_value:  # one row per env step, its K slots together
-                flat = (
-                    traj.obs.reshape(-1, slots, obs_size),
-                    traj.action.reshape(-1, slots),
-                    returns.reshape(-1),
-                    traj.active.reshape(-1, slots).astype(jnp.float32),
-                )
-            else:
-                flat = (
-                    traj.obs.reshape(-1, obs_size),
-                    traj.action.reshape(-1),
-                    returns.reshape(-1),
-                    traj.active.reshape(-1).astype(jnp.float32),
-                )
+            # a row per transition, or (mixer "sum") per env step with its K slots together
+            rows = (-1, traj.action.shape[-1]) if team_value else (-1,)
+            flat = (
+                traj.obs.reshape(*rows, obs_size),
+                traj.action.reshape(rows),
+                returns.reshape(-1),
+                traj.active.reshape(rows).astype(jnp.float32),
+            )
             objective = team_loss_fn if team_value else loss_fn
 
             def epoch(ts: TrainState, epoch_key):
