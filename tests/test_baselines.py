@@ -186,6 +186,7 @@ def test_lower_bounds_by_hand() -> None:
         "counting": 8,
         "dead_end": 8,
         "distance": 4,
+        "reach": 8,
         "parity": 8,
     }
     # From (0, 1), the minority colour (4 cells): the 5 cells of the other colour need landings
@@ -194,6 +195,7 @@ def test_lower_bounds_by_hand() -> None:
         "counting": 8,
         "dead_end": 8,
         "distance": 3,
+        "reach": 8,
         "parity": 9,
     }
     assert lower_bound(full3, (0, 1), 1) == 9
@@ -203,6 +205,7 @@ def test_lower_bounds_by_hand() -> None:
         "counting": 4,
         "dead_end": 4,
         "distance": 2,
+        "reach": 4,
         "parity": 4,
     }
 
@@ -212,12 +215,14 @@ def test_lower_bounds_by_hand() -> None:
         "counting": 4,
         "dead_end": 7,
         "distance": 1,
+        "reach": 4,
         "parity": 7,
     }
     assert lower_bounds(plus, (1, 1), 2) == {
         "counting": 2,
         "dead_end": 3,
         "distance": 1,
+        "reach": 2,
         "parity": 3,
     }
 
@@ -227,6 +232,7 @@ def test_lower_bounds_by_hand() -> None:
         "counting": 3,
         "dead_end": 3,
         "distance": 3,
+        "reach": 3,
         "parity": 3,
     }
     # Two distinct starts at the ends of a 1x5 corridor: 3 new cells, the middle 2 away.
@@ -235,8 +241,21 @@ def test_lower_bounds_by_hand() -> None:
         "counting": 2,
         "dead_end": 2,
         "distance": 2,
+        "reach": 2,
         "parity": 2,
     }
+    # 3 UAVs from a corner of 5x5: the cells within 1, 2, 3 steps are 3, 6, 10, so the visited
+    # count is at most 3, 6, 9, then + 3 a step: 24 cells after 8 steps, 25 after 9. Counting
+    # (ceil(24 / 3)) and distance (8, the far corner) both give 8.
+    full5 = np.ones((5, 5), bool)
+    assert lower_bounds(full5, (0, 0), 3) == {
+        "counting": 8,
+        "dead_end": 8,
+        "distance": 8,
+        "reach": 9,
+        "parity": 8,
+    }
+    assert lower_bound(full5, (0, 0), 3) == 9 == plan_classic(full5, (0, 0), 3).makespan
     # Only the start is reachable: nothing to do.
     lonely = np.array([[1, 0, 1]], bool)
     assert lower_bound(lonely, (0, 0), 3) == 0

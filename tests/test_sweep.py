@@ -679,8 +679,11 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
     summary_file = out / "pqn-3x3-2uav-shared" / "summary.json"
     summary = json.loads(summary_file.read_text())
     del summary["rows"][0]["frontier"]
+    # a bound stored by an older classic.bounds is recomputed from the task: the table is the same
+    summary["rows"][0]["bound"] = 1
     summary_file.write_text(json.dumps(summary))
     before = (out / "coverage.csv").read_text()
+    assert [r["bound"] for r in rows] == ["8", "4"]
     assert sweep_cli.main(["--coverage", str(out)]) == 0
     assert (out / "coverage.csv").read_text() == before
     # Table 3 skips the pqn experiments instead of failing on them

@@ -29,6 +29,7 @@ from jaxswarm.analysis.coverage import (
     frontier_makespan,
 )
 from jaxswarm.analysis.metrics import makespan_text
+from jaxswarm.classic.bounds import lower_bound
 from jaxswarm.core import pqn
 from jaxswarm.pqn_config import load_pqn_config
 from jaxswarm.runtime.files import atomic_write_text
@@ -93,18 +94,31 @@ def final_spans(folder: Path, task: str) -> np.ndarray | None:
     )
 
 
-def frontier_of_run(folder: Path, name: str) -> float:
-    """The nearest-frontier heuristic on the eval task ``name`` of the pqn run in ``folder``
-    (for summaries written before it was a baseline)."""
+def eval_task(folder: Path, name: str) -> tuple[np.ndarray, np.ndarray, int]:
+    """The eval task ``name`` of the pqn run in ``folder``: ``(visitable, start, budget)``."""
     cfg = load_pqn_config(folder / "config.toml")
     names, tasks = pqn.eval_tasks(cfg)
     j = names.index(name)
     k = int(np.asarray(tasks.active[j]).sum())
-    return frontier_makespan(
+    return (
         np.asarray(tasks.env.visitable[j]),
         np.asarray(tasks.env.start[j, :k]),
         int(np.asarray(tasks.env.max_steps[j])),
     )
+
+
+def frontier_of_run(folder: Path, name: str) -> float:
+    """The nearest-frontier heuristic on the eval task ``name`` of the pqn run in ``folder``
+    (for summaries written before it was a baseline)."""
+    return frontier_makespan(*eval_task(folder, name))
+
+
+def bound_of_run(folder: Path, name: str) -> int:
+    """The tightest lower bound of today's ``classic.bounds`` on the eval task ``name`` of the
+    pqn run in ``folder``: a run stores the one of its day, and the reach bound came after the
+    first runs; the bound is a pure function of the task."""
+    visitable, start, _ = eval_task(folder, name)
+    return lower_bound(visitable, start)
 
 
 def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
@@ -117,8 +131,10 @@ def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
             continue
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         spans = final_spans(folder, summary["rows"][0]["task"])
-        if "frontier" not in summary["rows"][0]:  # rows made before the heuristic was a baseline
-            summary["rows"][0]["frontier"] = frontier_of_run(folder, summary["rows"][0]["task"])
+        row = summary["rows"][0]
+        if "frontier" not in row:  # rows made before the heuristic was a baseline
+            row["frontier"] = frontier_of_run(folder, row["task"])
+        row["bound"] = bound_of_run(folder, row["task"])
         found.append({"meta": meta, "summary": summary, "folder": folder, "spans": spans})
     return found
 

@@ -7,8 +7,8 @@ bool mask of visitable cells, ``k`` UAVs starting at one shared ``(row, col)`` c
 
 - ``makespan_lower_bound(N, k, s)``: the counting bound from cell counts alone, ``ceil((N - s) /
   k)`` (each step adds at most ``k`` new cells);
-- ``lower_bounds``: counting, dead ends, BFS distance and grid colouring (parity) on a mask;
-  ``lower_bound`` is their maximum.
+- ``lower_bounds``: counting, dead ends, BFS distance, reach (counting and distance together)
+  and grid colouring (parity) on a mask; ``lower_bound`` is their maximum.
 """
 
 from __future__ import annotations
@@ -152,6 +152,12 @@ def lower_bounds(
       is left by a move onto a visited cell; with ``L`` of them, ``ceil((N - s + max(0, L - k)) /
       k)``;
     - ``distance``: the largest BFS distance from the nearest start;
+    - ``reach``: after ``t`` steps every visited cell lies within BFS distance ``t`` of a start,
+      and each step adds at most ``k`` cells, so the visited count obeys ``V_0 = s``, ``V_t <=
+      min(V_{t-1} + k, D_t)`` with ``D_t`` the cells within distance ``t``; the least ``T`` with
+      ``V_T = N``. It is never below ``counting`` or ``distance``, and above both where the UAVs
+      start in a corner: 3 UAVs from a corner of 5x5 add 2, 3 and 4 cells in their first
+      three steps, so 9 steps where counting gives 8;
     - ``parity``: the grid is two-coloured and a UAV alternates colours, so in ``T`` moves it
       lands ``ceil(T / 2)`` times on the other colour and ``floor(T / 2)`` times on its own; the
       least ``T`` giving enough landings on both colours.
@@ -168,6 +174,11 @@ def lower_bounds(
 
     leaves = sum(1 for c in reach_flat if len(grid.nbrs[c]) == 1 and int(c) not in start_cells)
     dist = flood(grid.reachable, sorted(start_cells))
+    within = np.bincount(dist[reach_flat])  # cells at each distance from the nearest start
+    reach, visited = 0, s
+    while visited < n_cells:
+        reach += 1
+        visited = min(visited + k, int(within[: reach + 1].sum()))
 
     colour = (reach_flat // cols + reach_flat % cols) % 2
     is_start = np.isin(reach_flat, list(start_cells))
@@ -184,6 +195,7 @@ def lower_bounds(
         "counting": makespan_lower_bound(int(n_cells), k, s),
         "dead_end": -(-(todo + max(0, leaves - k)) // k),
         "distance": int(dist.max()),
+        "reach": reach,
         "parity": parity,
     }
 
