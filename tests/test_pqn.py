@@ -271,6 +271,42 @@ def test_greedy_episode_by_hand_a_looping_policy_is_not_finished():
     np.testing.assert_array_equal(ep.positions[:, 0, 1], [0, 1, 2] + [2] * 7)  # frozen after
 
 
+def test_loop_rescue_by_hand_takes_over_only_a_repeating_flight():
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.core.views import ViewSpec
+
+    spec, view = TaskSpec(rows=1, cols=3, max_uavs=1), ViewSpec(max_uavs=1)
+    prefer = jnp.array([[3.0, 0.0, 2.0, 1.0]])  # left, else right: 1, 0, 1, 0, ... forever
+    looping = task_from_params(env.make_params(np.ones((1, 3)), (0, 1), 1, max_steps=7), spec)
+    for run in (pqn.greedy_episode, jax.jit(pqn.greedy_episode, static_argnums=(0, 1, 2, 4, 5, 6))):
+        ep = run(lambda obs: prefer, view, True, looping, 9, False, True)
+        # (0, 0) is new at step 1; at step 3 the UAV is back on (0, 0) with nothing new since:
+        # the flight repeats, so the heuristic heads for (0, 2), the nearest unvisited cell
+        np.testing.assert_array_equal(ep.positions[:6, 0, 1], [1, 0, 1, 0, 1, 2])
+        assert bool(ep.finished) and int(ep.steps) == 5 and int(ep.rescued) == 2
+    direct = task_from_params(env.make_params(np.ones((1, 3)), (0, 0), 1, max_steps=7), spec)
+    rightwards = jnp.array([[1.0, 0.0, 3.0, 2.0]])
+    plain = pqn.greedy_episode(lambda obs: rightwards, view, True, direct, 9)
+    rescued = pqn.greedy_episode(lambda obs: rightwards, view, True, direct, 9, False, True)
+    chex.assert_trees_all_equal(plain, rescued)  # a flight that finishes is unchanged
+    assert int(rescued.rescued) == 0
+
+
+def test_loop_rescue_in_turn_with_two_uavs_finishes_what_loops():
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.core.views import ViewSpec
+
+    spec, view = TaskSpec(rows=2, cols=4, max_uavs=2), ViewSpec(max_uavs=2)
+    task = task_from_params(env.make_params(np.ones((2, 4)), (0, 0), 2, max_steps=20), spec)
+    # both UAVs: down, else up; never left or right, so columns 1-3 stay unvisited
+    updown = jnp.tile(jnp.array([[0.0, 2.0, 0.0, 3.0]]), (2, 1))
+    stuck = pqn.greedy_episode(lambda obs: updown, view, True, task, 20, True)
+    assert not bool(stuck.finished) and int(stuck.rescued) == 0
+    ep = pqn.greedy_episode(lambda obs: updown, view, True, task, 20, True, True)
+    assert bool(ep.finished) and 0 < int(ep.rescued) < int(ep.steps) <= 20
+    assert float(ep.coverage) == 1.0
+
+
 # --------------------------------------------------------------------------- deciding in turn
 
 

@@ -41,6 +41,13 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("run_dir", help="a pqn run folder (jaxswarm-train --config pqn)")
     p.add_argument("--uavs", type=positive_int, help="UAVs (default: one per drone spec)")
     p.add_argument("--out", help="output folder (default RUN_DIR/fly-<field name>)")
+    p.add_argument(
+        "--rescue",
+        action="store_true",
+        help="loop rescue: when a flight provably repeats itself (the UAVs back on the cells of "
+        "an earlier step, no new cell since), the nearest-frontier heuristic moves them until "
+        "one enters a new cell; then the network flies again",
+    )
     add_field_flags(p)
     args = p.parse_args(argv)
     run_dir = Path(args.run_dir)
@@ -57,12 +64,13 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         raise UserError(str(error)) from None
     task = field_task_of(cfg, field_options(args, None), args.uavs)
-    out = Path(args.out) if args.out else run_dir / f"fly-{Path(args.field).stem}"
+    name = f"fly-{Path(args.field).stem}{'-rescue' if args.rescue else ''}"
+    out = Path(args.out) if args.out else run_dir / name
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the folder ({error.strerror})") from None
-    row, recipe = fly_field(cfg, networks, task, out)
+    row, recipe = fly_field(cfg, networks, task, out, args.rescue)
     record = {"run": str(run_dir), "field": recipe, "seeds": cfg.seeds, **row}
     text = json.dumps(finite_or_none(record), indent=2, allow_nan=False)
     atomic_write_text(out / "fly.json", text + "\n")

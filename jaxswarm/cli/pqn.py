@@ -204,27 +204,36 @@ def field_task_of(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[s
     }
 
 
-def fly_field(cfg: PQNConfig, networks: dict, task: dict[str, Any], out: Path):
+def fly_field(
+    cfg: PQNConfig, networks: dict, task: dict[str, Any], out: Path, rescue: bool = False
+):
     grid, params = task["grid"], task["params"]
-    flights = fly(cfg, networks, params)
+    flights = fly(cfg, networks, params, rescue)
     seed = best_flight(flights)
     spans = np.array([f["steps"] for f in flights])
     done = np.array([f["finished"] for f in flights])
     base = baselines(grid.visitable, np.asarray(params.start), int(params.max_steps))
     row = {"task": "field", **judge(spans, done, base)}
     row["coverage_mean"] = float(np.mean([f["coverage"] for f in flights]))
+    row["loop_rescue"] = rescue
+    row["rescued_steps"] = [f["rescued"] for f in flights]
     print(
         format_table(
             [row],
-            f"the field, flown greedily by each seed's network "
+            f"the field, flown greedily by each seed's network"
+            f"{' with the loop rescue' if rescue else ''} "
             f"(battery budget {int(params.max_steps)} steps)",
         )
     )
     best = flights[seed]
+    rescued = f", {best['rescued']} of them by the loop rescue" if rescue else ""
     print(
-        f"best flight: seed {seed}, {best['steps']} steps, coverage {best['coverage']:.1%}"
+        f"best flight: seed {seed}, {best['steps']} steps{rescued}, coverage "
+        f"{best['coverage']:.1%}"
         f"{'' if best['finished'] else ' (did not finish within the battery budget)'}"
     )
+    if rescue:
+        print(f"loop rescue steps per seed: {row['rescued_steps']}")
     paths = np.swapaxes(best["positions"], 0, 1)  # (k, steps + 1, 2)
     stats = export_run(out, grid, paths, tuple(task["drones"]), task["photo_stop_s"])
     fld = task["options"]

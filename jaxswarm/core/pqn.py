@@ -30,6 +30,7 @@ seeds with ``jax.jit(jax.vmap(train))(keys)``, and sweeps by vmapping ``hparams`
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import chex
@@ -146,6 +147,7 @@ class GreedyEpisode(struct.PyTreeNode):
     finished: jax.Array  # () bool: covered within the budget
     steps: jax.Array  # () int32: steps played: the makespan when finished, else the budget
     coverage: jax.Array  # () float32: share of visitable cells visited
+    rescued: jax.Array  # () int32: steps the loop rescue moved the team (0 without it)
 
 
 class EvalMetrics(struct.PyTreeNode):
@@ -298,30 +300,68 @@ def greedy_episode(
     task: Task,
     length: int,
     sequential: bool = False,
+    rescue: bool = False,
 ) -> GreedyEpisode:
     """One epsilon-0 episode of ``q_fn`` ((K, D) -> (K, 4)) on ``task``, ``length`` steps at most
     (static; the task's ``max_steps`` ends it earlier). A looping policy is "not finished".
-    ``sequential``: the slots decide in turn (``decide_in_turn``)."""
+    ``sequential``: the slots decide in turn (``decide_in_turn``).
+
+    ``rescue``: a loop rescue, part of the policy when asked for (``jaxswarm-fly --rescue``).
+    The greedy choice is a function of the visited cells and the UAVs' cells alone, so when the
+    UAVs stand where they stood at an earlier step with no new cell entered since, the flight
+    repeats itself forever. From that step on, the nearest-frontier heuristic
+    (``frontier_episode``) moves the team until it enters a new cell; then the network flies
+    again. A flight that finishes without it is unchanged step for step; ``rescued`` counts
+    the steps the heuristic moved the team."""
     first = swarm.reset(task)
     no_key = jax.random.key(0)  # greedy picks draw nothing
+    guide = views.ViewSpec(max_uavs=task.active.shape[-1], guide="frontier")
 
-    def body(carry, _):
-        state, done = carry
-        allowed = allowed_team(state, task, mask_invalid)
+    def network_actions(state, allowed):
         if sequential:
-            _, _, actions = decide_in_turn(q_fn, spec, state, task, allowed, _greedy_pick, no_key)
-        else:
-            actions = greedy_actions(q_fn(observe_team(spec, state, task)), allowed)
-        out = swarm.step(state, actions, task, RewardParams())
-        state = tree_where(done, state, out.state)
-        return (state, done | out.done), state.positions
+            return decide_in_turn(q_fn, spec, state, task, allowed, _greedy_pick, no_key)[2]
+        return greedy_actions(q_fn(observe_team(spec, state, task)), allowed)
 
-    (last, _), path = jax.lax.scan(body, (first, jnp.zeros((), bool)), None, length=length)
+    def frontier_actions(state):
+        allowed = allowed_team(state, task, True)
+        q_fn = functools.partial(views.guide_q, guide)
+        return decide_in_turn(q_fn, guide, state, task, allowed, _greedy_pick, no_key)[2]
+
+    def body(carry, t):
+        state, done, watch = carry
+        actions = network_actions(state, allowed_team(state, task, mask_invalid))
+        if rescue:  # watch: positions per step, the step of the last new cell, rescuing, steps
+            history, since, rescuing, rescued = watch
+            steps = jnp.arange(length + 1)
+            same = jnp.all(history == state.positions, axis=(1, 2))
+            rescuing = rescuing | jnp.any((steps >= since) & (steps < t) & same)
+            actions = jnp.where(rescuing, frontier_actions(state), actions)
+        out = swarm.step(state, actions, task, RewardParams())
+        if rescue:
+            new_cell = env.num_unvisited(out.state.visited, task.env) < env.num_unvisited(
+                state.visited, task.env
+            )
+            rescued = rescued + (rescuing & ~done).astype(jnp.int32)
+            since = jnp.where(new_cell, t + 1, since)
+            rescuing = rescuing & ~new_cell
+        state = tree_where(done, state, out.state)
+        if rescue:
+            watch = (history.at[t + 1].set(state.positions), since, rescuing, rescued)
+        return (state, done | out.done, watch), state.positions
+
+    watch = ()
+    if rescue:
+        history = jnp.full((length + 1,) + first.positions.shape, -1, first.positions.dtype)
+        zero = jnp.zeros((), jnp.int32)
+        watch = (history.at[0].set(first.positions), zero, jnp.zeros((), bool), zero)
+    carry = (first, jnp.zeros((), bool), watch)
+    (last, _, watch), path = jax.lax.scan(body, carry, jnp.arange(length))
     return GreedyEpisode(
         positions=jnp.concatenate([first.positions[None], path]),
         finished=env.num_unvisited(last.visited, task.env) == 0,
         steps=last.step_count,
         coverage=env.coverage(last, task.env),
+        rescued=watch[3] if rescue else jnp.zeros((), jnp.int32),
     )
 
 
@@ -624,10 +664,13 @@ def make_train(
 # --------------------------------------------------------------------------- host helpers
 
 
-def greedy_plan(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> dict[str, np.ndarray]:
+def greedy_plan(
+    cfg: PQNConfig, params: dict, env_params: env.EnvParams, rescue: bool = False
+) -> dict[str, np.ndarray]:
     """Host-side: the greedy flight of trained ``params`` on any ``EnvParams`` (a Table 2 map, a
     field's grid) within its ``max_steps``. Returns numpy ``positions`` (steps + 1, k, 2) (row,
-    col), ``steps``, ``finished``, ``coverage`` and ``bound`` (``ceil((N - 1) / k)``).
+    col), ``steps``, ``finished``, ``coverage``, ``bound`` (``ceil((N - 1) / k)``) and
+    ``rescued`` (the steps of ``greedy_episode``'s loop rescue, with ``rescue``).
 
     ``view = "full"`` needs the map to fit the training canvas; ``"crop+pooled"`` flies any size.
     """
@@ -646,7 +689,9 @@ def greedy_plan(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> dict
             return network.apply(params, obs)
 
         sequential = cfg.decisions == "sequential"
-        return greedy_episode(q_fn, cfg.view_spec, cfg.mask_invalid, task, length, sequential)
+        return greedy_episode(
+            q_fn, cfg.view_spec, cfg.mask_invalid, task, length, sequential, rescue
+        )
 
     ep = run(params, task)
     k, steps = env_params.num_uavs, int(ep.steps)
@@ -656,6 +701,7 @@ def greedy_plan(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> dict
         "finished": bool(ep.finished),
         "coverage": float(ep.coverage),
         "bound": int(counting_bound(task)),
+        "rescued": int(ep.rescued),
     }
 
 

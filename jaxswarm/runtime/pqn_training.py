@@ -226,15 +226,17 @@ def write_pqn_run(
     atomic_write_bytes(out / "params.msgpack", serialization.to_bytes(result.state.params))
 
 
-def fly(cfg: PQNConfig, params: dict, env_params: env.EnvParams) -> list[dict[str, Any]]:
+def fly(
+    cfg: PQNConfig, params: dict, env_params: env.EnvParams, rescue: bool = False
+) -> list[dict[str, Any]]:
     """Every seed's trained network (``params``: leaves with a leading seed axis) flies
     ``env_params`` greedily (a field's grid, a map); returns per seed ``pqn.greedy_plan``'s
-    record (positions (steps + 1, k, 2), steps, ...)."""
+    record (positions (steps + 1, k, 2), steps, ...). ``rescue``: with the loop rescue."""
     seeds = jax.tree.leaves(params)[0].shape[0]
     flights = []
     for s in range(seeds):
         one = jax.tree.map(lambda leaf, s=s: leaf[s], params)
-        flights.append(pqn.greedy_plan(cfg, one, env_params))
+        flights.append(pqn.greedy_plan(cfg, one, env_params, rescue))
     return flights
 
 
