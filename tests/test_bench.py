@@ -89,9 +89,13 @@ def test_smoke_measures_the_coverage_learner_and_rejax_beside_it(smoke):
     ours = next(r for r in cov if r.get("suite") == "rejax" and r["learner"] == "pqn")
     theirs = next(r for r in cov if r["learner"].startswith("rejax"))
     assert ours["agent_steps_per_seed"] == theirs["agent_steps"]  # at equal steps
-    (vs,) = [r for r in lines if r["case"] == "coverage_vs_rejax"]
+    vs, other = [r for r in lines if r["case"] == "coverage_vs_rejax"]
     assert vs["speedup"] == pytest.approx(ours["agent_steps_per_s"] / theirs["agent_steps_per_s"])
     assert "coverage_vs_rejax_4x4" in lines[-1]["targets"]
+    # the plan's other width (smoke: 16 beside the smoke preset's 32), measured and named alike
+    assert (vs["variant"], other["variant"], other["network"]) == (None, "2x16", "2x16")
+    assert [r["network"] for r in cov if r.get("suite") is None] == ["2x32", "2x16"]
+    assert "coverage_vs_rejax_4x4_2x16" in lines[-1]["targets"]
 
 
 def test_coverage_flops_by_hand_for_the_9x9_preset():

@@ -421,6 +421,9 @@ class Plan:
     coverage: tuple[tuple[int, int, int, int], ...] = ()
     coverage_vs_rejax: tuple[int, int] | None = None
     coverage_changes: tuple[tuple[str, object], ...] = ()
+    # other MLP widths, each measured like the preset's (the coverage cases and rejax): P6 asks
+    # for its speed "with a network of your choice that meets L1"
+    coverage_widths: tuple[int, ...] = ()
     # time every learner case in turn with the plain-forward reference of the same work
     reference: bool = False
     headline: tuple[str, ...] = HEADLINE  # the jaxswarm-train flags of the "headline" case
@@ -443,6 +446,7 @@ def plan_for(mode: str) -> Plan:
             matmul_n=128,
             coverage=((4, 4, 2, 1),),
             coverage_vs_rejax=(4, 4),
+            coverage_widths=(16,),
             reference=True,
             headline=("--map", "3x3", "--uavs", "1", "--seeds", "2", "--episodes", "2"),
             coverage_changes=(("num_envs", 16), ("width", 32), ("minibatches", 4)),
@@ -463,6 +467,7 @@ def plan_for(mode: str) -> Plan:
             matmul_n=1024,
             coverage=((9, 9, 3, 1),),
             coverage_vs_rejax=(9, 9),
+            coverage_widths=(128,),
             reference=True,
         )
     learner = tuple(
@@ -486,6 +491,7 @@ def plan_for(mode: str) -> Plan:
         matmul_n=1024,
         coverage=((9, 9, 3, 1), (9, 9, 3, 16)),
         coverage_vs_rejax=(9, 9),
+        coverage_widths=(128,),
     )
 
 
@@ -597,22 +603,36 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
                 record["executed_util"] = record["executed_flops_per_s"] / peak["flops_per_s"]
             return add(record)
 
-        for rows, cols, uavs, seeds in plan.coverage:
-            cfg = bench_coverage.bench_config(rows, cols, uavs, seeds, plan.repeats + 1, **changes)
-            coverage(bench_coverage.pqn_throughput(cfg, plan.repeats))
-        if plan.coverage_vs_rejax is not None:
+        # the preset's network, then each other width; "variant" names the network of those
+        # ("2x128"; None for the preset's), and the targets' keys take it as a suffix
+        variants = [(False, changes)]
+        variants += [(True, {**changes, "width": width}) for width in plan.coverage_widths]
+
+        def measured(cfg, other: bool, **tags) -> dict:
+            record = bench_coverage.pqn_throughput(cfg, plan.repeats)
+            return coverage({**record, "variant": record["network"] if other else None, **tags})
+
+        for other, changed in variants:
+            for rows, cols, uavs, seeds in plan.coverage:
+                cfg = bench_coverage.bench_config(
+                    rows, cols, uavs, seeds, plan.repeats + 1, **changed
+                )
+                measured(cfg, other)
+        for other, changed in variants if plan.coverage_vs_rejax is not None else ():
             rows, cols = plan.coverage_vs_rejax
-            cfg = bench_coverage.bench_config(rows, cols, 1, 1, plan.repeats + 1, **changes)
-            ours = coverage({**bench_coverage.pqn_throughput(cfg, plan.repeats), "suite": "rejax"})
+            cfg = bench_coverage.bench_config(rows, cols, 1, 1, plan.repeats + 1, **changed)
+            ours = measured(cfg, other, suite="rejax")
+            variant = ours["variant"]
             theirs = bench_coverage.rejax_throughput(cfg)
             if theirs is not None:
-                theirs = coverage({**theirs, "suite": "rejax"})
+                theirs = coverage({**theirs, "variant": variant, "suite": "rejax"})
                 add(
                     {
                         "case": "coverage_vs_rejax",
                         "map": ours["map"],
                         "uavs": 1,
                         "network": ours["network"],
+                        "variant": variant,
                         "num_envs": ours["num_envs"],
                         "pqn_agent_steps_per_s": ours["agent_steps_per_s"],
                         "rejax_agent_steps_per_s": theirs["agent_steps_per_s"],
@@ -719,20 +739,22 @@ def summarise(records: list[dict]) -> dict:
             and r.get("suite") is None
             and (r["map"], r["uavs"], r["seeds"]) == ("9x9", 3, 1)
         )
+        # the preset's network: no suffix; another width: "_2x128" and so on
+        suffix = f"_{r['variant']}" if r.get("variant") else ""
         if headline:
-            targets["coverage_9x9_3uav_1seed"] = {
+            targets[f"coverage_9x9_3uav_1seed{suffix}"] = {
                 "measured": r["agent_steps_per_s"],
                 "target": COVERAGE_TARGET,
                 "met": r["agent_steps_per_s"] >= COVERAGE_TARGET,
             }
             if "executed_util" in r:
-                targets["coverage_9x9_3uav_1seed_peak_share"] = {
+                targets[f"coverage_9x9_3uav_1seed_peak_share{suffix}"] = {
                     "measured": r["executed_util"],
                     "target": 0.5,
                     "met": r["executed_util"] >= 0.5,
                 }
         if r["case"] == "coverage_vs_rejax":
-            targets[f"coverage_vs_rejax_{r['map']}"] = {
+            targets[f"coverage_vs_rejax_{r['map']}{suffix}"] = {
                 "measured": r["speedup"],
                 "target": 1.5,
                 "met": r["speedup"] >= 1.5,
@@ -840,7 +862,7 @@ def write_readme(path: Path, report: dict) -> None:
             )
         for r in recs:
             if r["case"] == "coverage_vs_rejax":
-                lines += ["", f"pqn / rejax in this run: {r['speedup']:.2f}x."]
+                lines += ["", f"pqn / rejax in this run, {r['network']}: {r['speedup']:.2f}x."]
         lines.append("")
     envs = [r for r in recs if r["case"] == "env"]
     if envs:
