@@ -188,6 +188,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 4,
         "reach": 8,
         "parity": 8,
+        "colour_reach": 8,
     }
     # From (0, 1), the minority colour (4 cells): the 5 cells of the other colour need landings
     # at odd steps 1, 3, ..., 9, so 9 moves.
@@ -197,6 +198,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 3,
         "reach": 8,
         "parity": 9,
+        "colour_reach": 9,
     }
     assert lower_bound(full3, (0, 1), 1) == 9
     # 2 UAVs from the centre: 8 new cells / 2 = 4; corners 2 away; other colour has 4 cells
@@ -207,6 +209,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 2,
         "reach": 4,
         "parity": 4,
+        "colour_reach": 4,
     }
 
     plus = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
@@ -217,6 +220,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 1,
         "reach": 4,
         "parity": 7,
+        "colour_reach": 7,
     }
     assert lower_bounds(plus, (1, 1), 2) == {
         "counting": 2,
@@ -224,6 +228,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 1,
         "reach": 2,
         "parity": 3,
+        "colour_reach": 3,
     }
 
     corridor = np.ones((1, 6), bool)
@@ -234,6 +239,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 3,
         "reach": 3,
         "parity": 3,
+        "colour_reach": 3,
     }
     # Two distinct starts at the ends of a 1x5 corridor: 3 new cells, the middle 2 away.
     starts = np.array([[0, 0], [0, 4]])
@@ -243,6 +249,7 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 2,
         "reach": 2,
         "parity": 2,
+        "colour_reach": 2,
     }
     # 3 UAVs from a corner of 5x5: the cells within 1, 2, 3 steps are 3, 6, 10, so the visited
     # count is at most 3, 6, 9, then + 3 a step: 24 cells after 8 steps, 25 after 9. Counting
@@ -254,8 +261,17 @@ def test_lower_bounds_by_hand() -> None:
         "distance": 8,
         "reach": 9,
         "parity": 8,
+        "colour_reach": 9,
     }
     assert lower_bound(full5, (0, 0), 3) == 9 == plan_classic(full5, (0, 0), 3).makespan
+    # 3 UAVs from a corner of 6x6: 18 cells of each colour. Every UAV lands on the odd colour at
+    # odd steps, but at step 1 only 2 of those cells are within reach, so one landing is lost:
+    # 3 x 6 - 1 = 17 < 18 new odd cells by step 12, and 13 steps are needed. Counting,
+    # reach and parity alone allow 12; the classic planner flies 13.
+    full6 = np.ones((6, 6), bool)
+    got = lower_bounds(full6, (0, 0), 3)
+    assert (got["counting"], got["reach"], got["parity"], got["colour_reach"]) == (12, 12, 12, 13)
+    assert lower_bound(full6, (0, 0), 3) == 13 == plan_classic(full6, (0, 0), 3).makespan
     # Only the start is reachable: nothing to do.
     lonely = np.array([[1, 0, 1]], bool)
     assert lower_bound(lonely, (0, 0), 3) == 0

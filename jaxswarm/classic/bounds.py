@@ -7,8 +7,8 @@ bool mask of visitable cells, ``k`` UAVs starting at one shared ``(row, col)`` c
 
 - ``makespan_lower_bound(N, k, s)``: the counting bound from cell counts alone, ``ceil((N - s) /
   k)`` (each step adds at most ``k`` new cells);
-- ``lower_bounds``: counting, dead ends, BFS distance, reach (counting and distance together)
-  and grid colouring (parity) on a mask; ``lower_bound`` is their maximum.
+- ``lower_bounds``: counting, dead ends, BFS distance, reach (counting and distance together),
+  grid colouring (parity) and reach per colour on a mask; ``lower_bound`` is their maximum.
 """
 
 from __future__ import annotations
@@ -160,7 +160,12 @@ def lower_bounds(
       three steps, so 9 steps where counting gives 8;
     - ``parity``: the grid is two-coloured and a UAV alternates colours, so in ``T`` moves it
       lands ``ceil(T / 2)`` times on the other colour and ``floor(T / 2)`` times on its own; the
-      least ``T`` giving enough landings on both colours.
+      least ``T`` giving enough landings on both colours;
+    - ``colour_reach``: reach per colour. At step ``t`` a UAV lands on one colour only, and only
+      on cells within distance ``t``, so each colour's visited count grows by at most the UAVs
+      landing on it and never past its cells within ``t``. Never below ``reach`` or ``parity``;
+      3 UAVs from a corner of 6x6 can land on only 2 new cells at step 1, so that colour's 18
+      cells need 7 odd steps: 13, where the others give 12.
     """
     mask, starts = check_inputs(visitable, start, num_uavs)
     grid = build_grid(mask, starts)
@@ -191,12 +196,26 @@ def lower_bounds(
             break
         parity += 1
 
+    # both at once: at step t the UAVs that started on colour s land on colour (s + t) % 2, and
+    # a cell visited by then lies within distance t of a start, so per colour c the visited
+    # count obeys W_c(t) <= min(W_c(t-1) + (UAVs landing on c at t), cells of c within t)
+    cells = [np.bincount(dist[reach_flat][colour == c], minlength=within.size) for c in (0, 1)]
+    total = [int(cells[c].sum()) for c in (0, 1)]
+    seen = [int(np.sum((colour == c) & is_start)) for c in (0, 1)]
+    colour_reach = 0
+    while seen != total:
+        colour_reach += 1
+        for c in (0, 1):
+            landing = on_colour[(c + colour_reach) % 2]
+            seen[c] = min(seen[c] + landing, int(cells[c][: colour_reach + 1].sum()))
+
     return {
         "counting": makespan_lower_bound(int(n_cells), k, s),
         "dead_end": -(-(todo + max(0, leaves - k)) // k),
         "distance": int(dist.max()),
         "reach": reach,
         "parity": parity,
+        "colour_reach": colour_reach,
     }
 
 
