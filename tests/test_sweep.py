@@ -691,6 +691,13 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
     dest = tmp_path / "dest"
     assert sweep_cli.main(["--coverage", str(out), "--table-out", str(dest)]) == 0
     assert (dest / "coverage.csv").read_text() == (out / "coverage.csv").read_text()
+    # several folders: one row per (map, UAVs), from the first that has it, named in "source"
+    both = tmp_path / "both"
+    assert sweep_cli.main(["--coverage", f"{out},{out}", "--table-out", str(both)]) == 0
+    assert (both / "coverage.csv").read_text() == (out / "coverage.csv").read_text()
+    assert [r["source"] for r in rows] == ["out", "out"]
+    assert sweep_cli.main(["--coverage", f"{out},{tmp_path / 'nothing'}"]) == 2
+    assert sweep_cli.main(["--coverage", ","]) == 2
     assert sweep_cli.main(["--coverage", str(out), "--table", str(out)]) == 2
     # jaxswarm-plot draws each experiment's learning curve
     assert plot_cli.main([str(out)]) == 0

@@ -227,6 +227,7 @@ TABLE_COLUMNS = (
     "l1_met",
     "paper_preset",
     "p_vs_paper_holm",
+    "source",
 )
 
 
@@ -314,6 +315,7 @@ def coverage_rows(
                 **_against_paper(
                     e.get("spans"), (paper_spans or {}).get((e["meta"]["map"], r["uavs"]))
                 ),
+                "source": e.get("source", ""),  # the sweep folder the row comes from
             }
         )
     _holm_column(rows, "p_vs_walk")

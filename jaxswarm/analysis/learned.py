@@ -16,6 +16,7 @@ import csv
 import io
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -140,23 +141,34 @@ def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
 
 
 def write_coverage_table(
-    sweep_dir: str | Path,
+    sweep_dirs: str | Path | Sequence[str | Path],
     dest: str | Path | None = None,
     table3: Path = PAPER_TABLE3,
     paper_sweep: Path = PAPER_SWEEP,
 ) -> tuple[Path, Path]:
-    """``coverage.md`` and ``coverage.csv`` of a pqn sweep folder into ``dest`` (default: it)."""
-    sweep_dir = Path(sweep_dir)
-    if not sweep_dir.is_dir():
-        raise ValueError(f"sweep folder {sweep_dir} does not exist")
-    dest = Path(dest) if dest is not None else sweep_dir
+    """``coverage.md`` and ``coverage.csv`` of one or more pqn sweep folders into ``dest``
+    (default: the first folder). With several, each (map, UAVs) row comes from the first folder
+    that has it (its ``source`` column names it), and Holm runs over the rows shown."""
+    several = not isinstance(sweep_dirs, str | Path)
+    folders = [Path(d) for d in sweep_dirs] if several else [Path(sweep_dirs)]
+    if not folders:
+        raise ValueError("no sweep folder given: name at least one")
+    for folder in folders:
+        if not folder.is_dir():
+            raise ValueError(f"sweep folder {folder} does not exist")
+    dest = Path(dest) if dest is not None else folders[0]
     dest.mkdir(parents=True, exist_ok=True)
-    rows = coverage_rows(
-        pqn_experiments(sweep_dir), paper_preset_column(table3), paper_preset_spans(paper_sweep)
-    )
+    experiments, seen = [], set()
+    for folder in folders:
+        for experiment in pqn_experiments(folder):
+            key = (experiment["meta"]["map"], experiment["summary"]["rows"][0]["uavs"])
+            if key not in seen:
+                seen.add(key)
+                experiments.append({**experiment, "source": folder.name})
+    rows = coverage_rows(experiments, paper_preset_column(table3), paper_preset_spans(paper_sweep))
+    names = ", ".join(folder.name for folder in folders)
     md = atomic_write_text(
-        dest / "coverage.md",
-        coverage_markdown(rows, f"Learned coverage, greedy ({sweep_dir.name})"),
+        dest / "coverage.md", coverage_markdown(rows, f"Learned coverage, greedy ({names})")
     )
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=TABLE_COLUMNS, lineterminator="\n")

@@ -66,7 +66,8 @@ def sweep_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--coverage",
         metavar="SWEEP_DIR",
-        help="write coverage.md/csv (the pqn learner's greedy table) for a sweep folder",
+        help="write coverage.md/csv (the pqn learner's greedy table) for a sweep folder; "
+        "DIR1,DIR2,...: one row per map and UAV count, from the first folder that has it",
     )
     p.add_argument(
         "--table-out",
@@ -87,6 +88,8 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         if folder is not None:
             if args.sweep is not None:
                 raise UserError(f"--{flag} SWEEP_DIR takes no sweep file")
+            if flag == "coverage":
+                folder = [f for f in folder.split(",") if f]
             md, table = write(folder, args.table_out)
             print(f"wrote {md} and {table}")
             return 0
