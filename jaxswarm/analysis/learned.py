@@ -108,18 +108,15 @@ def eval_task(folder: Path, name: str) -> tuple[np.ndarray, np.ndarray, int]:
     )
 
 
-def frontier_of_run(folder: Path, name: str) -> float:
-    """The nearest-frontier heuristic on the eval task ``name`` of the pqn run in ``folder``
-    (for summaries written before it was a baseline)."""
-    return frontier_makespan(*eval_task(folder, name))
-
-
-def bound_of_run(folder: Path, name: str) -> int:
-    """The tightest lower bound of today's ``classic.bounds`` on the eval task ``name`` of the
-    pqn run in ``folder``: a run stores the one of its day, and the reach bound came after the
-    first runs; the bound is a pure function of the task."""
-    visitable, start, _ = eval_task(folder, name)
-    return lower_bound(visitable, start)
+def baselines_of_run(folder: Path, row: dict[str, Any]) -> None:
+    """Bring a pqn run's summary ``row`` up to today's baselines, from its eval task: the
+    nearest-frontier heuristic where the row predates it, and the tightest lower bound of
+    today's ``classic.bounds`` (a run stores the one of its day; the reach bounds came after the
+    first runs; the bound is a pure function of the task)."""
+    visitable, start, budget = eval_task(folder, row["task"])
+    if "frontier" not in row:
+        row["frontier"] = frontier_makespan(visitable, start, budget)
+    row["bound"] = lower_bound(visitable, start)
 
 
 def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
@@ -133,9 +130,7 @@ def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         spans = final_spans(folder, summary["rows"][0]["task"])
         row = summary["rows"][0]
-        if "frontier" not in row:  # rows made before the heuristic was a baseline
-            row["frontier"] = frontier_of_run(folder, row["task"])
-        row["bound"] = bound_of_run(folder, row["task"])
+        baselines_of_run(folder, row)
         found.append({"meta": meta, "summary": summary, "folder": folder, "spans": spans})
     return found
 

@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
-from jaxswarm.analysis.learned import bound_of_run, frontier_of_run
+from jaxswarm.analysis.learned import baselines_of_run
 from jaxswarm.analysis.metrics import forward_fill_curves, mean_ci
 from jaxswarm.analysis.table3 import paper_table3, random_walk, seconds_per_step
 from jaxswarm.classic.bounds import makespan_lower_bound
@@ -380,10 +380,8 @@ def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
         axes = np.atleast_1d(fig.subplots(grid_rows, cols, squeeze=False)).ravel()
         for ax, name in zip(axes, names, strict=False):
             c, r = curves[name], rows.get(name, {})
-            if r and "frontier" not in r:  # summaries written before it was a baseline
-                r["frontier"] = frontier_of_run(run_dir, name)
             if r:
-                r["bound"] = bound_of_run(run_dir, name)
+                baselines_of_run(run_dir, r)
             top = r.get("budget") or np.nanmax(
                 np.where(np.isfinite(c["makespan"]), c["makespan"], 0)
             )

@@ -335,7 +335,7 @@ def greedy_episode(
             steps = jnp.arange(length + 1)
             same = jnp.all(history == state.positions, axis=(1, 2))
             rescuing = rescuing | jnp.any((steps >= since) & (steps < t) & same)
-            actions = jnp.where(rescuing, frontier_actions(state), actions)
+            actions = jax.lax.cond(rescuing, frontier_actions, lambda _: actions, state)
         out = swarm.step(state, actions, task, RewardParams())
         if rescue:
             new_cell = env.num_unvisited(out.state.visited, task.env) < env.num_unvisited(
