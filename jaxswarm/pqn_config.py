@@ -67,6 +67,10 @@ class PQNConfig:
     minibatches: int = 16
     total_agent_steps: int = 1_000_000
     eval_every: int = 50  # updates between greedy evaluations
+    # the network a run keeps (params.msgpack, its summary, its flights): the last one, or the
+    # one whose greedy evaluation on the eval tasks scored best (pqn.selection_score; model
+    # selection on those tasks, so its numbers there are the selected ones)
+    keep: Literal["last", "best"] = "last"
     seed: int = 0
     seeds: int = 4
     # learner

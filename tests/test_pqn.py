@@ -502,3 +502,67 @@ def test_team_value_mixer_trains_and_with_one_uav_is_the_per_uav_learner():
     assert leaves_equal(state.params, again.params)
     assert not leaves_equal(state.params, per_uav.params)
     assert np.all(np.isfinite(np.asarray(metrics.train.loss)))
+
+
+# --------------------------------------------------------------------------- keep = "best"
+
+
+def test_selection_score_and_keep_better_by_hand():
+    # two tasks: 6 steps against a bound of 6 (ratio 1), and one not finished, whose 20 steps
+    # (its budget) against a bound of 5 count 4
+    unfinished, ratio = pqn.selection_score(
+        jnp.array([6, 20]), jnp.array([True, False]), jnp.array([6, 5])
+    )
+    assert int(unfinished) == 1 and float(ratio) == 2.5
+    # a bound of 0 (a one-cell map) counts as 1
+    assert float(pqn.selection_score(jnp.array([3]), jnp.array([True]), jnp.array([0]))[1]) == 3
+
+    def net(value, unfinished, ratio, index):
+        return pqn.KeptNet(
+            {"w": jnp.full((2,), value)},
+            jnp.int32(unfinished),
+            jnp.float32(ratio),
+            jnp.int32(index),
+            jnp.int32(10 * index),
+        )
+
+    best = net(1.0, 1, 1.5, 0)
+    assert int(pqn.keep_better(best, net(2.0, 0, 9.0, 1)).eval) == 1  # fewer unfinished wins
+    assert int(pqn.keep_better(best, net(2.0, 2, 1.0, 1)).eval) == 0  # more unfinished loses
+    assert int(pqn.keep_better(best, net(2.0, 1, 1.6, 1)).eval) == 0  # a larger ratio loses
+    tie = pqn.keep_better(best, net(2.0, 1, 1.5, 1))  # a tie: the later network
+    assert int(tie.eval) == 1 and int(tie.agent_steps) == 10
+    np.testing.assert_array_equal(tie.params["w"], [2.0, 2.0])
+
+
+@pytest.mark.parametrize("jit", [True, False])
+def test_keep_best_keeps_the_best_evaluated_network_and_learns_the_same(jit):
+    # sampled tasks (several eval tasks), 4 evaluations, played one block per call as the
+    # runner does; the kept network is the recorded one of the best-scoring evaluation
+    cfg = TINY_SAMPLED.replace(total_agent_steps=TINY_SAMPLED.total_agent_steps * 2, eval_every=1)
+    assert cfg.num_evals >= 4
+    init, run = pqn.make_stages(cfg.replace(keep="best"))
+    wrap = jax.jit if jit else (lambda f: f)
+    init, run = wrap(init), wrap(run)
+    runner = init(jax.random.key(3))
+    assert isinstance(runner, pqn.BestRunner) and int(runner.best.eval) == -1
+    _, tasks = pqn.eval_tasks(cfg)
+    bounds = jax.vmap(pqn.counting_bound)(tasks)
+    params, scores = [], []
+    for block in range(cfg.num_evals):
+        runner, metrics = run(runner, jnp.array([block], jnp.int32))
+        params.append(runner.train.params)
+        ev = jax.tree.map(lambda x: x[0], metrics.eval)
+        unfinished, ratio = pqn.selection_score(ev.makespan, ev.finished, bounds)
+        scores.append((int(unfinished), float(ratio), -block))
+    expected = scores.index(min(scores))
+    assert int(runner.best.eval) == expected
+    assert (int(runner.best.unfinished), float(runner.best.ratio)) == scores[expected][:2]
+    assert leaves_equal(runner.best.params, params[expected])
+    # keeping changes nothing in the learning: keep = "last" ends with the same state, bit for bit
+    last_init, last_run = pqn.make_stages(cfg)
+    last = wrap(last_init)(jax.random.key(3))
+    assert not isinstance(last, pqn.BestRunner)
+    for block in range(cfg.num_evals):
+        last, _ = wrap(last_run)(last, jnp.array([block], jnp.int32))
+    assert leaves_equal(last.train, runner.train)

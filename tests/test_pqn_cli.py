@@ -140,6 +140,42 @@ def test_tiny_pqn_run_folder_is_deterministic_and_plots(tmp_path, capsys):
     assert plot_main([str(a)]) == 0 and (a / "figures" / "learning_curve.png").is_file()
 
 
+def test_keep_best_judges_each_seed_at_its_kept_evaluation(tmp_path, capsys):
+    out = tmp_path / "best"
+    assert train_cli.train_main([*TINY, "--set", "keep=best", "--out", str(out)]) == 0
+    assert "best-evaluated network" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    kept = summary["kept"]["eval"]
+    assert len(kept) == 2 and all(0 <= e < 4 for e in kept), kept
+    with open(out / "learning_curve.csv", newline="") as f:
+        records = list(csv.DictReader(f))
+    at = [
+        next(r for r in records if r["seed"] == str(s) and r["eval"] == str(e))
+        for s, e in enumerate(kept)
+    ]
+    spans = coverage.finish_makespans(
+        [float(r["makespan"]) for r in at], [r["finished"] == "1" for r in at]
+    )
+    (row,) = summary["rows"]
+    median = float(np.median(spans))
+    assert (row["greedy_median"] is None) if math.isinf(median) else row["greedy_median"] == median
+    assert summary["kept"]["agent_steps"] == [int(r["agent_steps"]) for r in at]
+    # each kept evaluation scores no worse than any other of its seed (one task: unfinished,
+    # then the makespan)
+    for s, e in enumerate(kept):
+        mine = [r for r in records if r["seed"] == str(s)]
+        score = [(r["finished"] != "1", int(r["makespan"])) for r in mine]
+        assert score[e] == min(score)
+    # without the key: no "kept" entry, no second file, and the last networks, which the
+    # keep = "best" run also wrote (keeping changes nothing in the learning)
+    plain = tmp_path / "last"
+    assert train_cli.train_main([*TINY, "--out", str(plain)]) == 0
+    assert "kept" not in json.loads((plain / "summary.json").read_text())
+    assert not (plain / "params-last.msgpack").exists()
+    last = (out / "params-last.msgpack").read_bytes()
+    assert last == (plain / "params.msgpack").read_bytes()
+
+
 @pytest.mark.slow
 def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
     argv = ["--config", "pqn", "--field", str(NL_FIELD), "--cell-size", "20", "--uavs", "2"]
@@ -176,6 +212,7 @@ def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
     for bad, message in (
         ([str(tmp_path / "f")], "--field is required"),
         ([str(tmp_path / "nothing"), "--field", str(EE_FIELD)], "not a run folder"),
+        ([*other, "--last"], 'only a keep = "best" run keeps both'),
     ):
         assert fly_cli.fly_main(bad) == 2
         err = capsys.readouterr().err.strip()

@@ -185,10 +185,16 @@ def _ratio(value: float) -> str:
     return "-" if not math.isfinite(value) else f"{value:.2f}"
 
 
-def judge_run(cfg: PQNConfig, ev: pqn.EvalMetrics, names: list[str]) -> list[dict[str, Any]]:
-    """One row per eval task: the last greedy evaluation (``ev`` leaves (S, evals, tasks))
-    across seeds beside the baselines on the same task."""
+def judge_run(
+    cfg: PQNConfig, ev: pqn.EvalMetrics, names: list[str], at: np.ndarray | None = None
+) -> list[dict[str, Any]]:
+    """One row per eval task: a greedy evaluation (``ev`` leaves (S, evals, tasks)) across seeds
+    beside the baselines on the same task; per seed the evaluation ``at`` ((S,) indices, the
+    kept networks', ``PQNResult.kept_eval``), by default the last."""
     _, tasks = pqn.eval_tasks(cfg)
+    seeds, evals = np.asarray(ev.makespan).shape[:2]
+    at = np.full(seeds, evals - 1) if at is None else np.asarray(at)
+    ev = jax.tree.map(lambda leaf: np.asarray(leaf)[np.arange(seeds), at][:, None], ev)
     rows = []
     for j, name in enumerate(names):
         k = int(np.asarray(tasks.active[j]).sum())

@@ -26,7 +26,7 @@ from jaxswarm.cli.pqn import field_task_of, fly_field
 from jaxswarm.config import ConfigError
 from jaxswarm.pqn_config import load_pqn_config
 from jaxswarm.runtime.files import atomic_write_text
-from jaxswarm.runtime.pqn_training import finite_or_none, load_pqn_params
+from jaxswarm.runtime.pqn_training import LAST_PARAMS, PARAMS, finite_or_none, load_pqn_params
 
 
 @guarded
@@ -48,6 +48,11 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
         "an earlier step, no new cell since), the nearest-frontier heuristic moves them until "
         "one enters a new cell; then the network flies again",
     )
+    p.add_argument(
+        "--last",
+        action="store_true",
+        help='a keep = "best" run: fly its last networks instead of the best-evaluated ones',
+    )
     add_field_flags(p)
     args = p.parse_args(argv)
     run_dir = Path(args.run_dir)
@@ -60,11 +65,12 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as error:
         raise UserError(f"{run_dir}: not a pqn run ({error})") from None
     try:
-        networks = load_pqn_params(run_dir, cfg)
+        networks = load_pqn_params(run_dir, cfg, LAST_PARAMS if args.last else PARAMS)
     except ValueError as error:
         raise UserError(str(error)) from None
     task = field_task_of(cfg, field_options(args, None), args.uavs)
-    name = f"fly-{Path(args.field).stem}{'-rescue' if args.rescue else ''}"
+    name = f"fly-{Path(args.field).stem}{'-last' if args.last else ''}"
+    name += "-rescue" if args.rescue else ""
     out = Path(args.out) if args.out else run_dir / name
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -154,10 +154,15 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     finally:
         if bar is not None:
             bar.close()
-    rows = judge_run(cfg, result.metrics.eval, result.names)
+    rows = judge_run(cfg, result.metrics.eval, result.names, result.kept_eval)
     summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
     summary["task"] = what
     title = f"greedy evaluation after training ({cfg.seeds} seeds)"
+    if result.kept is not None:
+        title = (
+            f"greedy evaluation of each seed's best-evaluated network ({cfg.seeds} seeds, "
+            f"evaluations {', '.join(str(int(e)) for e in result.kept_eval)} of {cfg.num_evals})"
+        )
     print(format_table(rows, title))
     print(
         f"compile {result.compile_s:.1f} s, run {result.run_s:.1f} s, "
@@ -165,7 +170,7 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     )
     recipe: dict[str, Any] = {"kind": "pqn", "tasks": names}
     if field_task is not None:
-        summary["field"], recipe = fly_field(cfg, result.state.params, field_task, out)
+        summary["field"], recipe = fly_field(cfg, result.networks, field_task, out)
     write_pqn_run(out, cfg, result, finite_or_none(summary), recipe)
     print(f"run folder: {out}")
     return 0

@@ -115,6 +115,24 @@ class Runner:
     key: jax.Array
 
 
+class KeptNet(struct.PyTreeNode):
+    """``keep = "best"``: the network of the best greedy evaluation so far (``selection_score``,
+    the later one on a tie) with that evaluation's score, index and agent-steps."""
+
+    params: dict
+    unfinished: jax.Array  # () int32: eval tasks not finished
+    ratio: jax.Array  # () float32: mean over eval tasks of makespan / counting bound
+    eval: jax.Array  # () int32: the evaluation (-1 before the first)
+    agent_steps: jax.Array  # () int32 at that evaluation
+
+
+@struct.dataclass
+class BestRunner(Runner):
+    """The carry with ``keep = "best"``: the update loop's, plus the network it keeps."""
+
+    best: KeptNet
+
+
 class Transition(struct.PyTreeNode):
     """One env step of all envs; a rollout stacks them on a leading (T,) axis."""
 
@@ -199,6 +217,25 @@ def team_returns(
     chex.assert_equal_shape([rewards, next_q_max, active])
     team_next = jnp.sum(jnp.where(active, next_q_max, 0.0), axis=-1)
     return lambda_returns(rewards.sum(-1), dones, team_next, gamma, lam)
+
+
+def selection_score(
+    makespan: jax.Array, finished: jax.Array, bounds: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """``keep = "best"``'s score of one greedy evaluation (leaves (n,) over the eval tasks): the
+    tasks not finished, then the mean of makespan / counting bound (an unfinished task counts
+    its budget). Lower is better, compared in that order."""
+    ratio = makespan.astype(jnp.float32) / jnp.maximum(bounds, 1).astype(jnp.float32)
+    return jnp.sum(~finished).astype(jnp.int32), jnp.mean(ratio)
+
+
+def keep_better(best: KeptNet, candidate: KeptNet) -> KeptNet:
+    """The candidate where it scores no worse than ``best`` (fewer unfinished tasks, or as many
+    and a mean ratio no larger), else ``best``."""
+    better = (candidate.unfinished < best.unfinished) | (
+        (candidate.unfinished == best.unfinished) & (candidate.ratio <= best.ratio)
+    )
+    return tree_where(better, candidate, best)
 
 
 def masked_max(q: jax.Array, allowed: jax.Array) -> jax.Array:
@@ -425,6 +462,8 @@ def make_stages(
     total_env_steps = cfg.num_evals * cfg.updates_per_eval * num_envs * horizon
     _, eval_set = eval_tasks(cfg)
     eval_length = int(np.max(np.asarray(eval_set.env.max_steps)))
+    keep_best = cfg.keep == "best"
+    eval_bounds = jax.vmap(counting_bound)(eval_set)
 
     sequential = cfg.decisions == "sequential"
     team_value = cfg.mixer == "sum"
@@ -454,18 +493,28 @@ def make_stages(
         k_net, k_tasks, k_run = jax.random.split(key, 3)
         params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
         tasks = sample_envs(jax.random.split(k_tasks, num_envs), task_spec)
-        return Runner(
+        zero = jnp.zeros((), jnp.int32)
+        runner = Runner(
             train=TrainState(
                 params=params,
                 opt_state=optimizer(hp).init(params),
-                updates=jnp.zeros((), jnp.int32),
-                env_steps=jnp.zeros((), jnp.int32),
-                agent_steps=jnp.zeros((), jnp.int32),
+                updates=zero,
+                env_steps=zero,
+                agent_steps=zero,
             ),
             env_state=jax.vmap(swarm.reset)(tasks),
             task=tasks,
             ep_return=jnp.zeros((num_envs,), jnp.float32),
             key=k_run,
+        )
+        if not keep_best:
+            return runner
+        # scores worse than any evaluation's, so the first one is kept
+        none_yet = KeptNet(
+            params, jnp.int32(len(eval_bounds) + 1), jnp.float32(jnp.inf), -1 + zero, zero
+        )
+        return BestRunner(
+            **{f: getattr(runner, f) for f in runner.__dataclass_fields__}, best=none_yet
         )
 
     def run(
@@ -632,6 +681,12 @@ def make_stages(
             runner, train_metrics = jax.lax.scan(update, runner, None, cfg.updates_per_eval)
             makespan, finished, cov = evaluate(runner.train.params)
             ev = EvalMetrics(runner.train.agent_steps, makespan, finished, cov)
+            if keep_best:
+                unfinished, ratio = selection_score(makespan, finished, eval_bounds)
+                candidate = KeptNet(
+                    runner.train.params, unfinished, ratio, index, runner.train.agent_steps
+                )
+                runner = runner.replace(best=keep_better(runner.best, candidate))
             if on_eval is not None:
                 jax.debug.callback(on_eval, index, ev.agent_steps, makespan, finished)
             return runner, (train_metrics, ev)

@@ -47,10 +47,25 @@ class PQNResult:
     compile_s: float
     run_s: float  # includes the sessions before a resume
     resumed_from_chunk: int | None = None  # the evaluation block a resume started at
+    kept: pqn.KeptNet | None = None  # keep = "best": each seed's best-evaluated network
 
     @property
     def agent_steps(self) -> int:
         return int(np.asarray(self.state.agent_steps).sum())
+
+    @property
+    def networks(self) -> dict:
+        """The networks the run keeps (leaves with a leading seed axis): the last ones, or with
+        ``keep = "best"`` each seed's best-evaluated one."""
+        return self.state.params if self.kept is None else self.kept.params
+
+    @property
+    def kept_eval(self) -> np.ndarray:
+        """(S,) int: per seed, the evaluation whose network the run keeps."""
+        evals = self.metrics.eval.makespan.shape[1]
+        if self.kept is None:
+            return np.full(self.metrics.eval.makespan.shape[0], evals - 1)
+        return np.asarray(self.kept.eval)
 
 
 class EvalCollector:
@@ -77,6 +92,8 @@ class EvalCollector:
 
 
 CHECKPOINT_FILE = "pqn-checkpoint.msgpack"
+PARAMS = "params.msgpack"  # the networks a run keeps
+LAST_PARAMS = "params-last.msgpack"  # keep = "best": the last networks as well
 
 
 def run_pqn(
@@ -159,7 +176,8 @@ def _run_in_blocks(cfg, hook, keys, names, checkpointing: Checkpointing | None, 
     jax.block_until_ready(runner)
     run_s = run_before + time.perf_counter() - t0
     jax.effects_barrier()
-    result = PQNResult(jax.device_get(runner.train), metrics, names, compile_s, run_s)
+    kept = jax.device_get(runner.best) if isinstance(runner, pqn.BestRunner) else None
+    result = PQNResult(jax.device_get(runner.train), metrics, names, compile_s, run_s, kept=kept)
     return dataclasses.replace(result, resumed_from_chunk=resumed)
 
 
@@ -173,19 +191,27 @@ def _put(full: np.ndarray, new: np.ndarray, block: int) -> np.ndarray:
 def pqn_summary(
     cfg: PQNConfig, result: PQNResult, rows: list[dict[str, Any]], wall_s: float
 ) -> dict[str, Any]:
-    """``summary.json`` of a pqn run: the judged rows, the training's size and its speed."""
-    return finite_or_none(
-        {
-            "learner": "pqn",
-            "seeds": cfg.seeds,
-            "agent_steps_per_seed": int(np.asarray(result.state.agent_steps)[0]),
-            "compile_s": result.compile_s,
-            "run_s": result.run_s,
-            "wall_s": wall_s,
-            "agent_steps_per_s": result.agent_steps / result.run_s,
-            "rows": rows,
+    """``summary.json`` of a pqn run: the judged rows, the training's size and its speed, and
+    with ``keep = "best"`` which evaluation's network each seed keeps."""
+    summary = {
+        "learner": "pqn",
+        "seeds": cfg.seeds,
+        "agent_steps_per_seed": int(np.asarray(result.state.agent_steps)[0]),
+        "compile_s": result.compile_s,
+        "run_s": result.run_s,
+        "wall_s": wall_s,
+        "agent_steps_per_s": result.agent_steps / result.run_s,
+        "rows": rows,
+    }
+    if result.kept is not None:
+        summary["kept"] = {
+            "keep": "best",
+            "eval": [int(e) for e in result.kept_eval],
+            "agent_steps": [int(a) for a in np.asarray(result.kept.agent_steps)],
+            "unfinished_tasks": [int(u) for u in np.asarray(result.kept.unfinished)],
+            "mean_ratio_to_counting_bound": [float(r) for r in np.asarray(result.kept.ratio)],
         }
-    )
+    return finite_or_none(summary)
 
 
 def curve_csv(result: PQNResult) -> str:
@@ -216,14 +242,17 @@ def write_pqn_run(
     out: Path, cfg: PQNConfig, result: PQNResult, summary: dict[str, Any], recipe: dict
 ) -> None:
     """The PQN run folder: config.toml, task.json, learning_curve.csv, summary.json and
-    params.msgpack (every seed's network, stacked on a leading axis)."""
+    params.msgpack (every seed's kept network, ``result.networks``, stacked on a leading axis;
+    with ``keep = "best"`` also the last ones, ``LAST_PARAMS``)."""
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.toml", config_to_toml(cfg, {LEARNER_KEY: "pqn"}))
     atomic_write_text(out / "task.json", json.dumps(recipe, indent=2) + "\n")
     atomic_write_text(out / LEARNING_CURVE, curve_csv(result))
     text = json.dumps(finite_or_none(summary), indent=2, allow_nan=False)
     atomic_write_text(out / "summary.json", text + "\n")
-    atomic_write_bytes(out / "params.msgpack", serialization.to_bytes(result.state.params))
+    atomic_write_bytes(out / PARAMS, serialization.to_bytes(result.networks))
+    if result.kept is not None:  # keep = "best": the last networks too (jaxswarm-fly --last)
+        atomic_write_bytes(out / LAST_PARAMS, serialization.to_bytes(result.state.params))
 
 
 def fly(
@@ -240,12 +269,15 @@ def fly(
     return flights
 
 
-def load_pqn_params(run_dir: Path, cfg: PQNConfig) -> dict:
-    """A pqn run folder's ``params.msgpack``: every seed's network, stacked on a leading axis.
-    Raises ``ValueError`` (one line) when it is missing or not of this config's network."""
-    path = Path(run_dir) / "params.msgpack"
+def load_pqn_params(run_dir: Path, cfg: PQNConfig, file: str = PARAMS) -> dict:
+    """A pqn run folder's ``params.msgpack`` (or ``file``): every seed's network, stacked on a
+    leading axis. Raises ``ValueError`` (one line) when it is missing or not of this config's
+    network."""
+    path = Path(run_dir) / file
     if not path.is_file():
-        raise ValueError(f"{run_dir} has no params.msgpack: not a finished pqn run folder")
+        if file == LAST_PARAMS:
+            raise ValueError(f'{run_dir} has no {file}: only a keep = "best" run keeps both')
+        raise ValueError(f"{run_dir} has no {file}: not a finished pqn run folder")
     keys = jax.random.split(jax.random.key(0), cfg.seeds)
     init = jax.vmap(pqn.make_stages(cfg)[0])
     template = jax.eval_shape(init, keys).train.params

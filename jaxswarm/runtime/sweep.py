@@ -42,7 +42,14 @@ from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import KEYS as PQN_KEYS
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime.files import atomic_write_text
-from jaxswarm.runtime.pqn_training import LEARNER_KEY, pqn_summary, run_pqn, write_pqn_run
+from jaxswarm.runtime.pqn_training import (
+    LAST_PARAMS,
+    LEARNER_KEY,
+    PARAMS,
+    pqn_summary,
+    run_pqn,
+    write_pqn_run,
+)
 from jaxswarm.runtime.runs import EXPERIMENT_FILE, summarise_run, write_run
 from jaxswarm.runtime.tasks import square_task
 from jaxswarm.runtime.training import Checkpointing, RunnerCache, run_training
@@ -355,6 +362,7 @@ ADDED_KEYS: dict[str, Any] = {
     "guide": "none",  # PQNConfig, before the frontier guide
     "guide_prior": 0.0,  # PQNConfig, before the guide could be an action prior
     "mixer": "none",  # PQNConfig, before value decomposition
+    "keep": "last",  # PQNConfig, before a run could keep its best-evaluated network
 }
 
 
@@ -562,7 +570,8 @@ def _commit(
     """Write ``experiment.json`` into the finished run folder ``tmp`` and move it to
     ``out/<id>`` (atomic: the folder is whole or absent). Returns the meta."""
     if not keep_params:
-        (tmp / "params.msgpack").unlink(missing_ok=True)
+        for name in (PARAMS, LAST_PARAMS):  # the paper learner's runs write only the first
+            (tmp / name).unlink(missing_ok=True)
     meta = {
         **experiment.meta(),
         "hash_of": HASH_OF,
@@ -602,7 +611,7 @@ def _run_pqn_experiment(
         show(index + 1)
 
     result = run_pqn(cfg, on_eval=on_eval, checkpointing=checkpointing, log=log)
-    rows = judge_run(cfg, result.metrics.eval, result.names)
+    rows = judge_run(cfg, result.metrics.eval, result.names, result.kept_eval)
     summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
