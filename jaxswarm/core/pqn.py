@@ -463,7 +463,7 @@ def make_stages(
     _, eval_set = eval_tasks(cfg)
     eval_length = int(np.max(np.asarray(eval_set.env.max_steps)))
     keep_best = cfg.keep == "best"
-    eval_bounds = jax.vmap(counting_bound)(eval_set)
+    eval_bounds = jax.vmap(counting_bound)(eval_set) if keep_best else None
 
     sequential = cfg.decisions == "sequential"
     team_value = cfg.mixer == "sum"
@@ -705,7 +705,9 @@ def make_train(
     ``on_eval(index, agent_steps, makespan (n,), finished (n,))``, if given, receives every greedy
     evaluation on the host as it happens (``jax.debug.callback``: optional live progress only;
     under ``vmap`` once per seed, in any order). The metrics pytree holds them all either way.
-    The whole run is ``make_stages``' ``run`` over every evaluation block at once.
+    The whole run is ``make_stages``' ``run`` over every evaluation block at once. With
+    ``keep = "best"`` the kept network rides in ``make_stages``' carry (``BestRunner.best``);
+    ``train`` returns the last ``TrainState`` either way.
     """
     init, run = make_stages(cfg, on_eval)
 
