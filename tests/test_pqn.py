@@ -523,7 +523,6 @@ def test_selection_score_and_keep_better_by_hand():
             jnp.int32(unfinished),
             jnp.float32(ratio),
             jnp.int32(index),
-            jnp.int32(10 * index),
         )
 
     best = net(1.0, 1, 1.5, 0)
@@ -531,7 +530,7 @@ def test_selection_score_and_keep_better_by_hand():
     assert int(pqn.keep_better(best, net(2.0, 2, 1.0, 1)).eval) == 0  # more unfinished loses
     assert int(pqn.keep_better(best, net(2.0, 1, 1.6, 1)).eval) == 0  # a larger ratio loses
     tie = pqn.keep_better(best, net(2.0, 1, 1.5, 1))  # a tie: the later network
-    assert int(tie.eval) == 1 and int(tie.agent_steps) == 10
+    assert int(tie.eval) == 1
     np.testing.assert_array_equal(tie.params["w"], [2.0, 2.0])
 
 

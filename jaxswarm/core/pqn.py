@@ -117,13 +117,13 @@ class Runner:
 
 class KeptNet(struct.PyTreeNode):
     """``keep = "best"``: the network of the best greedy evaluation so far (``selection_score``,
-    the later one on a tie) with that evaluation's score, index and agent-steps."""
+    the later one on a tie) with that evaluation's score and index (its agent-steps are in the
+    metrics, ``EvalMetrics.agent_steps[eval]``)."""
 
     params: dict
     unfinished: jax.Array  # () int32: eval tasks not finished
     ratio: jax.Array  # () float32: mean over eval tasks of makespan / counting bound
     eval: jax.Array  # () int32: the evaluation (-1 before the first)
-    agent_steps: jax.Array  # () int32 at that evaluation
 
 
 @struct.dataclass
@@ -494,7 +494,7 @@ def make_stages(
         params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
         tasks = sample_envs(jax.random.split(k_tasks, num_envs), task_spec)
         zero = jnp.zeros((), jnp.int32)
-        runner = Runner(
+        carry = dict(
             train=TrainState(
                 params=params,
                 opt_state=optimizer(hp).init(params),
@@ -508,14 +508,10 @@ def make_stages(
             key=k_run,
         )
         if not keep_best:
-            return runner
+            return Runner(**carry)
         # scores worse than any evaluation's, so the first one is kept
-        none_yet = KeptNet(
-            params, jnp.int32(len(eval_bounds) + 1), jnp.float32(jnp.inf), -1 + zero, zero
-        )
-        return BestRunner(
-            **{f: getattr(runner, f) for f in runner.__dataclass_fields__}, best=none_yet
-        )
+        none_yet = KeptNet(params, jnp.int32(len(eval_bounds) + 1), jnp.float32(jnp.inf), zero - 1)
+        return BestRunner(**carry, best=none_yet)
 
     def run(
         runner: Runner, indices: jax.Array, hparams: HParams | None = None
@@ -683,9 +679,7 @@ def make_stages(
             ev = EvalMetrics(runner.train.agent_steps, makespan, finished, cov)
             if keep_best:
                 unfinished, ratio = selection_score(makespan, finished, eval_bounds)
-                candidate = KeptNet(
-                    runner.train.params, unfinished, ratio, index, runner.train.agent_steps
-                )
+                candidate = KeptNet(runner.train.params, unfinished, ratio, index)
                 runner = runner.replace(best=keep_better(runner.best, candidate))
             if on_eval is not None:
                 jax.debug.callback(on_eval, index, ev.agent_steps, makespan, finished)

@@ -62,9 +62,9 @@ class PQNResult:
     @property
     def kept_eval(self) -> np.ndarray:
         """(S,) int: per seed, the evaluation whose network the run keeps."""
-        evals = self.metrics.eval.makespan.shape[1]
         if self.kept is None:
-            return np.full(self.metrics.eval.makespan.shape[0], evals - 1)
+            seeds, evals = self.metrics.eval.makespan.shape[:2]
+            return np.full(seeds, evals - 1)
         return np.asarray(self.kept.eval)
 
 
@@ -207,7 +207,9 @@ def pqn_summary(
         summary["kept"] = {
             "keep": "best",
             "eval": [int(e) for e in result.kept_eval],
-            "agent_steps": [int(a) for a in np.asarray(result.kept.agent_steps)],
+            "agent_steps": [
+                int(result.metrics.eval.agent_steps[s, e]) for s, e in enumerate(result.kept_eval)
+            ],
             "unfinished_tasks": [int(u) for u in np.asarray(result.kept.unfinished)],
             "mean_ratio_to_counting_bound": [float(r) for r in np.asarray(result.kept.ratio)],
         }
