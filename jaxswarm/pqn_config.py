@@ -26,6 +26,7 @@ _NON_NEGATIVE = (
     *("seed", "max_blocks", "start_row", "start_col", "step_cost", "invalid_penalty"),
     "completion_bonus",
     "guide_prior",
+    "corner_cuts",
 )
 
 
@@ -46,6 +47,9 @@ class PQNConfig:
     max_hole_fraction: float = 0.15
     max_blocks: int = 2
     max_block_size: int = 3
+    # relative weights of 1..max_uavs UAVs flying (sampled; [] = uniform), e.g. [2, 1, 1]
+    uav_weights: tuple[float, ...] = ()
+    corner_cuts: int = 0  # sampled: slanted corner cuts tried, each present with probability 1/2
     budget_factor: float = 4.0  # step budget = ceil(budget_factor * ceil((N - 1) / k))
     # observation
     view: Literal["full", "crop+pooled"] = "full"
@@ -104,6 +108,8 @@ class PQNConfig:
     paper_scale: float = 1.0 / NEW_CELL_REWARD  # a paper new cell (at large U) is worth ~1
 
     def __post_init__(self) -> None:
+        if isinstance(self.uav_weights, list):  # as TOML and --set read it
+            object.__setattr__(self, "uav_weights", tuple(self.uav_weights))
         hints = get_type_hints(PQNConfig)
         for f in fields(self):
             _check_type(f.name, getattr(self, f.name), hints[f.name])
@@ -141,6 +147,12 @@ class PQNConfig:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.budget_factor < 1.0:
             raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
+        weights = self.uav_weights
+        if weights and (len(weights) != self.max_uavs or min(weights) < 0 or sum(weights) <= 0):
+            raise ConfigError(
+                f"uav_weights must be {self.max_uavs} non-negative weights (max_uavs), one per "
+                f"number of UAVs, not all 0, or [] for uniform; got {list(weights)}"
+            )
         if self.credit in ("team", "mixed") and self.reward != "shaped":
             raise ConfigError(
                 f'credit = "{self.credit}" shares the shaped reward: needs reward = "shaped"'
@@ -171,7 +183,12 @@ class PQNConfig:
 
     @property
     def mean_uavs(self) -> float:
-        return float(self.num_uavs) if self.task == "fixed" else (1 + self.max_uavs) / 2
+        """UAVs per task: the fixed map's, or the mean of the sampler's 1..max_uavs."""
+        if self.task == "fixed":
+            return float(self.num_uavs)
+        if not self.uav_weights:
+            return (1 + self.max_uavs) / 2
+        return sum(k * w for k, w in enumerate(self.uav_weights, 1)) / sum(self.uav_weights)
 
     @property
     def num_updates(self) -> int:
@@ -202,6 +219,8 @@ class PQNConfig:
             max_hole_fraction=self.max_hole_fraction,
             max_blocks=self.max_blocks,
             max_block_size=self.max_block_size,
+            uav_weights=tuple(float(w) for w in self.uav_weights),
+            corner_cuts=self.corner_cuts,
             budget_factor=self.budget_factor,
         )
 
@@ -224,6 +243,13 @@ class PQNConfig:
 
 
 def _check_type(name: str, value: Any, kind: Any) -> None:
+    if get_origin(kind) is tuple:
+        item = get_args(kind)[0]
+        if not isinstance(value, tuple):
+            raise ConfigError(f"{name} must be a list of {item.__name__}, got {value!r}")
+        for element in value:
+            _check_type(f"{name} entries", element, item)
+        return
     if get_origin(kind) is Literal:
         if value not in get_args(kind):
             choices = " | ".join(map(str, get_args(kind)))

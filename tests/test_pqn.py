@@ -12,6 +12,7 @@ from jaxswarm.config import ConfigError
 from jaxswarm.core import env, pqn
 from jaxswarm.core.pqn import HParams, lambda_returns
 from jaxswarm.pqn_config import PQNConfig, load_pqn_config, pqn_config_from_dict
+from jaxswarm.runtime.runs import config_to_toml
 
 # tiny but complete: non-square map, 2 UAVs from one cell, 4 updates, 2 evaluations
 TINY = PQNConfig(
@@ -133,6 +134,12 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"step_cost": -1.0}, "step_cost"),
         ({"mixer": "vdn"}, "mixer"),
         ({"num_uavs": 3, "minibatches": 3, "mixer": "sum"}, "minibatches"),  # 4096 env steps
+        ({"uav_weights": (1.0, 1.0)}, "uav_weights"),  # one weight per 1..max_uavs UAVs
+        ({"uav_weights": [1.0, -1.0, 1.0]}, "uav_weights"),
+        ({"uav_weights": [0, 0, 0]}, "uav_weights"),
+        ({"uav_weights": ["a", 1, 1]}, "uav_weights"),
+        ({"uav_weights": 2.0}, "uav_weights"),
+        ({"corner_cuts": -1}, "corner_cuts"),
     ],
 )
 def test_bad_values_give_one_line_errors(change, key):
@@ -140,6 +147,19 @@ def test_bad_values_give_one_line_errors(change, key):
         PQNConfig(**change)
     message = str(info.value)
     assert key in message and "\n" not in message
+
+
+def test_uav_weights_read_as_toml_lists_and_set_the_agent_step_count(tmp_path):
+    cfg = PQNConfig(task="sampled", rows=6, cols=6, uav_weights=[2, 1, 1], corner_cuts=2)
+    assert cfg.uav_weights == (2, 1, 1)  # a TOML list, kept as a tuple (frozen, hashable)
+    assert cfg.mean_uavs == pytest.approx((2 * 1 + 2 + 3) / 4)
+    assert PQNConfig(task="sampled").mean_uavs == 2.0  # uniform over 1..3
+    assert cfg.task_spec.uav_weights == (2.0, 1.0, 1.0) and cfg.task_spec.corner_cuts == 2
+    path = tmp_path / "config.toml"
+    path.write_text(config_to_toml(cfg, {"algorithm": "pqn"}))
+    assert "uav_weights = [2, 1, 1]" in path.read_text()
+    assert load_pqn_config(path) == cfg
+    assert "uav_weights = []" in config_to_toml(PQNConfig())
 
 
 def test_preset_loads_and_unknown_keys_are_refused(tmp_path):

@@ -93,6 +93,8 @@ def config_to_toml(cfg: Any, first: dict[str, str] | None = None) -> str:
             text = "true" if value else "false"
         elif isinstance(value, str):
             text = json.dumps(value)
+        elif isinstance(value, (tuple, list)):
+            text = "[" + ", ".join(map(repr, value)) + "]"
         else:
             text = repr(value)
         lines.append(f"{key} = {text}")

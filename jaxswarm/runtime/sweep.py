@@ -363,6 +363,8 @@ ADDED_KEYS: dict[str, Any] = {
     "guide_prior": 0.0,  # PQNConfig, before the guide could be an action prior
     "mixer": "none",  # PQNConfig, before value decomposition
     "keep": "last",  # PQNConfig, before a run could keep its best-evaluated network
+    "uav_weights": (),  # PQNConfig, before the sampler could weight the number of UAVs
+    "corner_cuts": 0,  # PQNConfig, before the sampler could cut the maps' corners
 }
 
 
