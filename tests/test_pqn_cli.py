@@ -196,13 +196,13 @@ def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
         assert again[key] == summary["field"][key], key
     other = [str(tmp_path / "f"), "--field", str(EE_FIELD), "--cell-size", "20", "--uavs", "2"]
     assert fly_cli.fly_main(other) == 0
-    record = json.loads((tmp_path / "f" / "fly-ee_field_130" / "fly.json").read_text())
+    record = json.loads((tmp_path / "f" / "fly-ee_field_130-2uav" / "fly.json").read_text())
     assert record["seeds"] == 2 and 0.0 < record["coverage_mean"] <= 1.0
-    assert (tmp_path / "f" / "fly-ee_field_130" / "plans" / "uav0.plan").is_file()
+    assert (tmp_path / "f" / "fly-ee_field_130-2uav" / "plans" / "uav0.plan").is_file()
     # --rescue: its own folder; never worse coverage, and a seed it did not touch flies the same
     assert fly_cli.fly_main([*other, "--rescue"]) == 0
     assert "loop rescue steps per seed" in capsys.readouterr().out
-    rescued = json.loads((tmp_path / "f" / "fly-ee_field_130-rescue" / "fly.json").read_text())
+    rescued = json.loads((tmp_path / "f" / "fly-ee_field_130-2uav-rescue" / "fly.json").read_text())
     assert rescued["loop_rescue"] is True and len(rescued["rescued_steps"]) == 2
     assert record["loop_rescue"] is False and record["rescued_steps"] == [0, 0]
     assert rescued["coverage_mean"] >= record["coverage_mean"]

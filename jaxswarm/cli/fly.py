@@ -40,7 +40,9 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("run_dir", help="a pqn run folder (jaxswarm-train --config pqn)")
     p.add_argument("--uavs", type=positive_int, help="UAVs (default: one per drone spec)")
-    p.add_argument("--out", help="output folder (default RUN_DIR/fly-<field name>)")
+    p.add_argument(
+        "--out", help="output folder (default RUN_DIR/fly-<field name>-<k>uav[-last][-rescue])"
+    )
     p.add_argument(
         "--rescue",
         action="store_true",
@@ -69,8 +71,9 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         raise UserError(str(error)) from None
     task = field_task_of(cfg, field_options(args, None), args.uavs)
-    name = f"fly-{Path(args.field).stem}{'-last' if args.last else ''}"
-    name += "-rescue" if args.rescue else ""
+    # one folder per field, UAV count, network and rescue: no flight overwrites another's
+    name = f"fly-{Path(args.field).stem}-{task['params'].num_uavs}uav"
+    name += ("-last" if args.last else "") + ("-rescue" if args.rescue else "")
     out = Path(args.out) if args.out else run_dir / name
     try:
         out.mkdir(parents=True, exist_ok=True)
