@@ -14,7 +14,7 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from jaxswarm.config import CONFIGS_DIR, ConfigError, flatten_sections, read_toml
 from jaxswarm.core.env import NEW_CELL_REWARD
-from jaxswarm.core.tasks import TaskSpec
+from jaxswarm.core.tasks import TaskSpec, uav_weights_problem
 from jaxswarm.core.views import ViewSpec
 
 _AT_LEAST_ONE = (
@@ -147,12 +147,14 @@ class PQNConfig:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.budget_factor < 1.0:
             raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
-        weights = self.uav_weights
-        if weights and (len(weights) != self.max_uavs or min(weights) < 0 or sum(weights) <= 0):
+        if self.task == "fixed" and (self.uav_weights or self.corner_cuts):
             raise ConfigError(
-                f"uav_weights must be {self.max_uavs} non-negative weights (max_uavs), one per "
-                f"number of UAVs, not all 0, or [] for uniform; got {list(weights)}"
+                "uav_weights and corner_cuts shape the map sampler: they need task = 'sampled' "
+                "(a fixed map has its own UAVs and cells)"
             )
+        problem = uav_weights_problem(self.uav_weights, self.max_uavs)
+        if problem:
+            raise ConfigError(problem)
         if self.credit in ("team", "mixed") and self.reward != "shaped":
             raise ConfigError(
                 f'credit = "{self.credit}" shares the shaped reward: needs reward = "shaped"'

@@ -134,12 +134,14 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"step_cost": -1.0}, "step_cost"),
         ({"mixer": "vdn"}, "mixer"),
         ({"num_uavs": 3, "minibatches": 3, "mixer": "sum"}, "minibatches"),  # 4096 env steps
-        ({"uav_weights": (1.0, 1.0)}, "uav_weights"),  # one weight per 1..max_uavs UAVs
-        ({"uav_weights": [1.0, -1.0, 1.0]}, "uav_weights"),
-        ({"uav_weights": [0, 0, 0]}, "uav_weights"),
-        ({"uav_weights": ["a", 1, 1]}, "uav_weights"),
-        ({"uav_weights": 2.0}, "uav_weights"),
-        ({"corner_cuts": -1}, "corner_cuts"),
+        ({"task": "sampled", "uav_weights": (1.0, 1.0)}, "uav_weights"),  # one per 1..3 UAVs
+        ({"task": "sampled", "uav_weights": [1.0, -1.0, 1.0]}, "uav_weights"),
+        ({"task": "sampled", "uav_weights": [0, 0, 0]}, "uav_weights"),
+        ({"task": "sampled", "uav_weights": ["a", 1, 1]}, "uav_weights"),
+        ({"task": "sampled", "uav_weights": 2.0}, "uav_weights"),
+        ({"task": "sampled", "corner_cuts": -1}, "corner_cuts"),
+        ({"uav_weights": [1, 1, 1]}, "task = 'sampled'"),  # a fixed map samples nothing
+        ({"corner_cuts": 2}, "task = 'sampled'"),
     ],
 )
 def test_bad_values_give_one_line_errors(change, key):

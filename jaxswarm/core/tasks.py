@@ -59,14 +59,24 @@ class TaskSpec:
             raise ValueError("min_rows/min_cols must be in 1..rows/cols")
         if not 0.0 <= self.max_hole_fraction < 1.0 or self.budget_factor < 1.0:
             raise ValueError("max_hole_fraction must be in [0, 1) and budget_factor >= 1")
-        weights = self.uav_weights
-        if weights and (len(weights) != self.max_uavs or min(weights) < 0 or sum(weights) <= 0):
-            raise ValueError(
-                f"uav_weights {weights} must be {self.max_uavs} non-negative weights, one per "
-                "number of UAVs, not all 0 (or empty: uniform)"
-            )
+        problem = uav_weights_problem(self.uav_weights, self.max_uavs)
+        if problem:
+            raise ValueError(problem)
         if self.corner_cuts < 0:
             raise ValueError(f"corner_cuts must be non-negative, got {self.corner_cuts}")
+
+
+def uav_weights_problem(weights: tuple[float, ...], max_uavs: int) -> str | None:
+    """Why ``weights`` cannot weight 1..``max_uavs`` UAVs (one line), or None: empty (uniform)
+    or ``max_uavs`` non-negative numbers, not all 0."""
+    if not weights:
+        return None
+    if len(weights) != max_uavs or min(weights) < 0 or sum(weights) <= 0:
+        return (
+            f"uav_weights must be {max_uavs} non-negative weights (one per number of UAVs, "
+            f"1..max_uavs), not all 0, or [] for uniform; got {list(weights)}"
+        )
+    return None
 
 
 @struct.dataclass
@@ -203,9 +213,8 @@ def _corner_cuts(key: jax.Array, spec: TaskSpec, size_r, size_c) -> jax.Array:
         k_on, k_corner, k_legs = jax.random.split(k_cut, 3)
         corner = jax.random.randint(k_corner, (), 0, 4)
         legs = (1.0 - jax.random.uniform(k_legs, (2,))) * sizes
-        cut |= corner_cut(corner, legs, sizes, (spec.rows, spec.cols)) & jax.random.bernoulli(
-            k_on, 0.5
-        )
+        present = jax.random.bernoulli(k_on, 0.5)
+        cut |= corner_cut(corner, legs, sizes, (spec.rows, spec.cols)) & present
     return cut
 
 
