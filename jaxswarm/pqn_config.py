@@ -61,6 +61,10 @@ class PQNConfig:
     # > 0 (with guide = "frontier"): Q = MLP + guide_prior x the guide's flags, a fixed action
     # prior toward the nearest-frontier heuristic that learning corrects (core.qnets.QMLP)
     guide_prior: float = 0.0
+    # which moves the prior raises: "flagged", every move the guide flags (the MLP breaks ties
+    # among them); "heuristic", only the heuristic's own move, the first flagged one in
+    # env.MOVES order (pqn.frontier_episode's), so the untrained network is that heuristic
+    guide_prior_moves: Literal["flagged", "heuristic"] = "flagged"
     # network
     width: int = 256
     depth: int = 2
@@ -136,6 +140,11 @@ class PQNConfig:
         if self.guide_prior > 0 and self.guide != "frontier":
             raise ConfigError(
                 f"guide_prior = {self.guide_prior} needs guide = 'frontier' (the flags it adds)"
+            )
+        if self.guide_prior_moves != "flagged" and self.guide_prior == 0:
+            raise ConfigError(
+                f"guide_prior_moves = {self.guide_prior_moves!r} needs guide_prior > 0 "
+                "(the prior it places)"
             )
         for name in ("gamma", "lam", "epsilon_start", "epsilon_end", "epsilon_decay_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:

@@ -130,6 +130,8 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"guide": "nearest"}, "guide"),
         ({"guide_prior": 1.0}, "guide_prior"),  # no guide to read the prior from
         ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
+        ({"guide": "frontier", "guide_prior_moves": "heuristic"}, "guide_prior_moves"),  # no prior
+        ({"guide": "frontier", "guide_prior": 1.0, "guide_prior_moves": "first"}, "guide_prior"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
         ({"mixer": "vdn"}, "mixer"),
@@ -506,6 +508,52 @@ def test_a_strong_guide_prior_makes_the_untrained_network_a_nearest_frontier_pol
         )
         if follows:
             assert bool(ep.finished) and int(ep.steps) < 60
+
+
+@pytest.mark.parametrize("uavs", [1, 2])
+def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs):
+    """guide_prior_moves = "heuristic": the prior raises only the first flagged move, so with a
+    prior far above the untrained MLP's spread the network's greedy flight is the
+    nearest-frontier heuristic's (``pqn.frontier_episode``) step for step, tie-breaks included;
+    with "flagged" the MLP breaks the ties, and the same network flies another path."""
+    from jaxswarm.core import views
+    from jaxswarm.core.tasks import TaskSpec, task_from_params
+
+    mask = np.ones((6, 7), bool)  # non-square, a hole and a notch
+    mask[1:4, 3] = False
+    mask[5, 5:] = False
+    task = task_from_params(
+        env.make_params(mask, (5, 0), uavs, max_steps=80), TaskSpec(rows=6, cols=7, max_uavs=2)
+    )
+    heuristic = pqn.frontier_episode(task, 80)
+    assert bool(heuristic.finished)
+    paths = {}
+    for moves in ("heuristic", "flagged"):
+        cfg = PQNConfig(
+            rows=6, cols=7, num_uavs=uavs, max_uavs=2, guide="frontier", guide_prior=1e3,
+            guide_prior_moves=moves, decisions="sequential", width=16, depth=1,
+        )  # fmt: skip
+        spec, network = cfg.view_spec, pqn.network_of(cfg)
+        params = network.init(jax.random.key(1), jnp.zeros((1, views.obs_size(spec, 6, 7))))
+        ep = jax.jit(
+            lambda t, p=params, n=network, spec=spec: pqn.greedy_episode(
+                lambda o: n.apply(p, o), spec, True, t, 80, True
+            )
+        )(task)
+        assert bool(ep.finished)
+        paths[moves] = np.asarray(ep.positions)[: int(ep.steps) + 1]
+    # on the last step a UAV whose cells the others have just taken has no flagged move: the
+    # heuristic takes its first allowed move, the network its MLP's (neither changes the flight's
+    # makespan or coverage), so with 2 UAVs the flights agree up to that move
+    expected = np.asarray(heuristic.positions)[: int(heuristic.steps) + 1]
+    assert paths["heuristic"].shape == expected.shape
+    if uavs == 1:
+        np.testing.assert_array_equal(paths["heuristic"], expected)
+    else:
+        np.testing.assert_array_equal(paths["heuristic"][:-1], expected[:-1])
+    assert paths["flagged"].shape != paths["heuristic"].shape or not np.array_equal(
+        paths["flagged"], paths["heuristic"]
+    )
 
 
 def test_team_value_mixer_trains_and_with_one_uav_is_the_per_uav_learner():

@@ -205,6 +205,15 @@ def test_guide_in_the_observation_by_hand():
         ViewSpec(guide="nearest")
 
 
+def test_first_flag_by_hand():
+    flags = jnp.array(
+        [[0, 1, 1, 0], [1, 1, 1, 1], [0, 0, 0, 0], [0, 0, 0, 1], [0, 1, 0, 1]], jnp.float32
+    )
+    expected = [[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 1, 0, 0]]
+    np.testing.assert_array_equal(views.first_flag(flags), expected)
+    np.testing.assert_array_equal(jax.jit(views.first_flag)(flags), expected)
+
+
 def test_guide_under_vmap_equals_one_map_at_a_time():
     # the relaxation runs as many rounds as the slowest map needs; each result stays its own
     key = jax.random.key(3)

@@ -403,8 +403,9 @@ def greedy_episode(
 
 
 def network_of(cfg: PQNConfig) -> QMLP:
-    """The run's Q-network (its parameters do not depend on ``guide_prior``)."""
-    return QMLP(cfg.width, cfg.depth, cfg.guide_prior, cfg.view_spec)
+    """The run's Q-network (its parameters do not depend on ``guide_prior`` or
+    ``guide_prior_moves``)."""
+    return QMLP(cfg.width, cfg.depth, cfg.guide_prior, cfg.view_spec, cfg.guide_prior_moves)
 
 
 def frontier_episode(task: Task, length: int) -> GreedyEpisode:

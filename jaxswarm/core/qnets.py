@@ -4,8 +4,12 @@ LayerNorm is what lets PQN drop the target network (Gallici et al. 2025, section
 
 With ``prior_scale > 0`` the Q-values are the MLP's plus ``prior_scale`` times the frontier
 guide's four flags read from the observation (``views.guide_q``): a fixed, documented action
-prior, so the untrained network already acts as the nearest-frontier heuristic and learning
-fits the correction to it (residual Q-learning). The targets bootstrap from the same sum.
+prior, and learning fits the correction to it (residual Q-learning). The targets bootstrap from
+the same sum. ``prior_moves = "flagged"`` raises every flagged move, so the untrained network
+moves toward the nearest unvisited cell but its (random) MLP breaks the ties between flagged
+moves, which are about half of a field's steps; ``"heuristic"`` raises only the first flagged
+move in ``env.MOVES`` order (``views.first_flag``), so the untrained network is the
+nearest-frontier heuristic itself, tie-breaks included.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ class QMLP(nn.Module):
     depth: int = 2
     prior_scale: float = 0.0  # > 0: add prior_scale x the guide's flags (needs view.guide)
     view: views.ViewSpec | None = None  # where the guide's flags sit in the observation
+    prior_moves: str = "flagged"  # "flagged": every flagged move; "heuristic": the first one
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -33,5 +38,8 @@ class QMLP(nn.Module):
             x = nn.relu(x)
         q = nn.Dense(NUM_ACTIONS)(x)
         if self.prior_scale:
-            q = q + self.prior_scale * views.guide_q(self.view, obs)
+            flags = views.guide_q(self.view, obs)
+            if self.prior_moves == "heuristic":
+                flags = views.first_flag(flags)
+            q = q + self.prior_scale * flags
         return q

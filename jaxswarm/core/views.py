@@ -215,6 +215,12 @@ def obs_size(spec: ViewSpec, rows: int, cols: int) -> int:
 GUIDE_SIZE = 4  # one flag per move
 
 
+def first_flag(flags: jax.Array) -> jax.Array:
+    """``(..., 4)``: the first set flag of ``flags`` (``(..., 4)``, 0.0 / 1.0) in ``env.MOVES``
+    order, one-hot; all 0.0 where none is set. The nearest-frontier heuristic's own move."""
+    return flags * (jnp.cumsum(flags, axis=-1) == 1)
+
+
 def guide_q(spec: ViewSpec, obs: jax.Array) -> jax.Array:
     """``(..., 4)``: the guide's flags read back from observations ``(..., D)``, as Q-values: the
     greedy policy on them is the nearest-frontier heuristic (its first flagged move; a UAV with

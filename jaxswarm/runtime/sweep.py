@@ -361,6 +361,7 @@ ADDED_KEYS: dict[str, Any] = {
     "pooled": "mean",  # PQNConfig, before the pooled map could add max(unvisited)
     "guide": "none",  # PQNConfig, before the frontier guide
     "guide_prior": 0.0,  # PQNConfig, before the guide could be an action prior
+    "guide_prior_moves": "flagged",  # PQNConfig, before the prior could be the heuristic's move
     "mixer": "none",  # PQNConfig, before value decomposition
     "keep": "last",  # PQNConfig, before a run could keep its best-evaluated network
     "uav_weights": (),  # PQNConfig, before the sampler could weight the number of UAVs
