@@ -9,12 +9,14 @@ e.g. the L2 table of README.md (8 seeds):
     python results/learned_coverage/pooled_flights.py tests/data/nl_field_188.wkt 1 \
         results/learned_coverage/dev/l2-sampled16-prior-vdn-decay-best-4seeds \
         results/learned_coverage/dev/l2-sampled16-prior-vdn-decay-best-4seeds-seed1
+
+``--prior-moves flagged|heuristic`` (a diagnostic, not a result): fly the networks with that
+``guide_prior_moves`` instead of the one they were trained with.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 
 import numpy as np
 
@@ -25,7 +27,7 @@ from jaxswarm.pqn_config import load_pqn_config
 from jaxswarm.runtime.pqn_training import fly, load_pqn_params
 
 
-def main(field: str, uavs: int, runs: list[str]) -> None:
+def main(field: str, uavs: int, runs: list[str], prior_moves: str | None = None) -> None:
     parser = argparse.ArgumentParser()
     add_field_flags(parser)
     options = field_options(parser.parse_args(["--field", field]), None)
@@ -33,8 +35,11 @@ def main(field: str, uavs: int, runs: list[str]) -> None:
         steps = []
         for run in runs:
             cfg = load_pqn_config(f"{run}/config.toml")
+            networks = load_pqn_params(run, cfg)
+            if prior_moves:
+                cfg = cfg.replace(guide_prior_moves=prior_moves)
             task = field_task_of(cfg, options, uavs)
-            for flight in fly(cfg, load_pqn_params(run, cfg), task["params"], rescue):
+            for flight in fly(cfg, networks, task["params"], rescue):
                 steps.append(flight["steps"] if flight["finished"] else np.inf)
         spans = np.asarray(steps, np.float64)
         median, low, high = median_ci(spans)
@@ -45,4 +50,10 @@ def main(field: str, uavs: int, runs: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]), sys.argv[3:])
+    args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    args.add_argument("field")
+    args.add_argument("uavs", type=int)
+    args.add_argument("runs", nargs="+")
+    args.add_argument("--prior-moves", choices=("flagged", "heuristic"))
+    args = args.parse_args()
+    main(args.field, args.uavs, args.runs, args.prior_moves)

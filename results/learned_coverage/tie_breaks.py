@@ -10,6 +10,9 @@ heuristic takes the first flagged one (left, up, right, down). Counted per seed:
 - ``unflagged``: steps where some move is flagged and the network took one that is not, with the
   median margin of its MLP (the Q-values without the prior) over the best flagged move.
 
+Steps the loop rescue moved the UAV count among the ties (it takes the first flagged move), so
+``other flagged`` and ``unflagged`` are the network's own choices.
+
     python results/learned_coverage/tie_breaks.py RUN FIELD
 
 e.g. python results/learned_coverage/tie_breaks.py \
@@ -50,20 +53,20 @@ def main(run: str, field: str) -> None:
         params, TaskSpec(rows=params.rows, cols=params.cols, max_uavs=cfg.max_uavs)
     )
     mlp = QMLP(cfg.width, cfg.depth, 0.0, cfg.view_spec)  # the same parameters, no prior
+    q_of = jax.jit(mlp.apply)
     observe = jax.jit(lambda state: observe_team(cfg.view_spec, state, task)[0])
     step = jax.jit(lambda state, a: swarm.step(state, a, task, swarm.RewardParams()).state)
     print(f"{run} on {field}, 1 UAV, with the loop rescue")
     print("seed | steps | rescued | tied | other flagged | unflagged | median MLP margin")
     for seed, flight in enumerate(flights):
         one = jax.tree.map(lambda leaf, s=seed: leaf[s], networks)
-        q_of = jax.jit(lambda obs, p=one: mlp.apply(p, obs))
         path = flight["positions"][:, 0, :]
         state = swarm.reset(task)
         tied = other = 0
         margins = []
         for t in range(flight["steps"]):
             obs = observe(state)
-            q, flags = np.asarray(q_of(obs)), np.asarray(views.guide_q(cfg.view_spec, obs))
+            q, flags = np.asarray(q_of(one, obs)), np.asarray(views.guide_q(cfg.view_spec, obs))
             move = int(np.flatnonzero((path[t + 1] - path[t] == env.MOVES).all(1))[0])
             if flags.sum() > 1:
                 tied += 1
