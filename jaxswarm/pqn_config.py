@@ -63,8 +63,10 @@ class PQNConfig:
     guide_prior: float = 0.0
     # which moves the prior raises: "flagged", every move the guide flags (the MLP breaks ties
     # among them); "heuristic", only the heuristic's own move, the first flagged one in
-    # env.MOVES order (pqn.frontier_episode's), so the untrained network is that heuristic
-    guide_prior_moves: Literal["flagged", "heuristic"] = "flagged"
+    # env.MOVES order (pqn.frontier_episode's), so the untrained network is that heuristic;
+    # "heuristic-alone", "heuristic" on one-UAV tasks and "flagged" in a team (the UAV sees
+    # another on its view)
+    guide_prior_moves: Literal["flagged", "heuristic", "heuristic-alone"] = "flagged"
     # network
     width: int = 256
     depth: int = 2

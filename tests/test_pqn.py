@@ -131,6 +131,7 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"guide_prior": 1.0}, "guide_prior"),  # no guide to read the prior from
         ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
         ({"guide": "frontier", "guide_prior_moves": "heuristic"}, "guide_prior_moves"),  # no prior
+        ({"guide": "frontier", "guide_prior_moves": "heuristic-alone"}, "guide_prior_moves"),
         ({"guide": "frontier", "guide_prior": 1.0, "guide_prior_moves": "first"}, "guide_prior"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
@@ -515,7 +516,8 @@ def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs
     """guide_prior_moves = "heuristic": the prior raises only the first flagged move, so with a
     prior far above the untrained MLP's spread the network's greedy flight is the
     nearest-frontier heuristic's (``pqn.frontier_episode``) step for step, tie-breaks included;
-    with "flagged" the MLP breaks the ties, and the same network flies another path."""
+    with "flagged" the MLP breaks the ties, and the same network flies another path;
+    "heuristic-alone" flies the heuristic's path with 1 UAV and the flagged prior's with 2."""
     from jaxswarm.core import views
     from jaxswarm.core.tasks import TaskSpec, task_from_params
 
@@ -528,7 +530,7 @@ def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs
     heuristic = pqn.frontier_episode(task, 80)
     assert bool(heuristic.finished)
     paths = {}
-    for moves in ("heuristic", "flagged"):
+    for moves in ("heuristic", "flagged", "heuristic-alone"):
         cfg = PQNConfig(
             rows=6, cols=7, num_uavs=uavs, max_uavs=2, guide="frontier", guide_prior=1e3,
             guide_prior_moves=moves, decisions="sequential", width=16, depth=1,
@@ -553,6 +555,9 @@ def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs
         np.testing.assert_array_equal(paths["heuristic"][:-1], expected[:-1])
     assert paths["flagged"].shape != paths["heuristic"].shape or not np.array_equal(
         paths["flagged"], paths["heuristic"]
+    )
+    np.testing.assert_array_equal(
+        paths["heuristic-alone"], paths["heuristic" if uavs == 1 else "flagged"]
     )
 
 

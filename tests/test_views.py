@@ -214,6 +214,40 @@ def test_first_flag_by_hand():
     np.testing.assert_array_equal(jax.jit(views.first_flag)(flags), expected)
 
 
+@pytest.mark.parametrize(
+    "spec",
+    [
+        ViewSpec(max_uavs=3),
+        ViewSpec(mode="crop+pooled", view_radius=1, pooled_size=3, max_uavs=3),
+        ViewSpec(mode="crop+pooled", view_radius=1, pooled_size=3, pooled="mean+max", max_uavs=3,
+                 guide="frontier"),
+    ],
+)  # fmt: skip
+def test_sees_others_by_hand(spec):
+    # a 3x4 map with a hole; the crop of radius 1 around (0, 0) never shows (2, 3), the full view
+    # and the pooled map do; a UAV in another's cell sees it; an inactive slot is no one
+    visitable = np.ones((3, 4), bool)
+    visitable[1, 2] = False
+    visited = np.zeros((3, 4), bool)
+    positions = jnp.array([[0, 0], [2, 3], [0, 0]])
+    cases = {
+        (True, False, False): [False, True, True],  # one UAV: slot 0 alone
+        (True, True, False): [True, True, True],  # the far corner
+        (True, False, True): [True, True, True],  # the same cell
+    }
+    for active, expected in cases.items():
+        obs = jnp.stack(
+            [
+                views.observe(spec, visitable, visited, positions, jnp.array(active), u)
+                for u in range(3)
+            ]
+        )
+        assert [bool(views.sees_others(spec, o)) for o in obs] == expected
+        np.testing.assert_array_equal(
+            jax.jit(views.sees_others, static_argnums=0)(spec, obs), expected
+        )
+
+
 def test_guide_under_vmap_equals_one_map_at_a_time():
     # the relaxation runs as many rounds as the slowest map needs; each result stays its own
     key = jax.random.key(3)

@@ -9,13 +9,16 @@ the same sum. ``prior_moves = "flagged"`` raises every flagged move, so the untr
 moves toward the nearest unvisited cell but its (random) MLP breaks the ties between flagged
 moves, which are about half of a field's steps; ``"heuristic"`` raises only the first flagged
 move in ``env.MOVES`` order (``views.first_flag``), so the untrained network is the
-nearest-frontier heuristic itself, tie-breaks included.
+nearest-frontier heuristic itself, tie-breaks included; ``"heuristic-alone"`` is
+``"heuristic"`` for a UAV that sees no other UAV (``views.sees_others``: a one-UAV task) and
+``"flagged"`` in a team, where the MLP's tie-breaks are what spread the UAVs apart.
 """
 
 from __future__ import annotations
 
 import flax.linen as nn
 import jax
+import jax.numpy as jnp
 
 from jaxswarm.core import views
 from jaxswarm.core.env import NUM_ACTIONS
@@ -26,7 +29,9 @@ class QMLP(nn.Module):
     depth: int = 2
     prior_scale: float = 0.0  # > 0: add prior_scale x the guide's flags (needs view.guide)
     view: views.ViewSpec | None = None  # where the guide's flags sit in the observation
-    prior_moves: str = "flagged"  # "flagged": every flagged move; "heuristic": the first one
+    # "flagged": every flagged move; "heuristic": the first one; "heuristic-alone": the first one
+    # for a UAV that sees no other, every flagged one in a team
+    prior_moves: str = "flagged"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -41,5 +46,8 @@ class QMLP(nn.Module):
             flags = views.guide_q(self.view, obs)
             if self.prior_moves == "heuristic":
                 flags = views.first_flag(flags)
+            elif self.prior_moves == "heuristic-alone":
+                alone = ~views.sees_others(self.view, obs)
+                flags = jnp.where(alone[..., None], views.first_flag(flags), flags)
             q = q + self.prior_scale * flags
         return q

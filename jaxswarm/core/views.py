@@ -221,6 +221,22 @@ def first_flag(flags: jax.Array) -> jax.Array:
     return flags * (jnp.cumsum(flags, axis=-1) == 1)
 
 
+def sees_others(spec: ViewSpec, obs: jax.Array) -> jax.Array:
+    """``(...,)`` bool: whether the UAV of observations ``obs`` ``(..., D)`` sees another active
+    UAV anywhere on the field, read from the others channel of the part of the view that covers
+    the whole canvas (the full view, or the pooled map: ``pool_blocks`` covers it whatever the
+    UAV's cell). A UAV of a one-UAV task never does; one of a larger team always does."""
+    if spec.mode == "full":
+        channels, start = NUM_CHANNELS, 0
+        end = obs.shape[-1] - spec.max_uavs - GUIDE_SIZE * (spec.guide == "frontier")
+    else:
+        channels = NUM_CHANNELS + (spec.pooled == "mean+max")
+        start = (2 * spec.view_radius + 1) ** 2 * NUM_CHANNELS
+        end = start + spec.pooled_size**2 * channels
+    cells = obs[..., start:end].reshape(*obs.shape[:-1], -1, channels)
+    return jnp.any(cells[..., OTHERS] > 0, axis=-1)
+
+
 def guide_q(spec: ViewSpec, obs: jax.Array) -> jax.Array:
     """``(..., 4)``: the guide's flags read back from observations ``(..., D)``, as Q-values: the
     greedy policy on them is the nearest-frontier heuristic (its first flagged move; a UAV with

@@ -10,8 +10,8 @@ e.g. the L2 table of README.md (8 seeds):
         results/learned_coverage/dev/l2-sampled16-prior-vdn-decay-best-4seeds \
         results/learned_coverage/dev/l2-sampled16-prior-vdn-decay-best-4seeds-seed1
 
-``--prior-moves flagged|heuristic`` (a diagnostic, not a result): fly the networks with that
-``guide_prior_moves`` instead of the one they were trained with.
+``--prior-moves flagged|heuristic|heuristic-alone`` (a diagnostic, not a result): fly the
+networks with that ``guide_prior_moves`` instead of the one they were trained with.
 """
 
 from __future__ import annotations
@@ -54,6 +54,6 @@ if __name__ == "__main__":
     args.add_argument("field")
     args.add_argument("uavs", type=int)
     args.add_argument("runs", nargs="+")
-    args.add_argument("--prior-moves", choices=("flagged", "heuristic"))
+    args.add_argument("--prior-moves", choices=("flagged", "heuristic", "heuristic-alone"))
     args = args.parse_args()
     main(args.field, args.uavs, args.runs, args.prior_moves)
