@@ -90,6 +90,10 @@ class PQNConfig:
     max_grad_norm: float = 10.0
     gamma: float = 0.99
     lam: float = 0.65
+    # "peng": Peng's Q(lambda), the returns follow the behaviour's moves, exploratory ones too;
+    # "watkins": Watkins's, the trace is cut (lambda 0) after a move the greedy policy would not
+    # make (with mixer = "sum", a move of any UAV of the team)
+    traces: Literal["peng", "watkins"] = "peng"
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     epsilon_decay_fraction: float = 0.5  # of the run's env steps

@@ -96,6 +96,38 @@ class LambdaReturns(chex.TestCase):
         g0 = 1.5 + 0.5 * (0.5 * (10 + 1) + 0.5 * g1)
         np.testing.assert_allclose(got, [g0, g1, g2, g3], rtol=1e-6)
 
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_per_step_lambdas_by_hand_cut_the_trace(self):
+        # Watkins: lambda_1 = 0 (step 2 explored), so G_1 bootstraps from max Q(s_2) alone
+        rewards = jnp.array([1.0, 2.0, 3.0, 4.0])
+        dones = jnp.zeros(4, bool)
+        next_q = jnp.array([10.0, 20.0, 30.0, 40.0])
+        lams = jnp.array([0.5, 0.0, 0.5, 0.5])
+        got = self.variant(lambda_returns)(rewards, dones, next_q, 0.5, lams)
+        g3 = 4 + 0.5 * 40
+        g2 = 3 + 0.5 * (0.5 * 30 + 0.5 * g3)
+        g1 = 2 + 0.5 * 20  # the cut: nothing of G_2
+        g0 = 1 + 0.5 * (0.5 * 10 + 0.5 * g1)
+        np.testing.assert_allclose(got, [g0, g1, g2, g3])
+        assert (g0, g1, g2, g3) == (6.5, 12.0, 16.5, 24.0)
+        same = self.variant(lambda_returns)(rewards, dones, next_q, 0.5, jnp.full(4, 0.5))
+        np.testing.assert_array_equal(same, lambda_returns(rewards, dones, next_q, 0.5, 0.5))
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_greedy_moves_and_watkins_lambdas_by_hand(self):
+        q = jnp.array([[1.0, 3.0, 3.0, 9.0], [0.0, 2.0, 1.0, 5.0], [4.0, 4.0, 0.0, 0.0]])
+        allowed = jnp.array([[True, True, True, False], [True, True, True, True], [True] * 4])
+        action = jnp.array([2, 1, 0])  # a tied best (9 is masked), an explored move, a tie
+        greedy = self.variant(pqn.greedy_moves)(q, allowed, action)
+        np.testing.assert_array_equal(greedy, [True, False, True])
+        lams = self.variant(pqn.watkins_lambdas)(greedy, 0.65)
+        # step t's lambda follows step t + 1's move; the last one is unused and stays lambda
+        np.testing.assert_allclose(lams, [0.0, 0.65, 0.65])
+        team = jnp.array([[True, True], [True, False], [True, True]])  # (T, K)
+        np.testing.assert_allclose(
+            pqn.watkins_lambdas(team, 0.5), 0.5 * np.array([[1, 0], [1, 1], [1, 1]])
+        )
+
 
 def test_masked_max_and_greedy_ties_are_deterministic():
     q = jnp.array([[1.0, 3.0, 3.0, 9.0], [0.0, 0.0, 0.0, 0.0]])
@@ -132,6 +164,7 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
         ({"guide": "frontier", "guide_prior_moves": "heuristic"}, "guide_prior_moves"),  # no prior
         ({"guide": "frontier", "guide_prior_moves": "heuristic-alone"}, "guide_prior_moves"),
+        ({"traces": "tree-backup"}, "traces"),
         ({"guide": "frontier", "guide_prior": 1.0, "guide_prior_moves": "first"}, "guide_prior"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
@@ -222,6 +255,22 @@ def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
     params = first[0].params
     assert not leaves_equal(lane(params, 0), lane(params, 2))  # another seed
     assert not leaves_equal(lane(params, 0), lane(params, 3))  # another learning rate (a leaf)
+
+
+@pytest.mark.parametrize("base", [TINY, TINY_SAMPLED.replace(mixer="sum")], ids=["per-uav", "sum"])
+def test_watkins_traces_train_and_without_exploration_are_pengs(base):
+    """traces = "watkins" cuts the returns after exploratory moves: with epsilon > 0 it trains
+    other parameters than Peng's; with epsilon 0 every move is greedy, nothing is cut, and the
+    two runs are bit for bit the same."""
+    runs = {}
+    for eps in (0.0, 0.5):
+        for traces in ("peng", "watkins"):
+            cfg = base.replace(traces=traces, epsilon_start=eps, epsilon_end=eps)
+            state, _ = jax.jit(pqn.make_train(cfg))(jax.random.key(0))
+            chex.assert_tree_all_finite(state.params)
+            runs[eps, traces] = state.params
+    assert leaves_equal(runs[0.0, "peng"], runs[0.0, "watkins"])
+    assert not leaves_equal(runs[0.5, "peng"], runs[0.5, "watkins"])
 
 
 def test_sampled_tasks_crop_pooled_views_paper_rewards_unmasked_moves_train():

@@ -189,21 +189,40 @@ def lambda_returns(
     """Q(lambda) targets of one stream, ``(T,)`` each, computed backwards.
 
     ``next_q_max[t] = max_a Q(s_{t+1}, a)``; ``dones[t]``: step t ended the episode.
-        G_t = r_t + gamma (1 - d_t) [(1 - lambda) max Q(s_{t+1}) + lambda G_{t+1}],
+        G_t = r_t + gamma (1 - d_t) [(1 - lambda_t) max Q(s_{t+1}) + lambda_t G_{t+1}],
     with G_T := max Q(s_T), so G_{T-1} = r_{T-1} + gamma (1 - d_{T-1}) max Q(s_T). (purejaxql's
     scan bootstraps the second-to-last target from Q(s_T) instead of Q(s_{T-1}), its issue #12.)
+    ``lam`` is a scalar (Peng's Q(lambda)) or ``(T,)`` per step (Watkins's: 0 where the move
+    of step t + 1 was exploratory, ``watkins_lambdas``).
     """
     chex.assert_rank([rewards, dones, next_q_max], 1)
     chex.assert_equal_shape([rewards, dones, next_q_max])
+    lams = jnp.broadcast_to(jnp.asarray(lam, rewards.dtype), rewards.shape)
 
     def backwards(g_next, x):
-        r, d, q_next = x
-        g = r + gamma * (1.0 - d) * ((1.0 - lam) * q_next + lam * g_next)
+        r, d, q_next, lam_t = x
+        g = r + gamma * (1.0 - d) * ((1.0 - lam_t) * q_next + lam_t * g_next)
         return g, g
 
-    xs = (rewards, dones.astype(rewards.dtype), next_q_max)
+    xs = (rewards, dones.astype(rewards.dtype), next_q_max, lams)
     _, returns = jax.lax.scan(backwards, next_q_max[-1], xs, reverse=True)
     return returns
+
+
+def watkins_lambdas(greedy: jax.Array, lam) -> jax.Array:
+    """Watkins's cut: per-step lambdas ``(T, ...)`` from ``greedy`` ``(T, ...)`` (step t's move
+    was a greedy one): ``lambda_t = lam`` where step t + 1's move was greedy, 0 where it
+    explored, so a return never follows a move the greedy policy would not make. The last step's
+    lambda is ``lam`` (unused: G_{T-1} bootstraps from max Q(s_T) alone)."""
+    follows = jnp.concatenate([greedy[1:], jnp.ones_like(greedy[:1])])
+    return lam * follows.astype(jnp.float32)
+
+
+def greedy_moves(q: jax.Array, allowed: jax.Array, action: jax.Array) -> jax.Array:
+    """``(...,)`` bool: whether ``action`` ``(...,)`` is a greedy move under ``q`` ``(..., 4)``
+    among ``allowed`` moves (a tie with the best counts as greedy)."""
+    taken = jnp.take_along_axis(q, action[..., None], axis=-1)[..., 0]
+    return taken >= masked_max(q, allowed)
 
 
 def team_returns(
@@ -212,7 +231,8 @@ def team_returns(
     """``mixer = "sum"`` (VDN): the Q(lambda) targets ``(T,)`` of one env's team, from the
     slots' rewards ``(T, K)`` summed and the team's next value, the sum over active slots of
     ``next_q_max`` ``(T, K)``. ``active`` ``(T, K)`` is step t's; the next state belongs to the
-    same task unless ``dones[t]``, and then nothing is bootstrapped."""
+    same task unless ``dones[t]``, and then nothing is bootstrapped. ``lam``: a scalar or
+    ``(T,)``, as in ``lambda_returns``."""
     chex.assert_rank([rewards, next_q_max, active], 2)
     chex.assert_equal_shape([rewards, next_q_max, active])
     team_next = jnp.sum(jnp.where(active, next_q_max, 0.0), axis=-1)
@@ -580,13 +600,19 @@ def make_stages(
             q_next = jnp.concatenate([traj.q[1:], last_q[None]])  # (T, E, K, 4)
             allowed_next = jnp.concatenate([traj.allowed[1:], last_allowed[None]])
             next_max = masked_max(q_next, allowed_next)  # (T, E, K)
-            if team_value:  # (T, E): the team's reward against the team's value
-                per_env = jax.vmap(team_returns, in_axes=(1, 1, 1, 1, None, None), out_axes=1)
-                return per_env(traj.reward, traj.done, next_max, traj.active, hp.gamma, hp.lam)
+            lam = jnp.broadcast_to(hp.lam, traj.reward.shape)  # Peng's: every step's the same
+            if cfg.traces == "watkins":  # (T, E, K): each slot's stream cut where it explored
+                greedy = greedy_moves(traj.q, traj.allowed, traj.action) | ~traj.active
+                lam = watkins_lambdas(greedy, hp.lam)
+            if team_value:  # (T, E): the team's reward against the team's value, whose trace
+                # is cut where any UAV of the team explored
+                per_env = jax.vmap(team_returns, in_axes=(1, 1, 1, 1, None, 1), out_axes=1)
+                lam = lam.min(-1)
+                return per_env(traj.reward, traj.done, next_max, traj.active, hp.gamma, lam)
             dones = jnp.broadcast_to(traj.done[..., None], traj.reward.shape)
-            per_stream = jax.vmap(lambda_returns, in_axes=(1, 1, 1, None, None), out_axes=1)
-            per_stream = jax.vmap(per_stream, in_axes=(2, 2, 2, None, None), out_axes=2)
-            return per_stream(traj.reward, dones, next_max, hp.gamma, hp.lam)
+            per_stream = jax.vmap(lambda_returns, in_axes=(1, 1, 1, None, 1), out_axes=1)
+            per_stream = jax.vmap(per_stream, in_axes=(2, 2, 2, None, 2), out_axes=2)
+            return per_stream(traj.reward, dones, next_max, hp.gamma, lam)
 
         # ---- 3. epochs of minibatch updates
         def loss_fn(params, batch):

@@ -366,6 +366,7 @@ ADDED_KEYS: dict[str, Any] = {
     "keep": "last",  # PQNConfig, before a run could keep its best-evaluated network
     "uav_weights": (),  # PQNConfig, before the sampler could weight the number of UAVs
     "corner_cuts": 0,  # PQNConfig, before the sampler could cut the maps' corners
+    "traces": "peng",  # PQNConfig, before the returns could cut at exploratory moves
 }
 
 
