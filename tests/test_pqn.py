@@ -214,6 +214,17 @@ def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
         load_pqn_config(bad)
 
 
+def test_the_fields_preset_is_the_measured_l2_configuration():
+    # configs/pqn-fields.toml is what results/learned_coverage/dev/l2-alone-4seeds trained with
+    from jaxswarm.cli.common import config_path
+    from jaxswarm.config import CONFIGS_DIR
+
+    cfg = load_pqn_config(config_path("pqn-fields"))
+    run = CONFIGS_DIR.parent / "results/learned_coverage/dev/l2-alone-4seeds/config.toml"
+    assert cfg == load_pqn_config(run)
+    assert cfg.guide_prior_moves == "heuristic-alone" and cfg.task == "sampled"
+
+
 # --------------------------------------------------------------------------- training
 
 

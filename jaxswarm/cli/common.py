@@ -22,7 +22,7 @@ from jaxswarm.runtime.tasks import FieldOptions
 from jaxswarm.runtime.training import Checkpointing
 
 PAPER_PRESETS = ("paper", "original-code", "improved")  # the paper's learner: TrainConfig
-PRESETS = (*PAPER_PRESETS, "pqn")  # pqn: the vectorised Q(lambda) learner, PQNConfig
+PRESETS = (*PAPER_PRESETS, "pqn", "pqn-fields")  # pqn*: the vectorised Q(lambda) learner
 
 
 class UserError(ValueError):
@@ -179,7 +179,7 @@ def field_options(args: argparse.Namespace, shape: tuple[int, int] | None) -> Fi
 
 
 def config_path(text: str) -> Path:
-    """A config file path, or a preset name (paper | original-code | improved)."""
+    """A config file path, or a preset name (one of ``PRESETS``)."""
     path = Path(text)
     if path.is_file():
         return path

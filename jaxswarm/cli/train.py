@@ -63,7 +63,8 @@ def train_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--config",
         help="TOML config file, or a preset: paper | original-code | improved (the paper's "
-        "learner) | pqn (vectorised Q(lambda) on UAV-centred views)",
+        "learner) | pqn (vectorised Q(lambda) on UAV-centred views) | pqn-fields (pqn: one "
+        "network trained on sampled maps, to fly any field with jaxswarm-fly --rescue)",
     )
     p.add_argument("--map", help="square-style map RxC, all cells visitable, start (0, 0)")
     add_field_flags(p)
