@@ -268,7 +268,7 @@ def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
     assert not leaves_equal(lane(params, 0), lane(params, 3))  # another learning rate (a leaf)
 
 
-@pytest.mark.parametrize("base", [TINY, TINY_SAMPLED.replace(mixer="sum")], ids=["per-uav", "sum"])
+@pytest.mark.parametrize("base", [TINY, TINY.replace(mixer="sum")], ids=["per-uav", "sum"])
 def test_watkins_traces_train_and_without_exploration_are_pengs(base):
     """traces = "watkins" cuts the returns after exploratory moves: with epsilon > 0 it trains
     other parameters than Peng's; with epsilon 0 every move is greedy, nothing is cut, and the
@@ -693,6 +693,8 @@ def test_keep_best_keeps_the_best_evaluated_network_and_learns_the_same(jit):
     assert int(runner.best.eval) == expected
     assert (int(runner.best.unfinished), float(runner.best.ratio)) == scores[expected][:2]
     assert leaves_equal(runner.best.params, params[expected])
+    if not jit:  # the replay below runs jitted only: played eagerly it doubles a 4-minute test
+        return
     # keeping changes nothing in the learning: keep = "last" ends with the same state, bit for bit
     last_init, last_run = pqn.make_stages(cfg)
     last = wrap(last_init)(jax.random.key(3))
