@@ -367,6 +367,12 @@ def test_coverage_rows_read_an_unfinished_heuristic_back_as_infinite():
     assert got["frontier"] == math.inf
     assert (got["seeds_shorter_than_frontier"], got["seeds_longer_than_frontier"]) == (2, 0)
     assert "| unfin. | 2 / 0 |" in coverage.coverage_markdown([got], "t")
+    # a median over an even count of seeds keeps its half step in both tables (it was rounded
+    # half to even: 32.5 printed as 32)
+    half = dict(got, greedy_median=32.5, greedy_ci_low=32.0, greedy_ci_high=34.0)
+    assert "| 32.5 [32, 34] |" in coverage.coverage_markdown([half], "t")
+    summary_row = dict(half, task="8x8/2", ratio_to_bound=32.5 / 24)
+    assert "32.5 [32, 34]" in coverage.format_table([summary_row], "t")
     experiment["summary"]["rows"] = [row]  # no key: not measured
     (missing,) = coverage.coverage_rows([experiment])
     assert missing["frontier"] is None and missing["seeds_shorter_than_frontier"] is None

@@ -176,9 +176,12 @@ def _seeds_against(row: dict) -> str:
 
 
 def _steps(value: float) -> str:
+    """A step count as printed: a median of an even count of seeds can end in .5, kept as such."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
-    return "unfin." if math.isinf(value) else f"{value:.0f}"
+    if math.isinf(value):
+        return "unfin."
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
 
 
 def _ratio(value: float) -> str:
