@@ -73,8 +73,10 @@ class TrainConfig:
     # "folded" folds the linear hidden layer into one affine map (fewer FLOPs, the default);
     # "plain" applies both layers as flax does, the straightforward reference the bench times;
     # "folded-matmul" folds too, but its backward forms dW1 = G W2^T by a matmul, not by the
-    # four multiply-adds that "folded" fuses into RMSprop (faster on some CPUs: results/bench)
-    forward: Literal["folded", "folded-matmul", "plain"] = "folded"
+    # four multiply-adds that "folded" fuses into RMSprop (faster on some CPUs: results/bench);
+    # "kernel" runs the whole fit (targets and both epochs) as one C++ kernel through jax.ffi,
+    # built on first use (core/fit_kernel.py; needs a C++ compiler, memory_size <= batch_size)
+    forward: Literal["folded", "folded-matmul", "plain", "kernel"] = "folded"
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -92,6 +94,11 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.learning_rate <= 0 or self.rms_eps <= 0:
             raise ConfigError("learning_rate and rms_eps must be positive")
+        if self.forward == "kernel" and self.memory_size > self.batch_size:
+            raise ConfigError(
+                f"forward = 'kernel' fits the whole memory in one batch: it needs memory_size "
+                f"({self.memory_size}) <= batch_size ({self.batch_size}); use forward = 'folded'"
+            )
 
     @property
     def num_channels(self) -> int:

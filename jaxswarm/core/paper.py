@@ -16,7 +16,7 @@ import optax
 from flax import struct
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
+from jaxswarm.core import env, fit_kernel
 from jaxswarm.core import replay as rb
 from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
 from jaxswarm.core.nets import QNetwork, apply_collapsed
@@ -98,7 +98,9 @@ def q_values(net: dict, x: jax.Array, cfg: TrainConfig) -> jax.Array:
     ``"folded-matmul"``, another backward of the fold) through the folded affine map
     (``nets.apply_collapsed``), ``"plain"`` through flax's two layers. The same function and
     gradients, to float32 rounding."""
-    if cfg.forward == "plain":
+    if cfg.forward == "plain" or (cfg.forward == "kernel" and x.ndim == 1):
+        # one input (acting): x W1 W2 is 4x fewer multiply-adds than forming the fold W1 W2;
+        # the kernel's fit folds inside itself
         return QNetwork(cfg.hidden, cfg.head).apply(net, x)
     return apply_collapsed(net, x, cfg.head, fused=cfg.forward == "folded")
 
@@ -258,6 +260,10 @@ def fit(
     Returns ``(net, opt_state, loss of the last batch)``.
     """
     gamma = None if hparams is None else hparams.gamma
+    if cfg.forward == "kernel":
+        learning_rate = cfg.learning_rate if hparams is None else hparams.learning_rate
+        return fit_kernel.fit(net, opt_state, memory, cfg, cfg.gamma if gamma is None else gamma,
+                              learning_rate)
     optimizer = make_optimizer(cfg, None if hparams is None else hparams.learning_rate)
     obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim): the inputs as acted on
     next_obs = memory.next_obs.astype(jnp.float32)

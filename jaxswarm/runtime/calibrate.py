@@ -47,7 +47,7 @@ from jaxswarm.core.train import make_stages
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.files import atomic_write_text
 
-CACHE_ENV = "JAXSWARM_CACHE_DIR"
+from jaxswarm.kernels.build import CACHE_ENV
 CACHE_NAME = "seed_blocks.json"
 MAX_BLOCK = 16
 STEPS = 24  # simultaneous steps per timed call

@@ -1,0 +1,94 @@
+"""``paper.fit`` as one C++ kernel (``forward = "kernel"``): ``jaxswarm/kernels/paper_fit.cc``.
+
+The same computation as ``paper.fit`` with ``forward = "folded"`` and the whole memory in one
+batch (``memory_size <= batch_size``, as the paper's 60 <= 63): the targets from the network
+before the fit, then ``epochs`` RMSprop steps, each through the folded affine map. XLA runs the
+folded fit as a few hundred small kernels per call; this is one loop nest. Its rounding differs
+from XLA's (other summation orders), so it is another ``forward`` value, not a replacement:
+``tests/test_fit_kernel.py`` bounds the difference, and the committed rows stay ``"folded"``.
+
+vmap (seeds, per-UAV networks) passes the batch to the kernel, which loops over it.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxswarm.config import TrainConfig
+from jaxswarm.core import replay as rb
+from jaxswarm.kernels import build
+
+_LAYERS = (("hidden", "kernel"), ("hidden", "bias"), ("out", "kernel"), ("out", "bias"))
+
+
+def check(cfg: TrainConfig) -> None:
+    """``ConfigError``-style one-line refusal of what the kernel does not compute."""
+    if cfg.memory_size > cfg.batch_size:
+        raise ValueError(
+            f"forward = 'kernel' fits the whole memory in one batch: it needs memory_size "
+            f"({cfg.memory_size}) <= batch_size ({cfg.batch_size}); use forward = 'folded'"
+        )
+
+
+def _rms_state(opt_state: optax.OptState) -> optax.ScaleByRmsState:
+    state = opt_state[0]
+    if not isinstance(state, optax.ScaleByRmsState) or any(
+        jax.tree.leaves(rest) for rest in opt_state[1:]
+    ):
+        raise TypeError("fit_kernel expects the state of optax.rmsprop without momentum")
+    return state
+
+
+def fit(
+    net: dict,
+    opt_state: optax.OptState,
+    memory: rb.Replay,
+    cfg: TrainConfig,
+    gamma: jax.Array | float,
+    learning_rate: jax.Array | float,
+) -> tuple[dict, optax.OptState, jax.Array]:
+    """``paper.fit`` (one batch) by the kernel; returns ``(net, opt_state, loss)``."""
+    target = build.register("paper_fit")
+    params = net["params"]
+    nu = _rms_state(opt_state).nu["params"]
+    weights = [params[layer][leaf] for layer, leaf in _LAYERS]
+    moments = [nu[layer][leaf] for layer, leaf in _LAYERS]
+    scalars = [jnp.asarray(gamma, jnp.float32), jnp.asarray(learning_rate, jnp.float32)]
+    operands = [
+        *weights,
+        *moments,
+        memory.obs,
+        memory.next_obs,
+        memory.action,
+        memory.reward,
+        memory.terminal,
+        memory.size,
+        *scalars,
+    ]
+    shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in weights + moments]
+    shapes.append(jax.ShapeDtypeStruct((), jnp.float32))
+    call = jax.ffi.ffi_call(
+        target, shapes, vmap_method="broadcast_all", input_output_aliases={i: i for i in range(8)}
+    )
+    rho = float(cfg.rms_decay)
+    *new, loss = call(
+        *operands,
+        rho=np.float32(rho),
+        one_minus_rho=np.float32(1 - rho),
+        eps=np.float32(cfg.rms_eps),
+        epochs=np.int64(cfg.epochs),
+        softmax=cfg.head == "softmax",
+        target_max=cfg.target == "max",
+        terminal_targets=bool(cfg.terminal_targets),
+        zero_channel_of=np.int64(cfg.num_channels if cfg.train_third_channel == "zeros" else 0),
+    )
+    new_params = {layer: {} for layer, _ in _LAYERS}
+    new_nu = {layer: {} for layer, _ in _LAYERS}
+    for (layer, leaf), w, v in zip(_LAYERS, new[:4], new[4:], strict=True):
+        new_params[layer][leaf] = w
+        new_nu[layer][leaf] = v
+    state = _rms_state(opt_state)._replace(nu={"params": new_nu})
+    return {"params": new_params}, (state, *opt_state[1:]), loss

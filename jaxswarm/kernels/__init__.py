@@ -1,0 +1,1 @@
+"""Hand-written XLA FFI kernels (C++ sources), built on first use: ``jaxswarm.kernels.build``."""

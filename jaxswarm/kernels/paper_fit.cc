@@ -1,0 +1,412 @@
+// The paper learner's fit after one action, as one XLA FFI kernel (jaxswarm.core.fit_kernel).
+//
+// One call per network: the targets of the whole replay memory from the network before the
+// fit, then `epochs` full-batch RMSprop steps on the masked mean squared error, exactly the
+// computation of jaxswarm.core.paper.fit with forward = "folded" (memory_size <= batch_size), in
+// one loop nest instead of a few hundred XLA kernels. The network is Dense(H, linear) ->
+// Dense(A) -> softmax | linear; its hidden layer is linear, so every forward pass runs through
+// the folded affine map Wf = W1 W2 (D x A), bf = b1 W2 + b2, and the gradients are
+//   G = X^T dZ (D x A), dW1 = G W2^T (rank A), db1 = W2 dbf, dW2 = W1^T G + b1 dbf^T, db2 = dbf.
+// Per epoch W1 (D x H) is read twice: once for dW2, once to update it, its RMSprop moment and
+// the next epoch's fold in the same pass.
+//
+// Leading dimensions of every operand are a batch (vmap_method = "broadcast_all"): the kernel
+// loops over it. Reductions run in a fixed order, so a build gives the same bits on every call;
+// the rounding differs from XLA's (another summation order): the Python tests bound it.
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <vector>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+constexpr int kA = 4;  // actions
+
+struct Shapes {
+  int64_t batch, d, h, n;
+};
+
+// y[0..A) = sum_k x[k] * rows[a][k]  for A rows of length len, accumulated per action.
+inline void dot4(const float* __restrict x, const float* __restrict r0, const float* __restrict r1,
+                 const float* __restrict r2, const float* __restrict r3, int64_t len, float* out) {
+  float s0 = 0.f, s1 = 0.f, s2 = 0.f, s3 = 0.f;
+#pragma omp simd reduction(+ : s0, s1, s2, s3)
+  for (int64_t k = 0; k < len; ++k) {
+    s0 += x[k] * r0[k];
+    s1 += x[k] * r1[k];
+    s2 += x[k] * r2[k];
+    s3 += x[k] * r3[k];
+  }
+  out[0] = s0;
+  out[1] = s1;
+  out[2] = s2;
+  out[3] = s3;
+}
+
+// out[k] = in[k] for 0/1 bytes, as float.
+inline void to_float(const uint8_t* __restrict in, int64_t count, float* __restrict out) {
+#pragma omp simd
+  for (int64_t k = 0; k < count; ++k) out[k] = static_cast<float>(in[k]);
+}
+
+// G^T (A, D): g[a][k] = sum_r dz[r][a] x[r][k] over the first n rows, 8 columns at a time with
+// the A accumulators in registers.
+void x_t_dz(const float* __restrict x, const float* __restrict dz, int64_t n, int64_t d,
+            float* __restrict g) {
+  constexpr int kW = 8;
+  int64_t k0 = 0;
+  for (; k0 + kW <= d; k0 += kW) {
+    float s[kA][kW] = {};
+    for (int64_t r = 0; r < n; ++r) {
+      const float* xr = x + r * d + k0;
+      for (int a = 0; a < kA; ++a) {
+        const float c = dz[r * kA + a];
+#pragma omp simd
+        for (int j = 0; j < kW; ++j) s[a][j] += c * xr[j];
+      }
+    }
+    for (int a = 0; a < kA; ++a)
+      for (int j = 0; j < kW; ++j) g[a * d + k0 + j] = s[a][j];
+  }
+  for (; k0 < d; ++k0) {
+    float s[kA] = {};
+    for (int64_t r = 0; r < n; ++r)
+      for (int a = 0; a < kA; ++a) s[a] += dz[r * kA + a] * x[r * d + k0];
+    for (int a = 0; a < kA; ++a) g[a * d + k0] = s[a];
+  }
+}
+
+struct Net {
+  float* w1;   // (D, H)
+  float* b1;   // (H,)
+  float* w2;   // (H, A)
+  float* b2;   // (A,)
+  float* nw1;  // RMSprop moments, same shapes
+  float* nb1;
+  float* nw2;
+  float* nb2;
+};
+
+struct Work {
+  std::vector<float> x, xn;      // (N, D) inputs as float: fit input, next inputs
+  std::vector<float> wf;         // (A, D) the fold, transposed
+  std::vector<float> bf;         // (A,)
+  std::vector<float> w2t;        // (A, H) W2 transposed (before the epoch's update)
+  std::vector<float> g;          // (A, D) G = X^T dZ, transposed
+  std::vector<float> dw2t;       // (A, H)
+  std::vector<float> p, y, dz;   // (N, A)
+  std::vector<float> grow;       // (H,) one row of dW1
+};
+
+inline void head(const float* z, float* p, bool softmax) {
+  if (!softmax) {
+    for (int a = 0; a < kA; ++a) p[a] = z[a];
+    return;
+  }
+  float m = std::max(std::max(z[0], z[1]), std::max(z[2], z[3]));
+  float e[kA], s = 0.f;
+  for (int a = 0; a < kA; ++a) {
+    e[a] = std::exp(z[a] - m);
+    s += e[a];
+  }
+  for (int a = 0; a < kA; ++a) p[a] = e[a] / s;
+}
+
+// Wf^T (A, D) and bf from W1, W2 (the fold of the targets and of the first epoch).
+void fold(const Net& net, const Shapes& s, Work& w) {
+  for (int a = 0; a < kA; ++a)
+    for (int64_t k = 0; k < s.h; ++k) w.w2t[a * s.h + k] = net.w2[k * kA + a];
+  for (int64_t i = 0; i < s.d; ++i) {
+    float out[kA];
+    dot4(net.w1 + i * s.h, w.w2t.data(), w.w2t.data() + s.h, w.w2t.data() + 2 * s.h,
+         w.w2t.data() + 3 * s.h, s.h, out);
+    for (int a = 0; a < kA; ++a) w.wf[a * s.d + i] = out[a];
+  }
+  float out[kA];
+  dot4(net.b1, w.w2t.data(), w.w2t.data() + s.h, w.w2t.data() + 2 * s.h, w.w2t.data() + 3 * s.h,
+       s.h, out);
+  for (int a = 0; a < kA; ++a) w.bf[a] = out[a] + net.b2[a];
+}
+
+// q (n, A) = head(x Wf + bf) for n rows of x (n, D).
+void forward(const float* x, int64_t n, const Shapes& s, const Work& w, bool softmax, float* q) {
+  const float* f = w.wf.data();
+  for (int64_t r = 0; r < n; ++r) {
+    float z[kA];
+    dot4(x + r * s.d, f, f + s.d, f + 2 * s.d, f + 3 * s.d, s.d, z);
+    for (int a = 0; a < kA; ++a) z[a] += w.bf[a];
+    head(z, q + r * kA, softmax);
+  }
+}
+
+// RMSprop as optax.rmsprop(lr, decay=rho, eps, eps_in_sqrt=False): the same operation order.
+inline float rms(float g, float* nu, float rho, float one_minus_rho, float eps, float neg_lr) {
+  float v = one_minus_rho * (g * g) + rho * *nu;
+  *nu = v;
+  return neg_lr * (g / (std::sqrt(v) + eps));
+}
+
+struct Params {
+  float rho, one_minus_rho, eps;
+  int64_t epochs;
+  bool softmax, target_max, terminal_targets;
+  int64_t zero_channel_of;  // > 0: zero input channel 2 of this many channels in the fit
+};
+
+// One network's fit; returns the loss of the last epoch.
+float fit_one(const Net& net, const bool* obs, const bool* next_obs, const int32_t* action,
+              const float* reward, const bool* terminal, int32_t size, float gamma, float lr,
+              const Shapes& s, const Params& prm, Work& w) {
+  const int64_t n = s.n, d = s.d, h = s.h;
+  to_float(reinterpret_cast<const uint8_t*>(obs), n * d, w.x.data());
+  to_float(reinterpret_cast<const uint8_t*>(next_obs), n * d, w.xn.data());
+  fold(net, s, w);
+  // targets from the inputs as acted on (the visitable channel included)
+  std::vector<float>& qn = w.dz;  // scratch: q of the next inputs
+  forward(w.x.data(), n, s, w, prm.softmax, w.p.data());
+  std::copy(w.p.begin(), w.p.end(), w.y.begin());
+  forward(w.xn.data(), n, s, w, prm.softmax, qn.data());
+  for (int64_t r = 0; r < n; ++r) {
+    const float* q = qn.data() + r * kA;
+    float best;
+    if (prm.target_max) {
+      best = std::max(std::max(q[0], q[1]), std::max(q[2], q[3]));
+    } else {  // the index of the first maximum, as jnp.argmax
+      int arg = 0;
+      for (int a = 1; a < kA; ++a)
+        if (q[a] > q[arg]) arg = a;
+      best = static_cast<float>(arg);
+    }
+    float discounted = gamma * best;
+    if (prm.terminal_targets && terminal[r]) discounted = 0.f;
+    int32_t act = action[r];
+    if (act >= 0 && act < kA) w.y[r * kA + act] = reward[r] + discounted;
+  }
+  if (prm.zero_channel_of > 0) {
+    for (int64_t r = 0; r < n; ++r)
+      for (int64_t k = 2; k < d; k += prm.zero_channel_of) w.x[r * d + k] = 0.f;
+  }
+  const int64_t valid = std::min<int64_t>(std::max<int32_t>(size, 0), n);
+  const float denom = std::max(static_cast<float>(valid), 1.f);
+  const float neg_lr = -lr;
+  float loss = 0.f;
+  for (int64_t epoch = 0; epoch < prm.epochs; ++epoch) {
+    if (epoch > 0) {
+      // the fold of the updated network, formed in the last pass; W2^T, bf refreshed here
+      for (int a = 0; a < kA; ++a)
+        for (int64_t k = 0; k < h; ++k) w.w2t[a * h + k] = net.w2[k * kA + a];
+      float out[kA];
+      dot4(net.b1, w.w2t.data(), w.w2t.data() + h, w.w2t.data() + 2 * h, w.w2t.data() + 3 * h, h,
+           out);
+      for (int a = 0; a < kA; ++a) w.bf[a] = out[a] + net.b2[a];
+    }
+    // the first epoch's forward is the targets' own when the fit sees the same inputs
+    if (epoch > 0 || prm.zero_channel_of > 0) forward(w.x.data(), n, s, w, prm.softmax, w.p.data());
+    // loss and dL/dz of the valid rows
+    float total = 0.f;
+    std::fill(w.dz.begin(), w.dz.end(), 0.f);
+    for (int64_t r = 0; r < valid; ++r) {
+      const float* p = w.p.data() + r * kA;
+      const float* y = w.y.data() + r * kA;
+      float dp[kA], se = 0.f;
+      for (int a = 0; a < kA; ++a) {
+        float e = p[a] - y[a];
+        se += e * e;
+        dp[a] = 2.f * e / (kA * denom);
+      }
+      total += se / kA;
+      float* dz = w.dz.data() + r * kA;
+      if (prm.softmax) {
+        float dot = 0.f;
+        for (int a = 0; a < kA; ++a) dot += dp[a] * p[a];
+        for (int a = 0; a < kA; ++a) dz[a] = p[a] * (dp[a] - dot);
+      } else {
+        for (int a = 0; a < kA; ++a) dz[a] = dp[a];
+      }
+    }
+    loss = total / denom;
+    // G^T (A, D) = dZ^T X, dbf = sum dZ
+    float dbf[kA] = {0.f, 0.f, 0.f, 0.f};
+    for (int64_t r = 0; r < valid; ++r)
+      for (int a = 0; a < kA; ++a) dbf[a] += w.dz[r * kA + a];
+    x_t_dz(w.x.data(), w.dz.data(), valid, d, w.g.data());
+    // db1 = W2 dbf (with the old W2), then the small updates; b1's old value feeds dW2
+    std::copy(net.b1, net.b1 + h, w.grow.begin());
+    const float* b1_old = w.grow.data();
+    for (int64_t k = 0; k < h; ++k) {
+      const float* w2 = net.w2 + k * kA;
+      float g = dbf[0] * w2[0] + dbf[1] * w2[1] + dbf[2] * w2[2] + dbf[3] * w2[3];
+      net.b1[k] += rms(g, net.nb1 + k, prm.rho, prm.one_minus_rho, prm.eps, neg_lr);
+    }
+    for (int a = 0; a < kA; ++a)
+      net.b2[a] += rms(dbf[a], net.nb2 + a, prm.rho, prm.one_minus_rho, prm.eps, neg_lr);
+    // One pass over W1: dW2^T (A, H) = G^T W1 + dbf b1^T from the old W1, and the W1 update
+    // with dW1 = G W2^T from the old W2 (w.w2t)
+    for (int a = 0; a < kA; ++a)
+      for (int64_t k = 0; k < h; ++k) w.dw2t[a * h + k] = dbf[a] * b1_old[k];
+    {
+      const float* t0 = w.w2t.data();
+      const float* t1 = t0 + h;
+      const float* t2 = t1 + h;
+      const float* t3 = t2 + h;
+      float* __restrict a0 = w.dw2t.data();
+      float* __restrict a1 = a0 + h;
+      float* __restrict a2 = a1 + h;
+      float* __restrict a3 = a2 + h;
+      const float rho = prm.rho, omr = prm.one_minus_rho, eps = prm.eps;
+      for (int64_t i = 0; i < d; ++i) {
+        float* __restrict row = net.w1 + i * h;
+        float* __restrict nrow = net.nw1 + i * h;
+        const float g0 = w.g[i], g1 = w.g[d + i], g2 = w.g[2 * d + i], g3 = w.g[3 * d + i];
+        if (g0 == 0.f && g1 == 0.f && g2 == 0.f && g3 == 0.f) {
+          // an input no valid sample sets: a zero gradient row, so the weights stay (w + -0)
+          // and the moment decays (rho nu + (1 - rho) 0): the same numbers without sqrt, div
+#pragma omp simd
+          for (int64_t k = 0; k < h; ++k) nrow[k] = rho * nrow[k];
+          continue;
+        }
+#pragma omp simd
+        for (int64_t k = 0; k < h; ++k) {
+          const float old = row[k];
+          a0[k] += g0 * old;
+          a1[k] += g1 * old;
+          a2[k] += g2 * old;
+          a3[k] += g3 * old;
+          const float g = g0 * t0[k] + g1 * t1[k] + g2 * t2[k] + g3 * t3[k];
+          const float v = omr * (g * g) + rho * nrow[k];
+          nrow[k] = v;
+          row[k] = old + neg_lr * (g / (std::sqrt(v) + eps));
+        }
+      }
+    }
+    const bool refold = epoch + 1 < prm.epochs;
+    // W2 last (its old value fed dW1 and db1)
+    for (int64_t k = 0; k < h; ++k)
+      for (int a = 0; a < kA; ++a)
+        net.w2[k * kA + a] += rms(w.dw2t[a * h + k], net.nw2 + k * kA + a, prm.rho,
+                                  prm.one_minus_rho, prm.eps, neg_lr);
+    if (refold) {
+      for (int a = 0; a < kA; ++a)
+        for (int64_t k = 0; k < h; ++k) w.w2t[a * h + k] = net.w2[k * kA + a];
+      for (int64_t i = 0; i < d; ++i) {
+        float out[kA];
+        dot4(net.w1 + i * h, w.w2t.data(), w.w2t.data() + h, w.w2t.data() + 2 * h,
+             w.w2t.data() + 3 * h, h, out);
+        for (int a = 0; a < kA; ++a) w.wf[a * d + i] = out[a];
+      }
+    }
+  }
+  return loss;
+}
+
+void copy_in(const ffi::AnyBuffer& in, ffi::Result<ffi::AnyBuffer>& out) {
+  if (in.untyped_data() != out->untyped_data())
+    std::memcpy(out->untyped_data(), in.untyped_data(), in.size_bytes());
+}
+
+ffi::Error PaperFitImpl(ffi::AnyBuffer w1, ffi::AnyBuffer b1, ffi::AnyBuffer w2,
+                        ffi::AnyBuffer b2, ffi::AnyBuffer nw1, ffi::AnyBuffer nb1,
+                        ffi::AnyBuffer nw2, ffi::AnyBuffer nb2, ffi::Buffer<ffi::PRED> obs,
+                        ffi::Buffer<ffi::PRED> next_obs, ffi::Buffer<ffi::S32> action,
+                        ffi::Buffer<ffi::F32> reward, ffi::Buffer<ffi::PRED> terminal,
+                        ffi::Buffer<ffi::S32> size, ffi::Buffer<ffi::F32> gamma,
+                        ffi::Buffer<ffi::F32> lr, ffi::Result<ffi::AnyBuffer> w1_out,
+                        ffi::Result<ffi::AnyBuffer> b1_out, ffi::Result<ffi::AnyBuffer> w2_out,
+                        ffi::Result<ffi::AnyBuffer> b2_out, ffi::Result<ffi::AnyBuffer> nw1_out,
+                        ffi::Result<ffi::AnyBuffer> nb1_out, ffi::Result<ffi::AnyBuffer> nw2_out,
+                        ffi::Result<ffi::AnyBuffer> nb2_out, ffi::ResultBuffer<ffi::F32> loss,
+                        float rho, float one_minus_rho, float eps, int64_t epochs, bool softmax,
+                        bool target_max, bool terminal_targets, int64_t zero_channel_of) {
+  auto dims = w1.dimensions();
+  auto adims = action.dimensions();
+  if (dims.size() < 2 || adims.size() < 1)
+    return ffi::Error::InvalidArgument("paper_fit: W1 must be (..., D, H), action (..., N)");
+  Shapes s;
+  s.d = dims[dims.size() - 2];
+  s.h = dims[dims.size() - 1];
+  s.n = adims[adims.size() - 1];
+  s.batch = static_cast<int64_t>(w1.element_count()) / (s.d * s.h);
+  if (w2.element_count() != static_cast<size_t>(s.batch * s.h * kA) ||
+      obs.element_count() != static_cast<size_t>(s.batch * s.n * s.d) ||
+      size.element_count() != static_cast<size_t>(s.batch))
+    return ffi::Error::InvalidArgument("paper_fit: operand shapes do not agree");
+  copy_in(w1, w1_out);
+  copy_in(b1, b1_out);
+  copy_in(w2, w2_out);
+  copy_in(b2, b2_out);
+  copy_in(nw1, nw1_out);
+  copy_in(nb1, nb1_out);
+  copy_in(nw2, nw2_out);
+  copy_in(nb2, nb2_out);
+  Params prm{rho, one_minus_rho, eps, epochs, softmax, target_max, terminal_targets,
+             zero_channel_of};
+  // scratch, kept per thread between calls (no allocation once it has grown to the shapes)
+  thread_local Work w;
+  w.x.resize(s.n * s.d);
+  w.xn.resize(s.n * s.d);
+  w.wf.resize(kA * s.d);
+  w.bf.resize(kA);
+  w.w2t.resize(kA * s.h);
+  w.g.resize(kA * s.d);
+  w.dw2t.resize(kA * s.h);
+  w.p.resize(s.n * kA);
+  w.y.resize(s.n * kA);
+  w.dz.resize(s.n * kA);
+  w.grow.resize(s.h);
+  for (int64_t b = 0; b < s.batch; ++b) {
+    Net net{w1_out->typed_data<float>() + b * s.d * s.h, b1_out->typed_data<float>() + b * s.h,
+            w2_out->typed_data<float>() + b * s.h * kA,  b2_out->typed_data<float>() + b * kA,
+            nw1_out->typed_data<float>() + b * s.d * s.h, nb1_out->typed_data<float>() + b * s.h,
+            nw2_out->typed_data<float>() + b * s.h * kA, nb2_out->typed_data<float>() + b * kA};
+    loss->typed_data()[b] =
+        fit_one(net, obs.typed_data() + b * s.n * s.d, next_obs.typed_data() + b * s.n * s.d,
+                action.typed_data() + b * s.n, reward.typed_data() + b * s.n,
+                terminal.typed_data() + b * s.n, size.typed_data()[b], gamma.typed_data()[b],
+                lr.typed_data()[b], s, prm, w);
+  }
+  return ffi::Error::Success();
+}
+
+}  // namespace
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxswarmPaperFit, PaperFitImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::AnyBuffer>()  // w1
+                                  .Arg<ffi::AnyBuffer>()  // b1
+                                  .Arg<ffi::AnyBuffer>()  // w2
+                                  .Arg<ffi::AnyBuffer>()  // b2
+                                  .Arg<ffi::AnyBuffer>()  // nu w1
+                                  .Arg<ffi::AnyBuffer>()  // nu b1
+                                  .Arg<ffi::AnyBuffer>()  // nu w2
+                                  .Arg<ffi::AnyBuffer>()  // nu b2
+                                  .Arg<ffi::Buffer<ffi::PRED>>()  // obs
+                                  .Arg<ffi::Buffer<ffi::PRED>>()  // next_obs
+                                  .Arg<ffi::Buffer<ffi::S32>>()   // action
+                                  .Arg<ffi::Buffer<ffi::F32>>()   // reward
+                                  .Arg<ffi::Buffer<ffi::PRED>>()  // terminal
+                                  .Arg<ffi::Buffer<ffi::S32>>()   // size
+                                  .Arg<ffi::Buffer<ffi::F32>>()   // gamma
+                                  .Arg<ffi::Buffer<ffi::F32>>()   // learning rate
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::AnyBuffer>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // loss
+                                  .Attr<float>("rho")
+                                  .Attr<float>("one_minus_rho")
+                                  .Attr<float>("eps")
+                                  .Attr<int64_t>("epochs")
+                                  .Attr<bool>("softmax")
+                                  .Attr<bool>("target_max")
+                                  .Attr<bool>("terminal_targets")
+                                  .Attr<int64_t>("zero_channel_of"));
