@@ -193,8 +193,11 @@ def fixed_work(rows: int, cols: int, uavs: int, seeds: int, min_agent_steps: int
     return Work(steps, episodes)
 
 
-def _learner_cfg(rows: int, cols: int, uavs: int, seeds: int, controller: str, work: Work):
+def _learner_cfg(
+    rows: int, cols: int, uavs: int, seeds: int, controller: str, work: Work, forward: str
+):
     return TrainConfig(
+        forward=forward,
         rows=rows,
         cols=cols,
         num_uavs=uavs,
@@ -217,6 +220,7 @@ def learner_throughput(
     return_state: bool = False,
     seed_block: int | None = None,
     reference: bool = False,
+    forward: str = "folded",
 ):
     """Agent-steps/s of ``init`` + ``run`` with the paper's hyperparameters (``TrainConfig``).
 
@@ -228,9 +232,11 @@ def learner_throughput(
     called ``seeds`` times in a Python loop (dispatch is asynchronous; blocks at the end);
     ``seed_block=B``: one compiled call playing blocks of ``B`` vmapped seeds one after another
     (``lax.map(..., batch_size=B)``, the CLI's default layout on a CPU with ``B = 1``).
+    ``forward``: how the network is evaluated and fitted (``TrainConfig.forward``; ``"kernel"``
+    is the fit as one C++ kernel).
     """
     work = fixed_work(rows, cols, uavs, seeds, min_agent_steps)
-    cfg = _learner_cfg(rows, cols, uavs, seeds, controller, work)
+    cfg = _learner_cfg(rows, cols, uavs, seeds, controller, work, forward)
     init, run = train.make_stages(cfg, train.square_task(cfg))
     keys = jax.random.split(jax.random.key(cfg.seed), seeds)
     until = jnp.asarray(cfg.episodes, jnp.int32)
@@ -275,6 +281,7 @@ def learner_throughput(
         "seeds": seeds,
         "controller": controller,
         "mode": "loop" if looped else f"block{seed_block}" if seed_block else "vmap",
+        "forward": forward,
         "max_steps": cfg.max_steps,
         "episodes": cfg.episodes,
         "agent_steps": played,
@@ -427,6 +434,8 @@ class Plan:
     # time every learner case in turn with the plain-forward reference of the same work
     reference: bool = False
     headline: tuple[str, ...] = HEADLINE  # the jaxswarm-train flags of the "headline" case
+    # the learner cases of 9x9 with 3 UAVs are also timed with these other forward values
+    other_forwards: tuple[str, ...] = ()
 
 
 def plan_for(mode: str) -> Plan:
@@ -448,6 +457,7 @@ def plan_for(mode: str) -> Plan:
             coverage_vs_rejax=(4, 4),
             coverage_widths=(16,),
             reference=True,
+            other_forwards=("kernel",),
             headline=("--map", "3x3", "--uavs", "1", "--seeds", "2", "--episodes", "2"),
             coverage_changes=(("num_envs", 16), ("width", 32), ("minibatches", 4)),
         )
@@ -469,6 +479,7 @@ def plan_for(mode: str) -> Plan:
             coverage_vs_rejax=(9, 9),
             coverage_widths=(128,),
             reference=True,
+            other_forwards=("kernel",),
         )
     learner = tuple(
         (size, size, uavs, seeds, controller)
@@ -492,6 +503,7 @@ def plan_for(mode: str) -> Plan:
         coverage=((9, 9, 3, 1), (9, 9, 3, 16)),
         coverage_vs_rejax=(9, 9),
         coverage_widths=(128,),
+        other_forwards=("kernel",),
     )
 
 
@@ -571,7 +583,16 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
             add({**rec, "controller": "random"})
 
     def learner(
-        rows, cols, uavs, seeds, controller, looped=False, tag=None, state=False, block=None
+        rows,
+        cols,
+        uavs,
+        seeds,
+        controller,
+        looped=False,
+        tag=None,
+        state=False,
+        block=None,
+        forward="folded",
     ):
         result = learner_throughput(
             rows,
@@ -585,6 +606,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
             state,
             seed_block=block,
             reference=plan.reference and not looped,
+            forward=forward,
         )
         record, extra = (result[0], result[1:]) if state else (result, ())
         record = _annotate(record, peak, bandwidth)
@@ -657,6 +679,13 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
                 done[key] = learner(*key)
             if key[3] in (16, 64):  # the CLI's CPU layout: seeds one at a time in one call
                 learner(*key, tag="block", block=1)
+            # the same work with the other forward values (the fit as one kernel), on the
+            # paper's largest map and on the smoke plan's one case
+            if key[:3] == (9, 9, 3) or mode == "smoke":
+                for forward in plan.other_forwards:
+                    learner(*key, tag="forward", forward=forward)
+                    if key[3] in (16, 64):
+                        learner(*key, tag="forward", block=1, forward=forward)
     if "loop" in cases:
         for rows, cols, uavs, seeds, controller in plan.loop:
             looped = learner(rows, cols, uavs, seeds, controller, looped=True)
@@ -701,7 +730,11 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
 
 def summarise(records: list[dict]) -> dict:
     """Targets, ratios to the original code, the bound: derived from the records."""
-    learners = [r for r in records if r["case"] == "learner" and r["mode"] == "vmap"]
+    learners = [
+        r
+        for r in records
+        if r["case"] == "learner" and r["mode"] == "vmap" and r.get("forward", "folded") == "folded"
+    ]
     out: dict = {"original_agent_steps_per_s": list(ORIGINAL_AGENT_STEPS_PER_S)}
     targets = {}
     for seeds, target in LEARNER_TARGETS.items():
@@ -896,12 +929,14 @@ def write_readme(path: Path, report: dict) -> None:
             "case's median rate over that of the same work with `forward = \"plain\"` (flax's "
             "two layers, no fold) in the same layout, the two timed in turn (`--quick`); "
             "kernels / agent-step = kernels one step of the step loop launches in the optimised "
-            "HLO (`jaxswarm/bench/hlo.py`) over the UAVs and the seeds one launch serves.",
+            "HLO (`jaxswarm/bench/hlo.py`) over the UAVs and the seeds one launch serves; "
+            "forward = `TrainConfig.forward` (`folded`, the default: the fit as XLA kernels; "
+            "`kernel`: the fit as one C++ kernel, `jaxswarm/kernels/paper_fit.cc`).",
             "",
-            "| map | UAVs | ctrl | seeds | mode | steps x eps | agent-steps/s (min-max) | "
-            "best call | vs plain reference | compile s | run s | exec GFLOP/s | exec util | "
+            "| map | UAVs | ctrl | seeds | mode | forward | steps x eps | "
+            "agent-steps/s (min-max) | best call | vs plain reference | compile s | run s | exec GFLOP/s | exec util | "
             "paper util | GB/s | kernels / agent-step |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in learners:
             spread = ""
@@ -911,7 +946,7 @@ def write_readme(path: Path, report: dict) -> None:
             versus = "-" if ratio is None else f"{ratio:.2f}x"
             lines.append(
                 f"| {r['map']} | {r['uavs']} | {r['controller']} | {r['seeds']} | {r['mode']} | "
-                f"{r['max_steps']} x {r['episodes']} | {_fmt(r['agent_steps_per_s'])}{spread} | "
+                f"{r.get('forward', 'folded')} | {r['max_steps']} x {r['episodes']} | {_fmt(r['agent_steps_per_s'])}{spread} | "
                 f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {versus} | "
                 f"{r['compile_s']:.1f} | {r['run_s']:.2f} | "
                 f"{r['executed_flops_per_s'] / 1e9:.2f} | {_pct(r.get('executed_util'))} | "

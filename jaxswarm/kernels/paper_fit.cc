@@ -22,6 +22,10 @@
 
 #include "xla/ffi/api/ffi.h"
 
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
+
 namespace ffi = xla::ffi;
 
 namespace {
@@ -47,6 +51,65 @@ inline void dot4(const float* __restrict x, const float* __restrict r0, const fl
   out[1] = s1;
   out[2] = s2;
   out[3] = s3;
+}
+
+#if defined(__AVX2__) && defined(__FMA__)
+// lanes [0, n) of a vector of 8 set (n in 1..8), for the masked tail of a row
+inline __m256i tail_mask(int64_t n) {
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  return _mm256_cmpgt_epi32(_mm256_set1_epi32(static_cast<int>(n)), lane);
+}
+
+inline float hsum(__m256 v) {
+  __m128 x = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  x = _mm_add_ps(x, _mm_movehl_ps(x, x));
+  x = _mm_add_ss(x, _mm_movehdup_ps(x));
+  return _mm_cvtss_f32(x);
+}
+#endif
+
+// out[i * out_row + a * out_a] = sum_k m[i * stride + k] t[a * len + k] for rows i < rows:
+// the fold (m = W1, t = W2^T) and the forward passes (m = X, t = Wf^T). Two rows at a time,
+// so each load of t serves two rows.
+void rows_dot4(const float* __restrict m, int64_t rows, int64_t stride, int64_t len,
+               const float* __restrict t, float* __restrict out, int64_t out_row, int64_t out_a) {
+  int64_t i = 0;
+#if defined(__AVX2__) && defined(__FMA__)
+  const int64_t full = len / 8 * 8;
+  const __m256i mask = tail_mask(len - full);
+  for (; i + 2 <= rows; i += 2) {
+    const float* r0 = m + i * stride;
+    const float* r1 = r0 + stride;
+    __m256 acc[2][kA];
+    for (int a = 0; a < kA; ++a) acc[0][a] = acc[1][a] = _mm256_setzero_ps();
+    for (int64_t k = 0; k < full; k += 8) {
+      const __m256 x0 = _mm256_loadu_ps(r0 + k), x1 = _mm256_loadu_ps(r1 + k);
+      for (int a = 0; a < kA; ++a) {
+        const __m256 ta = _mm256_loadu_ps(t + a * len + k);
+        acc[0][a] = _mm256_fmadd_ps(x0, ta, acc[0][a]);
+        acc[1][a] = _mm256_fmadd_ps(x1, ta, acc[1][a]);
+      }
+    }
+    if (full < len) {
+      const __m256 x0 = _mm256_maskload_ps(r0 + full, mask);
+      const __m256 x1 = _mm256_maskload_ps(r1 + full, mask);
+      for (int a = 0; a < kA; ++a) {
+        const __m256 ta = _mm256_maskload_ps(t + a * len + full, mask);
+        acc[0][a] = _mm256_fmadd_ps(x0, ta, acc[0][a]);
+        acc[1][a] = _mm256_fmadd_ps(x1, ta, acc[1][a]);
+      }
+    }
+    for (int a = 0; a < kA; ++a) {
+      out[i * out_row + a * out_a] = hsum(acc[0][a]);
+      out[(i + 1) * out_row + a * out_a] = hsum(acc[1][a]);
+    }
+  }
+#endif
+  for (; i < rows; ++i) {
+    float y[kA];
+    dot4(m + i * stride, t, t + len, t + 2 * len, t + 3 * len, len, y);
+    for (int a = 0; a < kA; ++a) out[i * out_row + a * out_a] = y[a];
+  }
 }
 
 // out[k] = in[k] for 0/1 bytes, as float.
@@ -100,8 +163,8 @@ struct Work {
   std::vector<float> w2t;        // (A, H) W2 transposed (before the epoch's update)
   std::vector<float> g;          // (A, D) G = X^T dZ, transposed
   std::vector<float> dw2t;       // (A, H)
+  std::vector<float> grad;       // (H * A,) a small layer's gradient
   std::vector<float> p, y, dz;   // (N, A)
-  std::vector<float> grow;       // (H,) one row of dW1
 };
 
 inline void head(const float* z, float* p, bool softmax) {
@@ -118,38 +181,35 @@ inline void head(const float* z, float* p, bool softmax) {
   for (int a = 0; a < kA; ++a) p[a] = e[a] / s;
 }
 
-// Wf^T (A, D) and bf from W1, W2 (the fold of the targets and of the first epoch).
-void fold(const Net& net, const Shapes& s, Work& w) {
+// W2^T (A, H) from W2 (H, A)
+void transpose_w2(const float* w2, int64_t h, float* w2t) {
   for (int a = 0; a < kA; ++a)
-    for (int64_t k = 0; k < s.h; ++k) w.w2t[a * s.h + k] = net.w2[k * kA + a];
-  for (int64_t i = 0; i < s.d; ++i) {
-    float out[kA];
-    dot4(net.w1 + i * s.h, w.w2t.data(), w.w2t.data() + s.h, w.w2t.data() + 2 * s.h,
-         w.w2t.data() + 3 * s.h, s.h, out);
-    for (int a = 0; a < kA; ++a) w.wf[a * s.d + i] = out[a];
-  }
+    for (int64_t k = 0; k < h; ++k) w2t[a * h + k] = w2[k * kA + a];
+}
+
+// bf = b1 W2 + b2, with w.w2t holding W2^T
+void fold_bias(const Net& net, int64_t h, Work& w) {
+  const float* t = w.w2t.data();
   float out[kA];
-  dot4(net.b1, w.w2t.data(), w.w2t.data() + s.h, w.w2t.data() + 2 * s.h, w.w2t.data() + 3 * s.h,
-       s.h, out);
+  dot4(net.b1, t, t + h, t + 2 * h, t + 3 * h, h, out);
   for (int a = 0; a < kA; ++a) w.bf[a] = out[a] + net.b2[a];
+}
+
+// Wf^T (A, D) = (W1 W2)^T and bf, from W1, W2 (W2^T into w.w2t)
+void fold(const Net& net, const Shapes& s, Work& w) {
+  transpose_w2(net.w2, s.h, w.w2t.data());
+  rows_dot4(net.w1, s.d, s.h, s.h, w.w2t.data(), w.wf.data(), 1, s.d);
+  fold_bias(net, s.h, w);
 }
 
 // q (n, A) = head(x Wf + bf) for n rows of x (n, D).
 void forward(const float* x, int64_t n, const Shapes& s, const Work& w, bool softmax, float* q) {
-  const float* f = w.wf.data();
+  rows_dot4(x, n, s.d, s.d, w.wf.data(), q, kA, 1);
   for (int64_t r = 0; r < n; ++r) {
     float z[kA];
-    dot4(x + r * s.d, f, f + s.d, f + 2 * s.d, f + 3 * s.d, s.d, z);
-    for (int a = 0; a < kA; ++a) z[a] += w.bf[a];
+    for (int a = 0; a < kA; ++a) z[a] = q[r * kA + a] + w.bf[a];
     head(z, q + r * kA, softmax);
   }
-}
-
-// RMSprop as optax.rmsprop(lr, decay=rho, eps, eps_in_sqrt=False): the same operation order.
-inline float rms(float g, float* nu, float rho, float one_minus_rho, float eps, float neg_lr) {
-  float v = one_minus_rho * (g * g) + rho * *nu;
-  *nu = v;
-  return neg_lr * (g / (std::sqrt(v) + eps));
 }
 
 struct Params {
@@ -158,6 +218,61 @@ struct Params {
   bool softmax, target_max, terminal_targets;
   int64_t zero_channel_of;  // > 0: zero input channel 2 of this many channels in the fit
 };
+
+// RMSprop as optax.rmsprop(lr, decay=rho, eps, eps_in_sqrt=False), in its operation order:
+// nu <- (1 - rho) g^2 + rho nu, w <- w + (-lr) (g / (sqrt(nu) + eps)).
+void rms_update(float* __restrict w, float* __restrict nu, const float* __restrict g, int64_t n,
+                const Params& prm, float neg_lr) {
+  const float rho = prm.rho, omr = prm.one_minus_rho, eps = prm.eps;
+#pragma omp simd
+  for (int64_t k = 0; k < n; ++k) {
+    const float v = omr * (g[k] * g[k]) + rho * nu[k];
+    nu[k] = v;
+    w[k] += neg_lr * (g[k] / (std::sqrt(v) + eps));
+  }
+}
+
+// One pass over W1 (D, H) and its moment: dW2^T (A, H) += G^T W1 from the old W1 (into dw2t,
+// which holds dbf b1^T), and the RMSprop update with dW1 = G W2^T from the old W2 (w2t (A, H)).
+// g (A, D) is G^T. An input no valid sample sets has a zero gradient row: its weights stay
+// (w + -0 is w) and its moment decays (rho nu + (1 - rho) 0 is rho nu), the same numbers
+// without the sqrt and the divide.
+void w1_pass(float* __restrict w1, float* __restrict nw1, const float* __restrict g,
+             const float* __restrict w2t, float* __restrict dw2t, int64_t d, int64_t h,
+             const Params& prm, float neg_lr) {
+  const float rho = prm.rho, omr = prm.one_minus_rho, eps = prm.eps;
+  {
+  const float* t0 = w2t;
+  const float* t1 = t0 + h;
+  const float* t2 = t1 + h;
+  const float* t3 = t2 + h;
+  float* a0 = dw2t;
+  float* a1 = a0 + h;
+  float* a2 = a1 + h;
+  float* a3 = a2 + h;
+  for (int64_t i = 0; i < d; ++i) {
+    float* row = w1 + i * h;
+    float* nrow = nw1 + i * h;
+    const float g0 = g[i], g1 = g[d + i], g2 = g[2 * d + i], g3 = g[3 * d + i];
+    if (g0 == 0.f && g1 == 0.f && g2 == 0.f && g3 == 0.f) {
+      for (int64_t k = 0; k < h; ++k) nrow[k] = rho * nrow[k];
+      continue;
+    }
+#pragma omp simd
+    for (int64_t k = 0; k < h; ++k) {
+      const float old = row[k];
+      a0[k] += g0 * old;
+      a1[k] += g1 * old;
+      a2[k] += g2 * old;
+      a3[k] += g3 * old;
+      const float grad = g0 * t0[k] + g1 * t1[k] + g2 * t2[k] + g3 * t3[k];
+      const float v = omr * (grad * grad) + rho * nrow[k];
+      nrow[k] = v;
+      row[k] = old + neg_lr * (grad / (std::sqrt(v) + eps));
+    }
+  }
+  }
+}
 
 // One network's fit; returns the loss of the last epoch.
 float fit_one(const Net& net, const bool* obs, const bool* next_obs, const int32_t* action,
@@ -185,10 +300,10 @@ float fit_one(const Net& net, const bool* obs, const bool* next_obs, const int32
     }
     float discounted = gamma * best;
     if (prm.terminal_targets && terminal[r]) discounted = 0.f;
-    int32_t act = action[r];
+    const int32_t act = action[r];
     if (act >= 0 && act < kA) w.y[r * kA + act] = reward[r] + discounted;
   }
-  if (prm.zero_channel_of > 0) {
+  if (prm.zero_channel_of > 0) {  // the fit alone sees zeros in the visitable channel
     for (int64_t r = 0; r < n; ++r)
       for (int64_t k = 2; k < d; k += prm.zero_channel_of) w.x[r * d + k] = 0.f;
   }
@@ -197,18 +312,9 @@ float fit_one(const Net& net, const bool* obs, const bool* next_obs, const int32
   const float neg_lr = -lr;
   float loss = 0.f;
   for (int64_t epoch = 0; epoch < prm.epochs; ++epoch) {
-    if (epoch > 0) {
-      // the fold of the updated network, formed in the last pass; W2^T, bf refreshed here
-      for (int a = 0; a < kA; ++a)
-        for (int64_t k = 0; k < h; ++k) w.w2t[a * h + k] = net.w2[k * kA + a];
-      float out[kA];
-      dot4(net.b1, w.w2t.data(), w.w2t.data() + h, w.w2t.data() + 2 * h, w.w2t.data() + 3 * h, h,
-           out);
-      for (int a = 0; a < kA; ++a) w.bf[a] = out[a] + net.b2[a];
-    }
     // the first epoch's forward is the targets' own when the fit sees the same inputs
     if (epoch > 0 || prm.zero_channel_of > 0) forward(w.x.data(), n, s, w, prm.softmax, w.p.data());
-    // loss and dL/dz of the valid rows
+    // the masked mean squared error and dL/dz of the valid rows (the others weigh 0)
     float total = 0.f;
     std::fill(w.dz.begin(), w.dz.end(), 0.f);
     for (int64_t r = 0; r < valid; ++r) {
@@ -216,7 +322,7 @@ float fit_one(const Net& net, const bool* obs, const bool* next_obs, const int32
       const float* y = w.y.data() + r * kA;
       float dp[kA], se = 0.f;
       for (int a = 0; a < kA; ++a) {
-        float e = p[a] - y[a];
+        const float e = p[a] - y[a];
         se += e * e;
         dp[a] = 2.f * e / (kA * denom);
       }
@@ -236,71 +342,23 @@ float fit_one(const Net& net, const bool* obs, const bool* next_obs, const int32
     for (int64_t r = 0; r < valid; ++r)
       for (int a = 0; a < kA; ++a) dbf[a] += w.dz[r * kA + a];
     x_t_dz(w.x.data(), w.dz.data(), valid, d, w.g.data());
-    // db1 = W2 dbf (with the old W2), then the small updates; b1's old value feeds dW2
-    std::copy(net.b1, net.b1 + h, w.grow.begin());
-    const float* b1_old = w.grow.data();
+    // dW2^T = G^T W1 + dbf b1^T: its bias part from the old b1, the rest in the W1 pass
+    for (int a = 0; a < kA; ++a)
+      for (int64_t k = 0; k < h; ++k) w.dw2t[a * h + k] = dbf[a] * net.b1[k];
+    // db1 = W2 dbf with the old W2, then the biases' updates
+    float* grad = w.grad.data();
     for (int64_t k = 0; k < h; ++k) {
       const float* w2 = net.w2 + k * kA;
-      float g = dbf[0] * w2[0] + dbf[1] * w2[1] + dbf[2] * w2[2] + dbf[3] * w2[3];
-      net.b1[k] += rms(g, net.nb1 + k, prm.rho, prm.one_minus_rho, prm.eps, neg_lr);
+      grad[k] = dbf[0] * w2[0] + dbf[1] * w2[1] + dbf[2] * w2[2] + dbf[3] * w2[3];
     }
-    for (int a = 0; a < kA; ++a)
-      net.b2[a] += rms(dbf[a], net.nb2 + a, prm.rho, prm.one_minus_rho, prm.eps, neg_lr);
-    // One pass over W1: dW2^T (A, H) = G^T W1 + dbf b1^T from the old W1, and the W1 update
-    // with dW1 = G W2^T from the old W2 (w.w2t)
-    for (int a = 0; a < kA; ++a)
-      for (int64_t k = 0; k < h; ++k) w.dw2t[a * h + k] = dbf[a] * b1_old[k];
-    {
-      const float* t0 = w.w2t.data();
-      const float* t1 = t0 + h;
-      const float* t2 = t1 + h;
-      const float* t3 = t2 + h;
-      float* __restrict a0 = w.dw2t.data();
-      float* __restrict a1 = a0 + h;
-      float* __restrict a2 = a1 + h;
-      float* __restrict a3 = a2 + h;
-      const float rho = prm.rho, omr = prm.one_minus_rho, eps = prm.eps;
-      for (int64_t i = 0; i < d; ++i) {
-        float* __restrict row = net.w1 + i * h;
-        float* __restrict nrow = net.nw1 + i * h;
-        const float g0 = w.g[i], g1 = w.g[d + i], g2 = w.g[2 * d + i], g3 = w.g[3 * d + i];
-        if (g0 == 0.f && g1 == 0.f && g2 == 0.f && g3 == 0.f) {
-          // an input no valid sample sets: a zero gradient row, so the weights stay (w + -0)
-          // and the moment decays (rho nu + (1 - rho) 0): the same numbers without sqrt, div
-#pragma omp simd
-          for (int64_t k = 0; k < h; ++k) nrow[k] = rho * nrow[k];
-          continue;
-        }
-#pragma omp simd
-        for (int64_t k = 0; k < h; ++k) {
-          const float old = row[k];
-          a0[k] += g0 * old;
-          a1[k] += g1 * old;
-          a2[k] += g2 * old;
-          a3[k] += g3 * old;
-          const float g = g0 * t0[k] + g1 * t1[k] + g2 * t2[k] + g3 * t3[k];
-          const float v = omr * (g * g) + rho * nrow[k];
-          nrow[k] = v;
-          row[k] = old + neg_lr * (g / (std::sqrt(v) + eps));
-        }
-      }
-    }
-    const bool refold = epoch + 1 < prm.epochs;
+    rms_update(net.b1, net.nb1, grad, h, prm, neg_lr);
+    rms_update(net.b2, net.nb2, dbf, kA, prm, neg_lr);
+    w1_pass(net.w1, net.nw1, w.g.data(), w.w2t.data(), w.dw2t.data(), d, h, prm, neg_lr);
     // W2 last (its old value fed dW1 and db1)
     for (int64_t k = 0; k < h; ++k)
-      for (int a = 0; a < kA; ++a)
-        net.w2[k * kA + a] += rms(w.dw2t[a * h + k], net.nw2 + k * kA + a, prm.rho,
-                                  prm.one_minus_rho, prm.eps, neg_lr);
-    if (refold) {
-      for (int a = 0; a < kA; ++a)
-        for (int64_t k = 0; k < h; ++k) w.w2t[a * h + k] = net.w2[k * kA + a];
-      for (int64_t i = 0; i < d; ++i) {
-        float out[kA];
-        dot4(net.w1 + i * h, w.w2t.data(), w.w2t.data() + h, w.w2t.data() + 2 * h,
-             w.w2t.data() + 3 * h, h, out);
-        for (int a = 0; a < kA; ++a) w.wf[a * d + i] = out[a];
-      }
-    }
+      for (int a = 0; a < kA; ++a) grad[k * kA + a] = w.dw2t[a * h + k];
+    rms_update(net.w2, net.nw2, grad, h * kA, prm, neg_lr);
+    if (epoch + 1 < prm.epochs) fold(net, s, w);  // the next epoch's map
   }
   return loss;
 }
@@ -355,10 +413,10 @@ ffi::Error PaperFitImpl(ffi::AnyBuffer w1, ffi::AnyBuffer b1, ffi::AnyBuffer w2,
   w.w2t.resize(kA * s.h);
   w.g.resize(kA * s.d);
   w.dw2t.resize(kA * s.h);
+  w.grad.resize(kA * s.h);
   w.p.resize(s.n * kA);
   w.y.resize(s.n * kA);
   w.dz.resize(s.n * kA);
-  w.grow.resize(s.h);
   for (int64_t b = 0; b < s.batch; ++b) {
     Net net{w1_out->typed_data<float>() + b * s.d * s.h, b1_out->typed_data<float>() + b * s.h,
             w2_out->typed_data<float>() + b * s.h * kA,  b2_out->typed_data<float>() + b * kA,

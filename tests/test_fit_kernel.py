@@ -1,0 +1,159 @@
+"""``forward = "kernel"``: the fit as one C++ FFI kernel (``jaxswarm/kernels/paper_fit.cc``).
+
+It must compute ``paper.fit`` with ``forward = "folded"`` to float32 rounding (the summation
+orders differ), on every switch the kernel reads, give the same bits jitted and not, batched
+(vmap) and one by one, call after call; and refuse what it does not compute with one line.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxswarm.config import ConfigError, TrainConfig
+from jaxswarm.core import train
+from jaxswarm.core.paper import fit, make_optimizer
+from jaxswarm.kernels import build
+from tests.conftest import assert_weights_agree
+from tests.test_learner import random_memory, random_params
+
+OBS_DIM = 3 * 4 * 5  # a 4x5 map, three channels
+fit_jit = jax.jit(fit, static_argnames="cfg")
+
+
+def setup(cfg: TrainConfig, pushes: int, seed: int = 3):
+    params = random_params(jax.random.key(seed), OBS_DIM, cfg.hidden, cfg.head)
+    memory = random_memory(seed, cfg.memory_size, pushes, OBS_DIM)
+    return params, make_optimizer(cfg).init(params), memory
+
+
+def leaves_equal(a, b) -> bool:
+    return all(
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
+
+
+SWITCHES = [
+    {},
+    {"head": "linear"},
+    {"target": "argmax", "terminal_targets": False},
+    {"train_third_channel": "zeros"},
+    {"ego_channel": True, "train_third_channel": "zeros", "epochs": 3},
+]
+
+
+@pytest.mark.parametrize("pushes", [7, 12, 30])  # a part-filled, a just-full, a wrapped memory
+@pytest.mark.parametrize("switches", SWITCHES, ids=lambda s: ",".join(s) or "defaults")
+def test_kernel_fit_is_the_folded_fit_to_float32_rounding(switches, pushes):
+    cfg = TrainConfig(memory_size=12, hidden=23, **switches)
+    obs_dim = cfg.num_channels * 20
+    params = random_params(jax.random.key(pushes), obs_dim, cfg.hidden, cfg.head)
+    memory = random_memory(pushes, cfg.memory_size, pushes, obs_dim)
+    state = make_optimizer(cfg).init(params)
+    want_net, want_state, want_loss = fit_jit(params, state, memory, jax.random.key(0), cfg)
+    kernel = cfg.replace(forward="kernel")
+    net, opt_state, loss = fit_jit(params, state, memory, jax.random.key(0), kernel)
+    np.testing.assert_allclose(loss, want_loss, rtol=2e-5)
+    step = cfg.learning_rate / np.sqrt(1 - cfg.rms_decay)  # one RMSprop step
+    assert_weights_agree(net, want_net, atol=5e-5, step=2 * cfg.epochs * step * 1.01)
+    # the moments: relative agreement (they are squares of gradients of every size)
+    for got, want in zip(jax.tree.leaves(opt_state), jax.tree.leaves(want_state), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-12)
+    moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), want_net, params)
+    assert max(jax.tree.leaves(moved)) > 1e-3  # the fit moved the weights: a real comparison
+    assert jax.tree.structure(net) == jax.tree.structure(want_net)
+    assert jax.tree.structure(opt_state) == jax.tree.structure(want_state)
+
+
+def test_kernel_fit_leaves_rows_of_unset_inputs_and_decays_their_moment():
+    """An input no sample sets has a zero gradient row: the kernel skips its sqrt and divide,
+    and must give exactly what the update gives (the weights stay, the moment times rho)."""
+    cfg = TrainConfig(memory_size=12, hidden=23, forward="kernel")
+    params, state, memory = setup(cfg, 12)
+    memory = memory.replace(obs=memory.obs.at[:, 5].set(False))
+    nu = jax.tree.map(lambda x: x + 0.25, state[0].nu)  # a non-zero moment, to see it decay
+    state = (state[0]._replace(nu=nu), *state[1:])
+    net, new_state, _ = fit_jit(params, state, memory, jax.random.key(0), cfg)
+    w1 = params["params"]["hidden"]["kernel"]
+    np.testing.assert_array_equal(net["params"]["hidden"]["kernel"][5], w1[5])
+    moment = new_state[0].nu["params"]["hidden"]["kernel"][5]
+    decayed = np.float32(0.25)
+    for _ in range(cfg.epochs):
+        decayed = np.float32(cfg.rms_decay) * decayed
+    np.testing.assert_array_equal(moment, np.full_like(moment, decayed))
+    assert not np.array_equal(net["params"]["hidden"]["kernel"][6], w1[6])
+
+
+def test_kernel_fit_jitted_eager_batched_and_repeated_give_the_same_bits():
+    cfg = TrainConfig(memory_size=12, hidden=23, forward="kernel")
+    cases = [setup(cfg, pushes, seed) for pushes, seed in ((5, 1), (12, 2), (20, 3))]
+    key = jax.random.key(0)
+    jitted = [fit_jit(p, s, m, key, cfg) for p, s, m in cases]
+    eager = [fit(p, s, m, key, cfg) for p, s, m in cases]
+    again = [fit_jit(p, s, m, key, cfg) for p, s, m in cases]
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *cases)
+    batched = jax.jit(jax.vmap(lambda p, s, m: fit(p, s, m, key, cfg)))(*stacked)
+    for i, one in enumerate(jitted):
+        assert leaves_equal(one, eager[i])
+        assert leaves_equal(one, again[i])
+        assert leaves_equal(one, jax.tree.map(lambda x, i=i: x[i], batched))
+    assert not leaves_equal(jitted[0][0], jitted[1][0])  # different memories, different fits
+
+
+@pytest.mark.parametrize("controller", ["global", "per-uav"])
+def test_training_with_the_kernel_is_deterministic_and_learns(controller):
+    """A whole training on a non-square map: same seed identical, another seed differs, and the
+    networks moved (the kernel's outputs feed the next step)."""
+    cfg = TrainConfig(
+        rows=3, cols=5, num_uavs=2, episodes=2, max_steps=12, seeds=1, controller=controller,
+        forward="kernel",
+    )
+    task = train.square_task(cfg)
+    run = jax.jit(train.make_train(cfg, task))
+    (one, _), (same, _), (other, _) = (run(jax.random.key(s)) for s in (0, 0, 1))
+    assert leaves_equal(one, same)
+    assert not leaves_equal(one.net, other.net)
+    start = train.make_stages(cfg, task)[0](jax.random.key(0)).net
+    assert not leaves_equal(one.net, start)
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(one.net))
+
+
+def test_kernel_config_refuses_a_memory_larger_than_a_batch():
+    with pytest.raises(ConfigError, match="memory_size .* <= batch_size"):
+        TrainConfig(forward="kernel", memory_size=64, batch_size=32)
+    TrainConfig(forward="folded", memory_size=64, batch_size=32)  # the XLA fit batches it
+
+
+def test_cli_refuses_the_kernel_with_a_large_memory_in_one_line(tmp_path, capsys):
+    from jaxswarm.cli.train import train_main
+
+    argv = ["--map", "3x3", "--uavs", "1", "--seeds", "1", "--episodes", "1", "--quiet"]
+    argv += ["--set", "forward=kernel", "--set", "memory_size=99", "--out", str(tmp_path / "r")]
+    assert train_main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "memory_size (99) <= batch_size (63)" in err
+
+
+def test_build_without_a_compiler_is_one_line_naming_what_to_do(monkeypatch, tmp_path):
+    monkeypatch.setenv("JAXSWARM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CXX", "no-such-compiler-jaxswarm")
+    with pytest.raises(build.KernelBuildError, match="no-such-compiler-jaxswarm.*folded") as err:
+        build.library_path("paper_fit")
+    assert "\n" not in str(err.value)
+
+
+def test_build_is_cached_per_source_and_rebuilt_when_it_changes(monkeypatch, tmp_path):
+    monkeypatch.setenv("JAXSWARM_CACHE_DIR", str(tmp_path))
+    first = build.library_path("paper_fit")
+    assert first.parent == tmp_path / "kernels" and first.stat().st_size > 0
+    stamp = first.stat().st_mtime_ns
+    assert build.library_path("paper_fit") == first and first.stat().st_mtime_ns == stamp
+    source = tmp_path / "paper_fit.cc"
+    source.write_text(build.SOURCES.joinpath("paper_fit.cc").read_text() + "\n// changed\n")
+    monkeypatch.setattr(build, "SOURCES", tmp_path)
+    assert build.library_path("paper_fit") != first
+    assert not list((tmp_path / "kernels").glob(".*"))  # no temporary file left behind
