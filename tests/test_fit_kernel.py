@@ -108,7 +108,13 @@ def test_training_with_the_kernel_is_deterministic_and_learns(controller):
     """A whole training on a non-square map: same seed identical, another seed differs, and the
     networks moved (the kernel's outputs feed the next step)."""
     cfg = TrainConfig(
-        rows=3, cols=5, num_uavs=2, episodes=2, max_steps=12, seeds=1, controller=controller,
+        rows=3,
+        cols=5,
+        num_uavs=2,
+        episodes=2,
+        max_steps=12,
+        seeds=1,
+        controller=controller,
         forward="kernel",
     )
     task = train.square_task(cfg)

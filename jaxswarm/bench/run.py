@@ -934,8 +934,8 @@ def write_readme(path: Path, report: dict) -> None:
             "`kernel`: the fit as one C++ kernel, `jaxswarm/kernels/paper_fit.cc`).",
             "",
             "| map | UAVs | ctrl | seeds | mode | forward | steps x eps | "
-            "agent-steps/s (min-max) | best call | vs plain reference | compile s | run s | exec GFLOP/s | exec util | "
-            "paper util | GB/s | kernels / agent-step |",
+            "agent-steps/s (min-max) | best call | vs plain reference | compile s | run s | "
+            "exec GFLOP/s | exec util | paper util | GB/s | kernels / agent-step |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in learners:
@@ -946,7 +946,8 @@ def write_readme(path: Path, report: dict) -> None:
             versus = "-" if ratio is None else f"{ratio:.2f}x"
             lines.append(
                 f"| {r['map']} | {r['uavs']} | {r['controller']} | {r['seeds']} | {r['mode']} | "
-                f"{r.get('forward', 'folded')} | {r['max_steps']} x {r['episodes']} | {_fmt(r['agent_steps_per_s'])}{spread} | "
+                f"{r.get('forward', 'folded')} | {r['max_steps']} x {r['episodes']} | "
+                f"{_fmt(r['agent_steps_per_s'])}{spread} | "
                 f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {versus} | "
                 f"{r['compile_s']:.1f} | {r['run_s']:.2f} | "
                 f"{r['executed_flops_per_s'] / 1e9:.2f} | {_pct(r.get('executed_util'))} | "

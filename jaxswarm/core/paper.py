@@ -262,8 +262,9 @@ def fit(
     gamma = None if hparams is None else hparams.gamma
     if cfg.forward == "kernel":
         learning_rate = cfg.learning_rate if hparams is None else hparams.learning_rate
-        return fit_kernel.fit(net, opt_state, memory, cfg, cfg.gamma if gamma is None else gamma,
-                              learning_rate)
+        return fit_kernel.fit(
+            net, opt_state, memory, cfg, cfg.gamma if gamma is None else gamma, learning_rate
+        )
     optimizer = make_optimizer(cfg, None if hparams is None else hparams.learning_rate)
     obs = memory.obs.astype(jnp.float32)  # (capacity, obs_dim): the inputs as acted on
     next_obs = memory.next_obs.astype(jnp.float32)

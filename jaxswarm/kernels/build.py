@@ -8,9 +8,9 @@ compiler's version and jax's version, so a changed source or toolchain builds an
 builds never share a file. The build is written to a temporary name and renamed into place, so
 processes building at once (test workers) cannot load a half-written library.
 
-The flags are fixed (``-O3 -march=native``, multiply-adds contracted): the kernel's bits depend on the
-build machine's vector width, as XLA's own CPU code does, and are the same on every call and
-device of one machine.
+The flags are fixed (``-O3 -march=native``, multiply-adds contracted): the kernel's bits depend
+on the build machine's vector width, as XLA's own CPU code does, and are the same on every call
+and device of one machine.
 """
 
 from __future__ import annotations

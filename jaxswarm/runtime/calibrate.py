@@ -44,10 +44,10 @@ import numpy as np
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.env import EnvParams
 from jaxswarm.core.train import make_stages
+from jaxswarm.kernels.build import CACHE_ENV
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.files import atomic_write_text
 
-from jaxswarm.kernels.build import CACHE_ENV
 CACHE_NAME = "seed_blocks.json"
 MAX_BLOCK = 16
 STEPS = 24  # simultaneous steps per timed call
