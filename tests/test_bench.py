@@ -70,6 +70,21 @@ def test_smoke_times_each_learner_case_in_turn_with_the_plain_reference(smoke):
 
 
 @pytest.mark.slow
+def test_smoke_times_the_fit_kernel_on_the_same_work_beside_the_default(smoke):
+    _, lines, _ = smoke
+    learners = [r for r in lines if r["case"] == "learner" and r["mode"] == "vmap"]
+    by_forward = {r["forward"]: r for r in learners}
+    assert set(by_forward) == {"folded", "kernel"}
+    folded, kernel = by_forward["folded"], by_forward["kernel"]
+    for key in ("map", "uavs", "seeds", "controller", "agent_steps", "max_steps", "episodes"):
+        assert kernel[key] == folded[key]
+    assert kernel["ratio_to_reference"] > 0 and kernel["suite"] == "forward"
+    # the summary's targets stay the default's figures
+    (summary,) = [r for r in lines if r["case"] == "summary"]
+    assert all("kernel" not in name for name in summary["targets"])
+
+
+@pytest.mark.slow
 def test_smoke_runs_the_headline_command_in_a_fresh_process(smoke):
     _, lines, _ = smoke
     (head,) = [r for r in lines if r["case"] == "headline"]
@@ -220,7 +235,7 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
     bench.write_readme(path, report)
     text = path.read_text()
     assert "keep me" in text and "old table" not in text
-    assert "| 9x9 | 3 | global | 64 | vmap | 20 x 1 | 3,500 | 3,840 |" in text
+    assert "| 9x9 | 3 | global | 64 | vmap | folded | 20 x 1 | 3,500 | 3,840 |" in text
     assert "load average: 2.0" in text
 
 

@@ -30,8 +30,12 @@ def setup(cfg: TrainConfig, pushes: int, seed: int = 3):
 
 
 def leaves_equal(a, b) -> bool:
+    def data(x):
+        is_key = jnp.issubdtype(getattr(x, "dtype", None), jax.dtypes.prng_key)
+        return np.asarray(jax.random.key_data(x) if is_key else x)
+
     return all(
-        np.array_equal(np.asarray(x), np.asarray(y))
+        np.array_equal(data(x), data(y))
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
     )
 
