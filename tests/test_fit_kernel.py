@@ -167,3 +167,25 @@ def test_build_is_cached_per_source_and_rebuilt_when_it_changes(monkeypatch, tmp
     monkeypatch.setattr(build, "SOURCES", tmp_path)
     assert build.library_path("paper_fit") != first
     assert not list((tmp_path / "kernels").glob(".*"))  # no temporary file left behind
+
+
+def test_kernel_trainings_are_bit_identical_across_seed_block_widths():
+    """The kernel loops over the batch XLA hands it, one network at a time, so vmapping seeds
+    in blocks of 1, 2 or 4 plays every seed with the same bits (the XLA fit does not: its
+    batched matmuls round differently)."""
+    cfg = TrainConfig(
+        rows=4, cols=3, num_uavs=2, episodes=2, max_steps=10, seeds=4, forward="kernel"
+    )
+    init, run = train.make_stages(cfg, train.square_task(cfg))
+    states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), 4))
+    until = jnp.int32(cfg.episodes)
+
+    def blocks(width):
+        return jax.jit(lambda s: jax.lax.map(lambda x: run(x, until), s, batch_size=width))
+
+    one, two, four = (blocks(w)(states) for w in (1, 2, 4))
+    assert leaves_equal(one.net, two.net) and leaves_equal(one.net, four.net)
+    assert leaves_equal(one.metrics, four.metrics)
+    assert not leaves_equal(
+        one.net["params"]["hidden"]["kernel"][0], one.net["params"]["hidden"]["kernel"][1]
+    )
