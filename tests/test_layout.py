@@ -19,7 +19,14 @@ HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse"
 MAY_IMPORT = {
     "jaxswarm.config": (),
     "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.core"),
-    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.config", "jaxswarm.pqn_config"),
+    "jaxswarm.core": (
+        "jaxswarm.core",
+        "jaxswarm.config",
+        "jaxswarm.pqn_config",
+        "jaxswarm.kernels",
+    ),
+    # the C++ FFI kernels and their build on first use: below the core, importing nothing
+    "jaxswarm.kernels": (),
     "jaxswarm.geo": ("jaxswarm.geo",),
     "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.env"),
     "jaxswarm.analysis.metrics": ("jaxswarm.classic.bounds",),
@@ -32,6 +39,7 @@ MAY_IMPORT = {
     ),
     "jaxswarm.runtime": (
         "jaxswarm.runtime",
+        "jaxswarm.kernels",
         "jaxswarm.core",
         "jaxswarm.geo",
         "jaxswarm.classic",

@@ -45,6 +45,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
 from jaxswarm.core.paper import fit
+from jaxswarm.runtime import compile_cache
 from jaxswarm.runtime.devices import cpu_model
 
 # Recorded, not re-measured (docs/original-code.md): the published TensorFlow code's
@@ -509,13 +510,16 @@ def plan_for(mode: str) -> Plan:
 
 def headline_run(flags: tuple[str, ...]) -> dict:
     """``jaxswarm-train FLAGS`` as a user runs it: a fresh process with the CLI's own layout
-    (devices, seed blocks), timed from start to exit, compile included."""
+    (devices, seed blocks), timed from start to exit, compile included (a first compile: the
+    persistent compilation cache is off for it)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         entry = "from jaxswarm.cli.train import _main_train; _main_train()"  # the console script
         command = [sys.executable, "-c", entry, *flags, "--quiet", "--out", str(out)]
         start = time.perf_counter()
-        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        # a first compile, as on a new machine: without jax's persistent compilation cache
+        env = {**os.environ, compile_cache.OFF_ENV: "0"}
+        done = subprocess.run(command, capture_output=True, text=True, check=False, env=env)
         wall = time.perf_counter() - start
         if done.returncode != 0:
             tail = (done.stderr.strip().splitlines() or ["no output"])[-1]

@@ -17,6 +17,7 @@ from jaxswarm.cli.common import (
     seed_block_arg,
 )
 from jaxswarm.pqn_config import PQNConfig
+from jaxswarm.runtime import compile_cache
 from jaxswarm.runtime.devices import claim_cpu_cores, cpu_cores
 from jaxswarm.runtime.sweep import (
     DEFAULT_CHECKPOINT_S,
@@ -81,6 +82,7 @@ def sweep_parser() -> argparse.ArgumentParser:
 def sweep_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-sweep"""
     args = sweep_parser().parse_args(argv)
+    compile_cache.enable()  # a resumed sweep loads its compiled programs
     if args.table is not None and args.coverage is not None:
         raise UserError("give one of --table SWEEP_DIR and --coverage SWEEP_DIR")
     for flag, write in (("table", write_table3), ("coverage", write_coverage_table)):

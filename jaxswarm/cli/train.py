@@ -34,8 +34,8 @@ from jaxswarm.cli.common import (
 from jaxswarm.cli.pqn import learner_of, pqn_main
 from jaxswarm.config import TrainConfig, config_from_dict, load_config
 from jaxswarm.geo.field import parse_map
+from jaxswarm.runtime import compile_cache, guards
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime import guards
 from jaxswarm.runtime.runs import (
     best_paths,
     default_run_folder,
@@ -139,6 +139,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     """jaxswarm-train"""
     args = train_parser().parse_args(argv)
     args.set = dict(args.set or [])
+    compile_cache.enable()  # a repeated command loads its compiled programs (about 1 s)
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
             raise UserError("--resume RUN_DIR writes into RUN_DIR: drop --out")

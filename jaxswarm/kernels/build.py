@@ -22,6 +22,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 import jax
@@ -47,12 +48,18 @@ class KernelBuildError(ValueError):
     """A kernel could not be built here (no compiler, or it failed): one line, what to do."""
 
 
-def cache_dir() -> Path:
+def cache_root() -> Path:
+    """The project's cache folder: ``$JAXSWARM_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxswarm`` or
+    ``~/.cache/jaxswarm`` (kernels, the seed-block calibration, compiled programs)."""
     base = os.environ.get(CACHE_ENV)
     if base:
-        return Path(base) / "kernels"
+        return Path(base)
     xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "jaxswarm" / "kernels"
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "jaxswarm"
+
+
+def cache_dir() -> Path:
+    return cache_root() / "kernels"
 
 
 def compiler() -> str:
@@ -75,6 +82,11 @@ def _version(cxx: str) -> str:
 
 def library_path(name: str) -> Path:
     """Where the built kernel ``name`` lives (built now if it is not there yet)."""
+    if not hasattr(jax, "ffi") or not hasattr(jax.ffi, "include_dir"):
+        raise KernelBuildError(
+            f"forward = 'kernel' needs jax.ffi (jax >= 0.4.38), and this is jax {jax.__version__}: "
+            "upgrade jax or use forward = 'folded'"
+        )
     source = SOURCES / KERNELS[name][0]
     cxx = compiler()
     include = jax.ffi.include_dir()
@@ -101,11 +113,19 @@ def library_path(name: str) -> Path:
     return target
 
 
+_LOCK = threading.Lock()  # devices compile in parallel threads: one build and one registration
+
+
 @functools.cache
-def register(name: str) -> str:
-    """Build (once per machine) and load kernel ``name``, register it with XLA for the CPU,
-    and return its FFI target name. Idempotent within a process."""
+def _registered(name: str) -> str:
     _, symbol, target = KERNELS[name]
     library = ctypes.cdll.LoadLibrary(str(library_path(name)))
     jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(library, symbol)), platform="cpu")
     return target
+
+
+def register(name: str) -> str:
+    """Build (once per machine) and load kernel ``name``, register it with XLA for the CPU,
+    and return its FFI target name. Idempotent and thread-safe within a process."""
+    with _LOCK:
+        return _registered(name)

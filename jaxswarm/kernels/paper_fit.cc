@@ -7,8 +7,10 @@
 // Dense(A) -> softmax | linear; its hidden layer is linear, so every forward pass runs through
 // the folded affine map Wf = W1 W2 (D x A), bf = b1 W2 + b2, and the gradients are
 //   G = X^T dZ (D x A), dW1 = G W2^T (rank A), db1 = W2 dbf, dW2 = W1^T G + b1 dbf^T, db2 = dbf.
-// Per epoch W1 (D x H) is read twice: once for dW2, once to update it, its RMSprop moment and
-// the next epoch's fold in the same pass.
+// Per epoch W1 (D x H) is read twice: one pass forms dW2 from the old W1 and updates W1 and
+// its RMSprop moment with dW1 from the old W2 (w1_pass), one forms the next epoch's fold. The
+// targets' forward pass of the inputs is the first epoch's own (when the fit sees the same
+// inputs), and a row of W1 whose input no valid sample sets skips its sqrt and divide.
 //
 // Leading dimensions of every operand are a batch (vmap_method = "broadcast_all"): the kernel
 // loops over it. Reductions run in a fixed order, so a build gives the same bits on every call;

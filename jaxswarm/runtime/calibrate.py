@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import statistics
 import time
 from collections.abc import Callable
@@ -44,7 +43,8 @@ import numpy as np
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.env import EnvParams
 from jaxswarm.core.train import make_stages
-from jaxswarm.kernels.build import CACHE_ENV
+from jaxswarm.kernels.build import CACHE_ENV as CACHE_ENV  # the variable naming the folder
+from jaxswarm.kernels.build import cache_root
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.files import atomic_write_text
 
@@ -63,12 +63,7 @@ _NOT_SHAPE = frozenset({"seed", "seeds", "episodes", "max_steps", "agent_step_bu
 
 
 def cache_file() -> Path:
-    base = os.environ.get(CACHE_ENV)
-    if base:
-        return Path(base) / CACHE_NAME
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    root = Path(xdg) if xdg else Path.home() / ".cache"
-    return root / "jaxswarm" / CACHE_NAME
+    return cache_root() / CACHE_NAME
 
 
 def machine_key(device: Any) -> str:
