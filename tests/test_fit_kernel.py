@@ -189,3 +189,19 @@ def test_kernel_trainings_are_bit_identical_across_seed_block_widths():
     assert not leaves_equal(
         one.net["params"]["hidden"]["kernel"][0], one.net["params"]["hidden"]["kernel"][1]
     )
+
+
+def test_kernel_training_in_chunks_is_the_uninterrupted_training():
+    """What a resume does: the state after episode 1 (or after 7 steps) played on to the end
+    gives the bits of the run played in one go."""
+    cfg = TrainConfig(
+        rows=3, cols=4, num_uavs=2, episodes=3, max_steps=9, seeds=1, forward="kernel"
+    )
+    init, run = train.make_stages(cfg, train.square_task(cfg))
+    run = jax.jit(run)
+    start = init(jax.random.key(5))
+    whole = run(start, jnp.int32(3))
+    by_episode = run(run(start, jnp.int32(1)), jnp.int32(3))
+    by_steps = run(run(start, jnp.int32(3), jnp.int32(7)), jnp.int32(3))
+    assert leaves_equal(whole.net, by_episode.net) and leaves_equal(whole.net, by_steps.net)
+    assert leaves_equal(whole.metrics, by_steps.metrics)
