@@ -24,15 +24,6 @@ from jaxswarm.kernels import build
 _LAYERS = (("hidden", "kernel"), ("hidden", "bias"), ("out", "kernel"), ("out", "bias"))
 
 
-def check(cfg: TrainConfig) -> None:
-    """``ConfigError``-style one-line refusal of what the kernel does not compute."""
-    if cfg.memory_size > cfg.batch_size:
-        raise ValueError(
-            f"forward = 'kernel' fits the whole memory in one batch: it needs memory_size "
-            f"({cfg.memory_size}) <= batch_size ({cfg.batch_size}); use forward = 'folded'"
-        )
-
-
 def _rms_state(opt_state: optax.OptState) -> optax.ScaleByRmsState:
     state = opt_state[0]
     if not isinstance(state, optax.ScaleByRmsState) or any(
@@ -56,6 +47,8 @@ def fit(
     nu = _rms_state(opt_state).nu["params"]
     weights = [params[layer][leaf] for layer, leaf in _LAYERS]
     moments = [nu[layer][leaf] for layer, leaf in _LAYERS]
+    if any(x.dtype != jnp.float32 for x in weights + moments):
+        raise TypeError("fit_kernel computes in float32: the network and its moments must be")
     scalars = [jnp.asarray(gamma, jnp.float32), jnp.asarray(learning_rate, jnp.float32)]
     operands = [
         *weights,
