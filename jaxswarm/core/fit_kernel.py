@@ -3,7 +3,8 @@
 The same computation as ``paper.fit`` with ``forward = "folded"`` and the whole memory in one
 batch (``memory_size <= batch_size``, as the paper's 60 <= 63): the targets from the network
 before the fit, then ``epochs`` RMSprop steps, each through the folded affine map. XLA runs the
-folded fit as a few hundred small kernels per call; this is one loop nest. Its rounding differs
+folded fit as about 66 kernels per call (9x9, 3 UAVs: 704 launches per agent-step against 639
+with this one); this is one loop nest. Its rounding differs
 from XLA's (other summation orders), so it is another ``forward`` value, not a replacement:
 ``tests/test_fit_kernel.py`` bounds the difference, and the committed rows stay ``"folded"``.
 

@@ -3,7 +3,7 @@
 // One call per network: the targets of the whole replay memory from the network before the
 // fit, then `epochs` full-batch RMSprop steps on the masked mean squared error, exactly the
 // computation of jaxswarm.core.paper.fit with forward = "folded" (memory_size <= batch_size), in
-// one loop nest instead of a few hundred XLA kernels. The network is Dense(H, linear) ->
+// one loop nest instead of about 66 XLA kernels. The network is Dense(H, linear) ->
 // Dense(A) -> softmax | linear; its hidden layer is linear, so every forward pass runs through
 // the folded affine map Wf = W1 W2 (D x A), bf = b1 W2 + b2, and the gradients are
 //   G = X^T dZ (D x A), dW1 = G W2^T (rank A), db1 = W2 dbf, dW2 = W1^T G + b1 dbf^T, db2 = dbf.
