@@ -16,7 +16,7 @@ from jaxswarm.config import ConfigError, TrainConfig
 from jaxswarm.core import train
 from jaxswarm.core.paper import fit, make_optimizer
 from jaxswarm.kernels import build
-from tests.conftest import assert_weights_agree
+from tests.conftest import assert_trees_equal, assert_weights_agree, tree_leaves
 from tests.test_learner import random_memory, random_params
 
 OBS_DIM = 3 * 4 * 5  # a 4x5 map, three channels
@@ -30,14 +30,8 @@ def setup(cfg: TrainConfig, pushes: int, seed: int = 3):
 
 
 def leaves_equal(a, b) -> bool:
-    def data(x):
-        is_key = jnp.issubdtype(getattr(x, "dtype", None), jax.dtypes.prng_key)
-        return np.asarray(jax.random.key_data(x) if is_key else x)
-
-    return all(
-        np.array_equal(data(x), data(y))
-        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
-    )
+    """Bit-identical trees (``assert_trees_equal`` for the positive checks, with messages)."""
+    return all(np.array_equal(x, y) for x, y in zip(tree_leaves(a), tree_leaves(b), strict=True))
 
 
 SWITCHES = [
@@ -101,9 +95,9 @@ def test_kernel_fit_jitted_eager_batched_and_repeated_give_the_same_bits():
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *cases)
     batched = jax.jit(jax.vmap(lambda p, s, m: fit(p, s, m, key, cfg)))(*stacked)
     for i, one in enumerate(jitted):
-        assert leaves_equal(one, eager[i])
-        assert leaves_equal(one, again[i])
-        assert leaves_equal(one, jax.tree.map(lambda x, i=i: x[i], batched))
+        assert_trees_equal(one, eager[i])
+        assert_trees_equal(one, again[i])
+        assert_trees_equal(one, jax.tree.map(lambda x, i=i: x[i], batched))
     assert not leaves_equal(jitted[0][0], jitted[1][0])  # different memories, different fits
 
 
@@ -124,7 +118,7 @@ def test_training_with_the_kernel_is_deterministic_and_learns(controller):
     task = train.square_task(cfg)
     run = jax.jit(train.make_train(cfg, task))
     (one, _), (same, _), (other, _) = (run(jax.random.key(s)) for s in (0, 0, 1))
-    assert leaves_equal(one, same)
+    assert_trees_equal(one, same)
     assert not leaves_equal(one.net, other.net)
     start = train.make_stages(cfg, task)[0](jax.random.key(0)).net
     assert not leaves_equal(one.net, start)
@@ -184,8 +178,9 @@ def test_kernel_trainings_are_bit_identical_across_seed_block_widths():
         return jax.jit(lambda s: jax.lax.map(lambda x: run(x, until), s, batch_size=width))
 
     one, two, four = (blocks(w)(states) for w in (1, 2, 4))
-    assert leaves_equal(one.net, two.net) and leaves_equal(one.net, four.net)
-    assert leaves_equal(one.metrics, four.metrics)
+    assert_trees_equal(one.net, two.net)
+    assert_trees_equal(one.net, four.net)
+    assert_trees_equal(one.metrics, four.metrics)
     assert not leaves_equal(
         one.net["params"]["hidden"]["kernel"][0], one.net["params"]["hidden"]["kernel"][1]
     )
@@ -203,5 +198,6 @@ def test_kernel_training_in_chunks_is_the_uninterrupted_training():
     whole = run(start, jnp.int32(3))
     by_episode = run(run(start, jnp.int32(1)), jnp.int32(3))
     by_steps = run(run(start, jnp.int32(3), jnp.int32(7)), jnp.int32(3))
-    assert leaves_equal(whole.net, by_episode.net) and leaves_equal(whole.net, by_steps.net)
-    assert leaves_equal(whole.metrics, by_steps.metrics)
+    assert_trees_equal(whole.net, by_episode.net)
+    assert_trees_equal(whole.net, by_steps.net)
+    assert_trees_equal(whole.metrics, by_steps.metrics)

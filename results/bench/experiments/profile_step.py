@@ -6,7 +6,8 @@ and sums the trace's kernel events by name. It also times the same call without 
 (median of 5), so the profiler's own cost per event shows as the gap between the two. The shares
 survive a loaded machine better than the absolute times.
 
-    python results/bench/experiments/profile_step.py [SEEDS BLOCK [names]]   # default 1 1
+    python results/bench/experiments/profile_step.py [SEEDS BLOCK [names] [forward=F]]
+                                                     # default 1 1, forward=folded
 
 With ``names``, it also lists the 12 costliest kernels one by one with their output shape and
 the operations fused into them, read from the optimised HLO, so a group can be traced back to
@@ -35,7 +36,10 @@ NOT_KERNELS = ("$", "ThunkExecutor", "PjitFunction", "CommonPjRt", "while.")
 
 def main() -> None:
     seeds, block = (int(a) for a in sys.argv[1:3]) if len(sys.argv) > 2 else (1, 1)
-    cfg = TrainConfig(rows=9, cols=9, num_uavs=3, seeds=seeds, episodes=2, max_steps=100)
+    forward = next((a.split("=", 1)[1] for a in sys.argv[3:] if a.startswith("forward=")), "folded")
+    cfg = TrainConfig(
+        rows=9, cols=9, num_uavs=3, seeds=seeds, episodes=2, max_steps=100, forward=forward
+    )
     init, run = train.make_stages(cfg, train.square_task(cfg))
     states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), seeds))
     until = jnp.int32(cfg.episodes)
