@@ -70,13 +70,15 @@ class TrainConfig:
     ego_channel: bool = False
     mask_invalid: bool = False
     # how the network is evaluated (not a variant of the learner: the same function):
-    # "folded" folds the linear hidden layer into one affine map (fewer FLOPs, the default);
+    # "folded" folds the linear hidden layer into one affine map (fewer FLOPs);
     # "plain" applies both layers as flax does, the straightforward reference the bench times;
     # "folded-matmul" folds too, but its backward forms dW1 = G W2^T by a matmul, not by the
     # four multiply-adds that "folded" fuses into RMSprop (faster on some CPUs: results/bench);
     # "kernel" runs the whole fit (targets and both epochs) as one C++ kernel through jax.ffi,
-    # built on first use (core/fit_kernel.py; needs a C++ compiler, memory_size <= batch_size)
-    forward: Literal["folded", "folded-matmul", "plain", "kernel"] = "folded"
+    # built on first use (core/fit_kernel.py; needs a C++ compiler, memory_size <= batch_size);
+    # "auto" (the default) is "kernel" where it can run, else "folded", and says why; a run
+    # records the value it used (config.toml), never "auto"
+    forward: Literal["auto", "kernel", "folded", "folded-matmul", "plain"] = "auto"
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -174,10 +176,21 @@ def read_toml(path: Path, what: str, error: type[ValueError] = ConfigError) -> d
         raise error(f"{what} file {path} is not valid TOML: {exc}") from None
 
 
+RESOLVED_HEADER = "# jaxswarm resolved config"  # the first line of a run folder's config.toml
+# Keys whose default changed, with the value a run folder's config.toml meant by leaving them
+# out: it was written before the key existed (config.toml lists every key that existed), so it
+# ran the old behaviour. ``forward`` became "auto" (the fit kernel) on 2026-12-22.
+RUN_FILE_DEFAULTS: dict[str, Any] = {"forward": "folded"}
+
+
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
-    """Read a TOML config file (see ``configs/``)."""
+    """Read a TOML config file (see ``configs/``). A run folder's ``config.toml``
+    (``RESOLVED_HEADER``) that lacks a key of ``RUN_FILE_DEFAULTS`` gets the value it ran with,
+    so ``--config`` of an old run replays it."""
     path = Path(path)
     values = read_toml(path, "config")
+    if path.read_text().startswith(RESOLVED_HEADER):
+        values = {**RUN_FILE_DEFAULTS, **values}
     try:
         return config_from_dict(values, base)
     except ConfigError as error:

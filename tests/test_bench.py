@@ -70,18 +70,18 @@ def test_smoke_times_each_learner_case_in_turn_with_the_plain_reference(smoke):
 
 
 @pytest.mark.slow
-def test_smoke_times_the_fit_kernel_on_the_same_work_beside_the_default(smoke):
+def test_smoke_times_the_xla_fit_on_the_same_work_beside_the_default_kernel(smoke):
     _, lines, _ = smoke
     learners = [r for r in lines if r["case"] == "learner" and r["mode"] == "vmap"]
-    by_forward = {r["forward"]: r for r in learners}
-    assert set(by_forward) == {"folded", "kernel"}
-    folded, kernel = by_forward["folded"], by_forward["kernel"]
+    defaults = [r for r in learners if r.get("suite") is None]
+    others = [r for r in learners if r.get("suite") == "forward"]
+    # the default, forward = "auto", ran as the kernel (a compiler is here: test_fit_kernel)
+    assert [r["forward"] for r in defaults] == ["kernel"]
+    assert [r["forward"] for r in others] == ["folded"]
+    kernel, folded = defaults[0], others[0]
     for key in ("map", "uavs", "seeds", "controller", "agent_steps", "max_steps", "episodes"):
         assert kernel[key] == folded[key]
-    assert kernel["ratio_to_reference"] > 0 and kernel["suite"] == "forward"
-    # the summary's targets stay the default's figures
-    (summary,) = [r for r in lines if r["case"] == "summary"]
-    assert all("kernel" not in name for name in summary["targets"])
+    assert folded["ratio_to_reference"] > 0
 
 
 @pytest.mark.slow

@@ -7,15 +7,22 @@ orders differ), on every switch the kernel reads, give the same bits jitted and 
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
+import tomllib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.config import ConfigError, TrainConfig
-from jaxswarm.core import train
+from jaxswarm.config import ConfigError, TrainConfig, load_config
+from jaxswarm.core import fit_kernel, train
 from jaxswarm.core.paper import fit, make_optimizer
 from jaxswarm.kernels import build
+from jaxswarm.runtime.runs import config_to_toml
 from tests.conftest import assert_trees_equal, assert_weights_agree, tree_leaves
 from tests.test_learner import random_memory, random_params
 
@@ -46,7 +53,7 @@ SWITCHES = [
 @pytest.mark.parametrize("pushes", [7, 12, 30])  # a part-filled, a just-full, a wrapped memory
 @pytest.mark.parametrize("switches", SWITCHES, ids=lambda s: ",".join(s) or "defaults")
 def test_kernel_fit_is_the_folded_fit_to_float32_rounding(switches, pushes):
-    cfg = TrainConfig(memory_size=12, hidden=23, **switches)
+    cfg = TrainConfig(memory_size=12, hidden=23, forward="folded", **switches)  # the XLA fit
     obs_dim = cfg.num_channels * 20
     params = random_params(jax.random.key(pushes), obs_dim, cfg.hidden, cfg.head)
     memory = random_memory(pushes, cfg.memory_size, pushes, obs_dim)
@@ -201,3 +208,96 @@ def test_kernel_training_in_chunks_is_the_uninterrupted_training():
     assert_trees_equal(whole.net, by_episode.net)
     assert_trees_equal(whole.net, by_steps.net)
     assert_trees_equal(whole.metrics, by_steps.metrics)
+
+
+# ------------------------------------------------------ forward = "auto", the default ---
+
+
+def test_auto_is_the_default_and_runs_the_kernel_on_a_cpu_with_a_compiler():
+    assert TrainConfig().forward == "auto"
+    cfg, note = fit_kernel.resolve_forward(TrainConfig(), "cpu")
+    assert cfg.forward == "kernel" and note == "forward: kernel (auto: the fit as one C++ kernel)"
+    assert cfg.replace(forward="auto") == TrainConfig()  # nothing else changed
+    for other in ("kernel", "folded", "plain", "folded-matmul"):  # not "auto": as given
+        assert fit_kernel.resolve_forward(TrainConfig(forward=other), "cpu") == (
+            TrainConfig(forward=other),
+            None,
+        )
+
+
+@pytest.mark.parametrize(
+    "changes, platform, reason",
+    [
+        ({}, "gpu", "runs on CPUs, and this run is on a gpu"),
+        ({"memory_size": 99}, "cpu", r"memory_size \(99\) > batch_size \(63\)"),
+    ],
+)
+def test_auto_falls_back_to_the_xla_fit_where_the_kernel_cannot_run(changes, platform, reason):
+    cfg, note = fit_kernel.resolve_forward(TrainConfig(**changes), platform)
+    assert cfg == TrainConfig(**changes, forward="folded")
+    assert re.search(f"^forward: folded \\(auto, without the fit kernel: .*{reason}", note)
+    assert "\n" not in note
+
+
+def test_auto_without_a_compiler_trains_with_the_xla_fit_and_warns_once(monkeypatch):
+    """A library caller (``make_train``) on a CPU where the kernel cannot be built gets the
+    folded fit, bit for bit, and one warning naming why."""
+    monkeypatch.setattr(fit_kernel, "kernel_unavailable", lambda: "no compiler (simulated)")
+    fit_kernel._warn_once.cache_clear()
+    cfg = TrainConfig(rows=3, cols=4, num_uavs=2, episodes=2, max_steps=9, seeds=1)
+    task = train.square_task(cfg)
+    with pytest.warns(UserWarning, match=r"forward: folded .*no compiler \(simulated\)") as seen:
+        auto = jax.jit(train.make_train(cfg, task))(jax.random.key(2))
+        jax.jit(train.make_train(cfg, task))(jax.random.key(3))
+    assert len([w for w in seen if "forward: folded" in str(w.message)]) == 1
+    folded = jax.jit(train.make_train(cfg.replace(forward="folded"), task))(jax.random.key(2))
+    assert_trees_equal(auto, folded)
+    fit_kernel._warn_once.cache_clear()
+
+
+def test_auto_with_the_kernel_is_the_kernel_bit_for_bit():
+    cfg = TrainConfig(rows=4, cols=3, num_uavs=2, episodes=2, max_steps=9, seeds=1)
+    task = train.square_task(cfg)
+    auto = jax.jit(train.make_train(cfg, task))(jax.random.key(4))
+    kernel = jax.jit(train.make_train(cfg.replace(forward="kernel"), task))(jax.random.key(4))
+    folded = jax.jit(train.make_train(cfg.replace(forward="folded"), task))(jax.random.key(4))
+    assert_trees_equal(auto, kernel)
+    assert not leaves_equal(auto[0].net, folded[0].net)  # another rounding: a real check
+
+
+def test_cli_without_a_compiler_says_so_and_records_the_xla_fit(tmp_path):
+    """jaxswarm-train in a fresh process whose $CXX does not exist and whose kernel cache is
+    empty: it trains with the folded fit, says why in one line, and config.toml records
+    "folded" (a run never records "auto")."""
+    env = {**os.environ, "CXX": "no-such-compiler-jaxswarm", "JAXSWARM_CACHE_DIR": str(tmp_path)}
+    env["JAXSWARM_XLA_CACHE"] = "0"
+    out = tmp_path / "run"
+    command = [sys.executable, "-c", "from jaxswarm.cli.train import train_main; "]
+    command[-1] += "raise SystemExit(train_main())"
+    argv = ["--map", "3x4", "--uavs", "2", "--seeds", "1", "--episodes", "1", "--quiet"]
+    done = subprocess.run(
+        [*command, *argv, "--out", str(out)], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    notes = [line for line in done.stdout.splitlines() if line.startswith("forward:")]
+    assert notes == [
+        "forward: folded (auto, without the fit kernel: its kernel needs a C++ compiler and "
+        "'no-such-compiler-jaxswarm' was not found); the same learner, rounded as XLA rounds it"
+    ]
+    assert tomllib.loads((out / "config.toml").read_text())["forward"] == "folded"
+    assert not list((tmp_path / "kernels").glob("*.so"))
+
+
+def test_a_run_folder_written_before_forward_existed_replays_the_xla_fit(tmp_path):
+    """A run folder's config.toml lacking ``forward`` was written when the fit was XLA's only:
+    loading it gives "folded" (a hand-written config lacking it gets the default)."""
+    written = tmp_path / "config.toml"
+    text = config_to_toml(TrainConfig(rows=4, cols=5))
+    written.write_text("\n".join(ln for ln in text.splitlines() if "forward" not in ln) + "\n")
+    assert load_config(written) == TrainConfig(rows=4, cols=5, forward="folded")
+    mine = tmp_path / "mine.toml"
+    mine.write_text("rows = 4\ncols = 5\n")
+    assert load_config(mine).forward == "auto"
+    now = tmp_path / "now.toml"
+    now.write_text(config_to_toml(TrainConfig(rows=4, cols=5, forward="kernel")))
+    assert load_config(now).forward == "kernel"

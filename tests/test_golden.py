@@ -35,8 +35,9 @@ from jaxswarm.core.train import make_train, square_task
 from jaxswarm.runtime.devices import cpu_model
 from tests.xla_options import FAST_COMPILE
 
-# 4x5, 2 UAVs, 2 seeds of 2 episodes of at most 40 steps
-BASE = TrainConfig(rows=4, cols=5, num_uavs=2, episodes=2, seeds=2, max_steps=40)
+# 4x5, 2 UAVs, 2 seeds of 2 episodes of at most 40 steps; the fit as XLA kernels (the pins
+# predate the default "auto", which runs the fit kernel: its own pins are KERNEL below)
+BASE = TrainConfig(rows=4, cols=5, num_uavs=2, episodes=2, seeds=2, max_steps=40, forward="folded")
 PINS = {  # (preset, controller): metrics sha256[:16], the same on every CPU pinned so far
     ("paper", "global"): "3fae0097af7fb65e",
     ("original-code", "per-uav"): "e81d55c110008ae6",
@@ -75,6 +76,17 @@ FINGERPRINTS = {  # per leaf of the networks (jax.tree.leaves order): sum, sum |
     ),
 }
 TOLERANCE = 1e-4  # of a leaf's sum of magnitudes (its sum of squares: of itself)
+# forward = "kernel" (what "auto", the default, runs where a compiler is): CPU model: (preset,
+# controller): (metrics, networks) sha256[:16]. The kernel is built with -march=native, so its
+# bits are pinned per CPU, metrics too; recorded at its introduction (7d24850) on 2026-12-22,
+# the same with and without FAST_COMPILE (XLA's options do not reach the kernel's arithmetic).
+KERNEL = {
+    "AMD EPYC": {
+        ("paper", "global"): ("3fae0097af7fb65e", "5ff3a579af2f55ed"),
+        ("original-code", "per-uav"): ("3172303786b2a0df", "0ca83bfc36e89ec8"),
+        ("original-code", "global"): ("70cc625b13a1bb2e", "8a8cb4fb61bd1f91"),
+    },
+}
 
 
 def digest(tree) -> str:
@@ -116,6 +128,21 @@ def test_golden_run_is_bit_identical(preset, controller):
     nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
     assert nets == pins[preset, controller], (
         f"{preset} {controller}: the networks changed on {cpu_model()} (see the docstring)"
+    )
+
+
+@pytest.mark.parametrize("preset, controller", sorted(PINS))
+def test_golden_run_of_the_fit_kernel_is_bit_identical_on_a_pinned_cpu(preset, controller):
+    pins = KERNEL.get(cpu_model())
+    if pins is None:
+        pytest.skip(f"no fit-kernel pin for {cpu_model()} (its bits follow the CPU)")
+    base = BASE.replace(controller=controller, forward="kernel")
+    cfg = load_config(CONFIGS_DIR / f"{preset}.toml", base)
+    train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
+    state, metrics = train(jax.random.split(jax.random.key(0), cfg.seeds))
+    nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
+    assert (digest(metrics), nets) == pins[preset, controller], (
+        f"{preset} {controller}: the fit kernel's run changed on {cpu_model()}"
     )
 
 

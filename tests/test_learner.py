@@ -748,7 +748,7 @@ def test_training_input_zeros_exactly_the_visitable_channel(ego):
 @pytest.mark.parametrize("head", ["softmax", "linear"])
 def test_plain_forward_is_the_folded_network_to_float32_rounding(head, variant):
     """``forward = "plain"`` (flax's two layers, the bench's reference), ``"folded-matmul"`` (the
-    fold with a matmul backward) and ``"folded"`` (the default) are one function: the same
+    fold with a matmul backward) and ``"folded"`` (the XLA fit) are one function: the same
     outputs and loss gradients to float32 rounding, and a fit gives the same weights.
 
     The fit's weights agree to 5e-5 except where RMSprop amplifies rounding: it divides each
@@ -757,7 +757,7 @@ def test_plain_forward_is_the_folded_network_to_float32_rounding(head, variant):
     AMD EPYC one output bias of the linear head did so (6.2e-3 apart after two epochs) where an
     Intel Xeon agreed to 1e-6. So at most 1% of the weights may differ, each by at most two
     steps per epoch (``assert_weights_agree``)."""
-    cfg = TrainConfig(memory_size=10, head=head)
+    cfg = TrainConfig(memory_size=10, head=head, forward="folded")
     other = cfg.replace(forward=variant)
     params = random_params(jax.random.key(9), OBS_DIM, cfg.hidden, head)
     x = jax.random.bernoulli(jax.random.key(1), 0.5, (7, OBS_DIM)).astype(jnp.float32)

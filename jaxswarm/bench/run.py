@@ -44,6 +44,7 @@ from jaxswarm.bench import hlo
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.core.fit_kernel import kernel_unavailable, resolve_forward
 from jaxswarm.core.paper import fit
 from jaxswarm.runtime import compile_cache
 from jaxswarm.runtime.devices import cpu_model
@@ -197,7 +198,8 @@ def fixed_work(rows: int, cols: int, uavs: int, seeds: int, min_agent_steps: int
 def _learner_cfg(
     rows: int, cols: int, uavs: int, seeds: int, controller: str, work: Work, forward: str
 ):
-    return TrainConfig(
+    """The case's config, ``forward = "auto"`` made concrete (the record names what ran)."""
+    cfg = TrainConfig(
         forward=forward,
         rows=rows,
         cols=cols,
@@ -207,6 +209,7 @@ def _learner_cfg(
         seeds=seeds,
         controller=controller,
     )
+    return resolve_forward(cfg)[0]
 
 
 def learner_throughput(
@@ -221,7 +224,7 @@ def learner_throughput(
     return_state: bool = False,
     seed_block: int | None = None,
     reference: bool = False,
-    forward: str = "folded",
+    forward: str = "auto",
 ):
     """Agent-steps/s of ``init`` + ``run`` with the paper's hyperparameters (``TrainConfig``).
 
@@ -233,8 +236,8 @@ def learner_throughput(
     called ``seeds`` times in a Python loop (dispatch is asynchronous; blocks at the end);
     ``seed_block=B``: one compiled call playing blocks of ``B`` vmapped seeds one after another
     (``lax.map(..., batch_size=B)``, the CLI's default layout on a CPU with ``B = 1``).
-    ``forward``: how the network is evaluated and fitted (``TrainConfig.forward``; ``"kernel"``
-    is the fit as one C++ kernel).
+    ``forward``: how the network is evaluated and fitted (``TrainConfig.forward``; the default
+    "auto" is ``"kernel"``, the fit as one C++ kernel, where it can run, else ``"folded"``).
     """
     work = fixed_work(rows, cols, uavs, seeds, min_agent_steps)
     cfg = _learner_cfg(rows, cols, uavs, seeds, controller, work, forward)
@@ -282,7 +285,7 @@ def learner_throughput(
         "seeds": seeds,
         "controller": controller,
         "mode": "loop" if looped else f"block{seed_block}" if seed_block else "vmap",
-        "forward": forward,
+        "forward": cfg.forward,
         "max_steps": cfg.max_steps,
         "episodes": cfg.episodes,
         "agent_steps": played,
@@ -435,7 +438,8 @@ class Plan:
     # time every learner case in turn with the plain-forward reference of the same work
     reference: bool = False
     headline: tuple[str, ...] = HEADLINE  # the jaxswarm-train flags of the "headline" case
-    # the learner cases of 9x9 with 3 UAVs are also timed with these other forward values
+    # the learner cases of 9x9 with 3 UAVs are also timed with these other forward values (those
+    # that differ from the default's concrete value and can run here)
     other_forwards: tuple[str, ...] = ()
 
 
@@ -458,7 +462,7 @@ def plan_for(mode: str) -> Plan:
             coverage_vs_rejax=(4, 4),
             coverage_widths=(16,),
             reference=True,
-            other_forwards=("kernel",),
+            other_forwards=("folded", "kernel"),
             headline=("--map", "3x3", "--uavs", "1", "--seeds", "2", "--episodes", "2"),
             coverage_changes=(("num_envs", 16), ("width", 32), ("minibatches", 4)),
         )
@@ -480,7 +484,7 @@ def plan_for(mode: str) -> Plan:
             coverage_vs_rejax=(9, 9),
             coverage_widths=(128,),
             reference=True,
-            other_forwards=("kernel",),
+            other_forwards=("folded", "kernel"),
         )
     learner = tuple(
         (size, size, uavs, seeds, controller)
@@ -504,7 +508,7 @@ def plan_for(mode: str) -> Plan:
         coverage=((9, 9, 3, 1), (9, 9, 3, 16)),
         coverage_vs_rejax=(9, 9),
         coverage_widths=(128,),
-        other_forwards=("kernel",),
+        other_forwards=("folded", "kernel"),
     )
 
 
@@ -596,7 +600,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
         tag=None,
         state=False,
         block=None,
-        forward="folded",
+        forward="auto",
     ):
         result = learner_throughput(
             rows,
@@ -675,6 +679,13 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
     done: dict[tuple, dict] = {}
     states: dict[tuple, tuple] = {}  # (cfg, final state) of the profiled cases
     profiled = {(*case, "global") for case in plan.profile} if "profile" in cases else set()
+    # the other forward values beside the default's (not itself; the kernel only where it runs)
+    default_forward = resolve_forward(TrainConfig())[0].forward
+    other_forwards = [
+        f
+        for f in plan.other_forwards
+        if f != default_forward and (f != "kernel" or kernel_unavailable() is None)
+    ]
     if "learner" in cases:
         for key in plan.learner:
             if key in profiled:
@@ -683,10 +694,10 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
                 done[key] = learner(*key)
             if key[3] in (16, 64):  # the CLI's CPU layout: seeds one at a time in one call
                 learner(*key, tag="block", block=1)
-            # the same work with the other forward values (the fit as one kernel), on the
-            # paper's largest map and on the smoke plan's one case
+            # the same work with the other forward values (the XLA fit beside the default
+            # kernel), on the paper's largest map and on the smoke plan's one case
             if key[:3] == (9, 9, 3) or mode == "smoke":
-                for forward in plan.other_forwards:
+                for forward in other_forwards:
                     learner(*key, tag="forward", forward=forward)
                     if key[3] in (16, 64):
                         learner(*key, tag="forward", block=1, forward=forward)
@@ -737,7 +748,7 @@ def summarise(records: list[dict]) -> dict:
     learners = [
         r
         for r in records
-        if r["case"] == "learner" and r["mode"] == "vmap" and r.get("forward", "folded") == "folded"
+        if r["case"] == "learner" and r["mode"] == "vmap" and r.get("suite") != "forward"
     ]
     out: dict = {"original_agent_steps_per_s": list(ORIGINAL_AGENT_STEPS_PER_S)}
     targets = {}
@@ -934,8 +945,10 @@ def write_readme(path: Path, report: dict) -> None:
             "two layers, no fold) in the same layout, the two timed in turn (`--quick`); "
             "kernels / agent-step = kernels one step of the step loop launches in the optimised "
             "HLO (`jaxswarm/bench/hlo.py`) over the UAVs and the seeds one launch serves; "
-            "forward = `TrainConfig.forward` (`folded`, the default: the fit as XLA kernels; "
-            "`kernel`: the fit as one C++ kernel, `jaxswarm/kernels/paper_fit.cc`).",
+            "forward = the `TrainConfig.forward` that ran (the default, `auto`, is `kernel` "
+            "where it can run: the fit as one C++ kernel, `jaxswarm/kernels/paper_fit.cc`; "
+            "else `folded`, the fit as XLA kernels; rows of the `forward` suite are the other "
+            "value, timed beside the default).",
             "",
             "| map | UAVs | ctrl | seeds | mode | forward | steps x eps | "
             "agent-steps/s (min-max) | best call | vs plain reference | compile s | run s | "
@@ -1037,7 +1050,10 @@ def plot_scaling(path: Path, records: list[dict]) -> bool:
     learners = [
         r
         for r in records
-        if r["case"] == "learner" and r["mode"] == "vmap" and r["controller"] == "global"
+        if r["case"] == "learner"
+        and r["mode"] == "vmap"
+        and r["controller"] == "global"
+        and r.get("suite") != "forward"
     ]
     by_map = [
         r for r in learners if r["seeds"] == 16 and r["map"].split("x")[0] == r["map"].split("x")[1]

@@ -207,7 +207,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
             bar.close()
     if jax.process_index() != 0:  # process 0 writes the run folder for everyone
         return 0
-    state = result.state
+    state, cfg = result.state, result.cfg  # the config as run: forward made concrete
     summary = summarise_run(cfg, task, state, result.compile_s, result.run_s, result.executed_steps)
     summary.update(seed_block=result.seed_block, devices=result.devices)
     bad = guards.report_nonfinite(state.metrics)

@@ -6,12 +6,20 @@ before the fit, then ``epochs`` RMSprop steps, each through the folded affine ma
 folded fit as about 66 kernels per call (9x9, 3 UAVs: 704 launches per agent-step against 639
 with this one); this is one loop nest. Its rounding differs
 from XLA's (other summation orders), so it is another ``forward`` value, not a replacement:
-``tests/test_fit_kernel.py`` bounds the difference, and the committed rows stay ``"folded"``.
+``tests/test_fit_kernel.py`` bounds the difference, and the committed rows made with the XLA fit
+say ``forward = "folded"`` in their sweep files.
+
+The default, ``forward = "auto"``, is this kernel wherever it can run (a CPU, a C++ compiler,
+``jax.ffi``, the memory in one batch) and ``"folded"`` elsewhere: ``resolve_forward`` decides,
+once per process, before anything is traced, and says why when it falls back.
 
 vmap (seeds, per-UAV networks) passes the batch to the kernel, which loops over it.
 """
 
 from __future__ import annotations
+
+import functools
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +31,62 @@ from jaxswarm.core import replay as rb
 from jaxswarm.kernels import build
 
 _LAYERS = (("hidden", "kernel"), ("hidden", "bias"), ("out", "kernel"), ("out", "bias"))
+
+
+FALLBACK = "folded"  # what "auto" runs where the kernel cannot: the same learner, XLA's rounding
+
+
+@functools.cache
+def kernel_unavailable() -> str | None:
+    """Why this process cannot run the kernel (no compiler, no ``jax.ffi``, a failed build), or
+    None once it is built and registered. Tried once per process (``cache_clear`` to retry)."""
+    try:
+        build.register("paper_fit")
+    except build.KernelBuildError as error:
+        return error.reason
+    return None
+
+
+def resolve_forward(
+    cfg: TrainConfig, platform: str | None = None
+) -> tuple[TrainConfig, str | None]:
+    """``cfg`` with ``forward = "auto"`` made concrete for ``platform`` (default: JAX's default
+    backend), and one line saying what it chose and why; any other value is returned as it is,
+    with None.
+    "auto" is ``"kernel"`` where the kernel can run, else ``"folded"`` (``FALLBACK``)."""
+    if cfg.forward != "auto":
+        return cfg, None
+    platform = platform or jax.default_backend()
+    if platform != "cpu":
+        reason = f"the fit kernel runs on CPUs, and this run is on a {platform}"
+    elif cfg.memory_size > cfg.batch_size:
+        reason = (
+            f"the fit kernel fits the memory in one batch, and memory_size ({cfg.memory_size}) "
+            f"> batch_size ({cfg.batch_size})"
+        )
+    else:
+        reason = kernel_unavailable()
+    if reason is None:
+        return cfg.replace(forward="kernel"), "forward: kernel (auto: the fit as one C++ kernel)"
+    note = (
+        f"forward: {FALLBACK} (auto, without the fit kernel: {reason}); the same learner, "
+        "rounded as XLA rounds it"
+    )
+    return cfg.replace(forward=FALLBACK), note
+
+
+@functools.cache
+def _warn_once(note: str) -> None:
+    warnings.warn(note, stacklevel=3)
+
+
+def concrete(cfg: TrainConfig) -> TrainConfig:
+    """``resolve_forward`` for library callers (``train.make_stages``, ``paper``): a fallback on
+    a CPU warns once per process (on an accelerator "folded" is simply the choice)."""
+    resolved, note = resolve_forward(cfg)
+    if cfg.forward == "auto" and resolved.forward != "kernel" and jax.default_backend() == "cpu":
+        _warn_once(note)
+    return resolved
 
 
 def _rms_state(opt_state: optax.OptState) -> optax.ScaleByRmsState:

@@ -97,7 +97,8 @@ def q_values(net: dict, x: jax.Array, cfg: TrainConfig) -> jax.Array:
     """The network's output for ``x`` (..., obs_dim) float32: ``cfg.forward = "folded"`` (or
     ``"folded-matmul"``, another backward of the fold) through the folded affine map
     (``nets.apply_collapsed``), ``"plain"`` through flax's two layers. The same function and
-    gradients, to float32 rounding."""
+    gradients, to float32 rounding. ``"auto"`` is made concrete first (``fit_kernel.concrete``)."""
+    cfg = fit_kernel.concrete(cfg)
     if cfg.forward == "plain" or (cfg.forward == "kernel" and x.ndim == 1):
         # one input (acting): x W1 W2 is 4x fewer multiply-adds than forming the fold W1 W2;
         # the kernel's fit folds inside itself
@@ -260,6 +261,7 @@ def fit(
     Returns ``(net, opt_state, loss of the last batch)``.
     """
     gamma = None if hparams is None else hparams.gamma
+    cfg = fit_kernel.concrete(cfg)
     if cfg.forward == "kernel":
         learning_rate = cfg.learning_rate if hparams is None else hparams.learning_rate
         return fit_kernel.fit(

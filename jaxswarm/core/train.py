@@ -33,7 +33,7 @@ import optax
 from flax import struct
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
+from jaxswarm.core import env, fit_kernel
 from jaxswarm.core import replay as rb
 from jaxswarm.core.nets import init_params
 from jaxswarm.core.paper import (
@@ -543,7 +543,9 @@ def make_stages(
     state``; both pure and jittable (the limits are traced ints: chunks of any length share one
     compilation). ``hparams`` default (None) to ``hparams_from_config(cfg, env_params)`` compiled
     in as constants; given, they are leaves of the state that ``run`` reads (a sweep). The step
-    budget is ``env_params.max_steps`` (see ``task_step_budget``)."""
+    budget is ``env_params.max_steps`` (see ``task_step_budget``). ``forward = "auto"`` is made
+    concrete here, on the host (``fit_kernel.resolve_forward``)."""
+    cfg = fit_kernel.concrete(cfg)
     budget = task_step_budget(cfg, env_params)
 
     def init(key: jax.Array, hparams: PaperHParams | None = None) -> TrainState:

@@ -45,7 +45,12 @@ KERNELS = {"paper_fit": ("paper_fit.cc", "JaxswarmPaperFit", "jaxswarm_paper_fit
 
 
 class KernelBuildError(ValueError):
-    """A kernel could not be built here (no compiler, or it failed): one line, what to do."""
+    """A kernel could not be built here (no compiler, or it failed): one line, what to do.
+    ``reason`` is the cause alone (for ``forward = "auto"``'s note when it falls back)."""
+
+    def __init__(self, reason: str, fix: str) -> None:
+        super().__init__(f"forward = 'kernel' cannot run here: {reason}; {fix}")
+        self.reason = reason
 
 
 def cache_root() -> Path:
@@ -68,9 +73,8 @@ def compiler() -> str:
     path = shutil.which(name)
     if path is None:
         raise KernelBuildError(
-            f"forward = 'kernel' needs a C++ compiler to build its kernel, and {name!r} was not "
-            "found: install one (Debian/Ubuntu: apt install g++) or set $CXX, or use "
-            "forward = 'folded'"
+            f"its kernel needs a C++ compiler and {name!r} was not found",
+            "install one (Debian/Ubuntu: apt install g++) or set $CXX, or use forward = 'folded'",
         )
     return path
 
@@ -84,8 +88,8 @@ def library_path(name: str) -> Path:
     """Where the built kernel ``name`` lives (built now if it is not there yet)."""
     if not hasattr(jax, "ffi") or not hasattr(jax.ffi, "include_dir"):
         raise KernelBuildError(
-            f"forward = 'kernel' needs jax.ffi (jax >= 0.4.38), and this is jax {jax.__version__}: "
-            "upgrade jax or use forward = 'folded'"
+            f"it needs jax.ffi (jax >= 0.4.38) and this is jax {jax.__version__}",
+            "upgrade jax or use forward = 'folded'",
         )
     source = SOURCES / KERNELS[name][0]
     cxx = compiler()
@@ -106,8 +110,8 @@ def library_path(name: str) -> Path:
         Path(tmp).unlink(missing_ok=True)
         first = next((ln for ln in result.stderr.splitlines() if "error" in ln), result.stderr)
         raise KernelBuildError(
-            f"building the {name} kernel with {cxx} failed ({first.strip()[:200]}): "
-            "use forward = 'folded'"
+            f"building the {name} kernel with {cxx} failed ({first.strip()[:200]})",
+            "fix the compiler or use forward = 'folded'",
         )
     os.replace(tmp, target)
     return target

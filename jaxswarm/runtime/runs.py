@@ -21,7 +21,7 @@ from flax import serialization
 
 from jaxswarm.analysis.metrics import summarise
 from jaxswarm.classic import planner
-from jaxswarm.config import TrainConfig, load_config
+from jaxswarm.config import RESOLVED_HEADER, TrainConfig, load_config
 from jaxswarm.runtime.files import atomic_write, atomic_write_bytes, atomic_write_text
 from jaxswarm.runtime.tasks import Task
 from jaxswarm.runtime.training import greedy_outcomes
@@ -85,7 +85,7 @@ def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
 def config_to_toml(cfg: Any, first: dict[str, str] | None = None) -> str:
     """A resolved config (any dataclass with ``to_dict``) as flat TOML, ``first`` keys on top
     (e.g. the pqn learner's ``algorithm``); None values are left out (their default)."""
-    lines = ["# jaxswarm resolved config (reuse with --config)"]
+    lines = [f"{RESOLVED_HEADER} (reuse with --config)"]
     for key, value in {**(first or {}), **cfg.to_dict()}.items():
         if value is None:
             continue

@@ -551,7 +551,7 @@ def run_experiment(
         cache=cache,
         log=log,
     )
-    state = result.state
+    state, cfg = result.state, result.cfg  # config.toml records the forward that ran
     summary = summarise_run(cfg, task, state, result.compile_s, result.run_s, result.executed_steps)
     summary.update(seed_block=result.seed_block, devices=result.devices)
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"

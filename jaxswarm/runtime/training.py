@@ -26,6 +26,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from jaxswarm.config import TrainConfig
+from jaxswarm.core.fit_kernel import resolve_forward
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import TrainState, make_stages
 from jaxswarm.runtime import calibrate, guards
@@ -76,6 +77,7 @@ class RunResult:
     seed_block: int
     devices: int  # devices this process split its seeds over
     resumed_from_chunk: int | None
+    cfg: TrainConfig  # the config as run: forward = "auto" made concrete (write this one)
 
 
 class RunnerCache:
@@ -134,7 +136,8 @@ def run_training(
     calibrates it (``resolve_seed_block``).
 
     ``on_chunk(loop)`` runs on the host after every call (progress). Every process returns all
-    seeds' final state.
+    seeds' final state, and the config as run (``forward = "auto"`` resolved for the devices'
+    platform, with a line to ``log`` saying what it chose).
     """
     process = (jax.process_index(), jax.process_count())
     part = dist.process_seed_slice(cfg.seeds)
@@ -142,6 +145,9 @@ def run_training(
     local = part.stop - part.start
     group = min(seed_chunk or local, local)  # seeds played at once
     mesh = dist.seed_mesh(devices, seeds=group)
+    cfg, note = resolve_forward(cfg, next(iter(mesh.devices.flat)).platform)
+    if note is not None:
+        log(note)
     guards.check_memory(
         cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
     )
@@ -216,6 +222,7 @@ def run_training(
         seed_block=runner.block,
         devices=mesh.size,
         resumed_from_chunk=resumed_from,
+        cfg=cfg,
     )
 
 
