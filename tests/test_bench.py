@@ -323,3 +323,19 @@ def test_kernel_count_by_hand_on_a_small_module():
     assert module.entry == "main"
     whole = hlo.kernels(module, "main")  # a while of unknown trip count: counted once
     assert whole["reduce"] == 1 and whole.total() == 13 + 1
+
+
+def test_summary_targets_are_the_default_forward_not_the_one_timed_beside_it():
+    """The targets take the default's rows (whatever forward it resolved to), never the rows of
+    the ``forward`` suite, even where those are faster."""
+
+    def row(rate, forward, suite=None):
+        record = {"case": "learner", "map": "9x9", "uavs": 3, "seeds": 64, "mode": "vmap"}
+        record.update(controller="global", forward=forward, agent_steps_per_s=rate)
+        return record if suite is None else {**record, "suite": suite}
+
+    for default, other in (("kernel", "folded"), ("folded", "kernel")):
+        summary = bench.summarise([row(4000.0, default), row(9000.0, other, "forward")])
+        target = summary["targets"]["learner_9x9_3uav_64seeds"]
+        assert target == {"measured": 4000.0, "target": 3000.0, "met": True}
+        assert summary["best_learner"]["agent_steps_per_s"] == 4000.0

@@ -411,7 +411,8 @@ def test_square_run_config_loads_back(square_run):
     out, _, _ = square_run
     original = cli.resolve_config(_parse(SQUARE_ARGS))
     reloaded = cli.resolve_config(_parse(["--config", str(out / "config.toml")]))
-    assert reloaded == original
+    assert original.forward == "auto"  # the run folder records what ran: the kernel here
+    assert reloaded == original.replace(forward="kernel")
     assert (reloaded.rows, reloaded.cols, reloaded.max_steps, reloaded.episodes) == (2, 3, 20, 2)
     written = tomllib.loads((out / "config.toml").read_text())
     for key, value in documented_switches()["improved"].items():
@@ -717,7 +718,13 @@ def test_resume_with_other_settings_is_a_one_line_error(jax_cache, tmp_path, cap
     flags = [*SQUARE_ARGS, "--checkpoint-every", "50", "--out", str(run_dir)]
     assert cli.train_main(flags) == 0
     capsys.readouterr()
-    changes = ((["--episodes", "3"], "episodes"), (["--seed-block", "2"], "--seed-block 1"))
+    changes = (
+        (["--episodes", "3"], "episodes = 2 there, 3 now"),
+        (["--seed-block", "2"], "--seed-block 1"),
+        # a run of the default ("auto": the kernel here) resumed with the XLA fit, or a run made
+        # before the default changed resumed with today's: the line says what to pass
+        (["--set", "forward=folded"], "forward = 'kernel' there, 'folded' now"),
+    )
     for change, named in changes:
         assert cli.train_main([*SQUARE_ARGS, *change, "--resume", str(run_dir)]) == 2
         assert named in _error_line(capsys, "train")

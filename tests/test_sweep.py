@@ -253,6 +253,9 @@ def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets, m
     experiment = sw.load_sweep(sweep_file(tmp_path, RESUME)).experiments[0]  # the file again
     folder = out / experiment.id
     toml = (folder / "config.toml").read_text()
+    # config.toml says what ran, experiment.json what the (hashed) config asked for
+    assert experiment.cfg.forward == "auto" and 'forward = "kernel"' in toml
+    assert json.loads((folder / "experiment.json").read_text())["requested"] == {"forward": "auto"}
     older = [line for line in toml.splitlines() if not line.startswith("holes_as_visited")]
     (folder / "config.toml").write_text("\n".join(older) + "\n")
     stored = json.loads((folder / "experiment.json").read_text())
@@ -610,6 +613,8 @@ def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
             rows=e.cfg.rows, cols=e.cfg.cols, num_uavs=e.cfg.num_uavs, seeds=e.cfg.seeds
         )
         base = base.replace(controller=e.cfg.controller, episodes=e.cfg.episodes)
+        assert e.cfg.forward == "folded"  # the file pins the XLA fit of its committed rows
+        base = base.replace(forward=e.cfg.forward)
         diff = [f for f in vars(base) if value(base, f) != value(e.cfg, f)]
         assert len(diff) == 1 or set(diff) == constants, (e.id, diff)
         for name in diff:
@@ -718,3 +723,20 @@ def reference_walk_solve_rate(rows: int, cols: int, k: int, budget: int, episode
                 solved += 1
                 break
     return solved / episodes
+
+
+@pytest.mark.parametrize(
+    "sweep, out",
+    [
+        ("paper_table2.toml", "results/paper_table3/sweep"),
+        ("defect_ablation.toml", "results/defect_ablation"),
+    ],
+)
+def test_the_committed_sweeps_pin_the_xla_fit_and_still_own_their_rows(sweep, out):
+    """The default forward became "auto" (the fit kernel); the committed rows were made with the
+    XLA fit. Their sweep files say forward = "folded", so every committed folder is still this
+    file's result (same hash), and rerunning the command adds nothing and mixes nothing."""
+    s = sw.load_sweep(ROOT / "sweeps" / sweep)
+    experiments = [dataclasses.replace(e, cfg=e.cfg.replace(seeds=32)) for e in s.experiments]
+    assert {e.cfg.forward for e in experiments} == {"folded"}
+    assert [sw.experiment_status(ROOT / out, e) for e in experiments] == ["done"] * len(experiments)

@@ -373,10 +373,11 @@ ADDED_KEYS: dict[str, Any] = {
 def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
     """True when the folder's run differs from ``experiment`` only by config keys added to the
     package since, at the value that meant the old behaviour: every key its ``config.toml``
-    holds has the same value now, every key it lacks is None now (``config_to_toml`` leaves out
-    None values) or is in ``ADDED_KEYS`` at its value there, and it was made by the same
-    jaxswarm version. Such a run is what this config would compute, so a new config field does
-    not invalidate the finished experiments of a sweep."""
+    holds (or ``experiment.json``'s ``requested`` value of it, such as forward "auto" where
+    config.toml says what ran) has the same value now, every key it lacks is None now
+    (``config_to_toml`` leaves out None values) or is in ``ADDED_KEYS`` at its value there, and
+    it was made by the same jaxswarm version. Such a run is what this config would compute, so a
+    new config field does not invalidate the finished experiments of a sweep."""
     try:
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         stored = tomllib.loads((folder / "config.toml").read_text())
@@ -385,6 +386,7 @@ def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
     if meta.get("jaxswarm_version") != __version__:
         return False
     stored.pop(LEARNER_KEY, None)
+    stored.update(meta.get("requested", {}))  # what was asked where the run resolved it
     now = experiment.cfg.to_dict()
     if set(stored) - set(now):
         return False  # a key that no longer exists
@@ -576,8 +578,14 @@ def _commit(
     if not keep_params:
         for name in (PARAMS, LAST_PARAMS):  # the paper learner's runs write only the first
             (tmp / name).unlink(missing_ok=True)
+    ran = getattr(result, "cfg", None)  # the config as run (forward "auto" made concrete)
+    requested = experiment.cfg.to_dict()
     meta = {
         **experiment.meta(),
+        # the keys config.toml records otherwise than the hashed config asked (forward: "auto")
+        "requested": {}
+        if ran is None
+        else {k: v for k, v in requested.items() if ran.to_dict().get(k) != v},
         "hash_of": HASH_OF,
         "jaxswarm_version": __version__,
         "sweep": sweep_name,

@@ -289,9 +289,11 @@ def _mismatch(saved: dict[str, Any], meta: dict[str, Any]) -> str | None:
     if saved.get("config") != meta["config"] or saved.get("recipe") != meta["recipe"]:
         old = saved.get("config") or {}
         changed = sorted(k for k, v in meta["config"].items() if old.get(k) != v)
+        shown = [f"{k} = {old.get(k)!r} there, {meta['config'][k]!r} now" for k in changed[:3]]
+        shown += ["..."] if len(changed) > 3 else []
         return (
             "the checkpoint was made with other settings "
-            f"({', '.join(changed) or 'task'}): pass the original flags"
+            f"({'; '.join(shown) or 'task'}): pass the original flags"
         )
     if saved.get("seeds", meta["seeds"]) != meta["seeds"]:
         return f"the checkpoint holds seeds {saved['seeds']}, this run {meta['seeds']}"
