@@ -81,10 +81,12 @@ def _warn_once(note: str) -> None:
 
 
 def concrete(cfg: TrainConfig) -> TrainConfig:
-    """``resolve_forward`` for library callers (``train.make_stages``, ``paper``): a fallback on
-    a CPU warns once per process (on an accelerator "folded" is simply the choice)."""
+    """``resolve_forward`` for library callers (``train.make_stages``, ``paper``). Where the
+    kernel cannot be built on a CPU it warns once per process (on an accelerator, or with a
+    memory larger than a batch, "folded" is simply the choice)."""
     resolved, note = resolve_forward(cfg)
-    if cfg.forward == "auto" and resolved.forward != "kernel" and jax.default_backend() == "cpu":
+    fell_back = cfg.forward == "auto" and resolved.forward != "kernel"
+    if fell_back and cfg.memory_size <= cfg.batch_size and jax.default_backend() == "cpu":
         _warn_once(note)
     return resolved
 
