@@ -141,14 +141,24 @@ def _interleaved_times(calls: tuple[Callable[[], object], ...], repeats: int) ->
     return times
 
 
-def peak_matmul(n: int = 1024, repeats: int = 5) -> dict:
-    """Dense f32 ``n x n`` matmul FLOP/s, jitted, median."""
+def peak_matmul(n: int = 1024, repeats: int = 20) -> dict:
+    """Dense f32 ``n x n`` matmul FLOP/s, jitted: the fastest of ``repeats`` calls (the peak is
+    what the machine can do; a median of 5 swung 2.2x between two quiet runs on this host), and
+    the median beside it."""
     key_a, key_b = jax.random.split(jax.random.key(0))
     a = jax.random.normal(key_a, (n, n), jnp.float32)
     b = jax.random.normal(key_b, (n, n), jnp.float32)
     dot = jax.jit(jnp.dot)
-    run_s, _ = _median_time(lambda: dot(a, b), repeats)
-    return {"case": "peak_matmul", "n": n, "flops_per_s": 2.0 * n**3 / run_s, "run_s": run_s}
+    median_s, times = _median_time(lambda: dot(a, b), repeats)
+    best_s = min(times)
+    return {
+        "case": "peak_matmul",
+        "n": n,
+        "flops_per_s": 2.0 * n**3 / best_s,
+        "median_flops_per_s": 2.0 * n**3 / median_s,
+        "run_s": best_s,
+        "repeats": repeats,
+    }
 
 
 def stream_bandwidth(num_bytes: int, repeats: int = 5) -> dict:
@@ -582,7 +592,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
         return record
 
     if "peak" in cases or "learner" in cases or "coverage" in cases:
-        peak = add(peak_matmul(plan.matmul_n, max(plan.repeats, 3)))
+        peak = add(peak_matmul(plan.matmul_n, max(4 * plan.repeats, 12)))
         for num_bytes in plan.bandwidth_bytes:
             bandwidth[num_bytes] = add(stream_bandwidth(num_bytes, max(plan.repeats, 3)))
     if "env" in cases:
@@ -868,8 +878,12 @@ def write_readme(path: Path, report: dict) -> None:
     if peak or bws:
         lines += ["## This machine", "", "| measure | value |", "|---|---|"]
         for r in peak:
+            median = r.get("median_flops_per_s")  # absent: a record made before, a median
+            how = "median" if median is None else f"fastest of {r['repeats']} calls"
+            shown = "" if median is None else f" (median {median / 1e9:.1f})"
             lines.append(
-                f"| f32 matmul {r['n']}x{r['n']} (jit) | {r['flops_per_s'] / 1e9:.1f} GFLOP/s |"
+                f"| f32 matmul {r['n']}x{r['n']} (jit, {how}) | "
+                f"{r['flops_per_s'] / 1e9:.1f} GFLOP/s{shown} |"
             )
         for r in bws:
             size = _size_name(r["array_bytes"])
