@@ -33,7 +33,8 @@ LINES += ((6, 2, "per-uav"),)
 def main(presets: list[str]) -> None:
     rows = []
     for preset in presets:
-        base = load_config(Path("configs") / f"{preset}.toml")
+        # the committed CSVs were made with the XLA fit (the default before "auto")
+        base = load_config(Path("configs") / f"{preset}.toml").replace(forward="folded")
         for n, k, controller in LINES:
             cfg = base.replace(rows=n, cols=n, num_uavs=k, controller=controller, seeds=SEEDS)
             task = square_task(cfg)

@@ -38,7 +38,10 @@ except ImportError:  # the layout before the reorganisation (commit 46c0786)
 
 LEARNING_RATES = np.logspace(-4, -1, 8).astype(np.float32).tolist()
 SEEDS = 8
-BASE = TrainConfig(rows=5, cols=5, num_uavs=2, episodes=3, seeds=SEEDS, max_steps=100)
+# forward: the XLA fit, as the committed sweep.jsonl was made (the default before "auto")
+BASE = TrainConfig(
+    rows=5, cols=5, num_uavs=2, episodes=3, seeds=SEEDS, max_steps=100, forward="folded"
+)
 
 EVENTS = {
     "/jax/core/compile/backend_compile_duration": "backend_compile",

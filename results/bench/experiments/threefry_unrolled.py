@@ -46,7 +46,10 @@ def threefry_unrolled(k1, k2, x1, x2):
 
 
 def main(side: int, uavs: int, repeats: int = 5) -> None:
-    cfg = TrainConfig(rows=side, cols=side, num_uavs=uavs, seeds=4, episodes=3, max_steps=100)
+    # the XLA fit, as its recorded figures were timed (the default before "auto")
+    cfg = TrainConfig(
+        rows=side, cols=side, num_uavs=uavs, seeds=4, episodes=3, max_steps=100, forward="folded"
+    )
     init, run = train.make_stages(cfg, train.square_task(cfg))
     states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), 4))
     until = jnp.int32(cfg.episodes)
