@@ -301,3 +301,27 @@ def test_a_run_folder_written_before_forward_existed_replays_the_xla_fit(tmp_pat
     now = tmp_path / "now.toml"
     now.write_text(config_to_toml(TrainConfig(rows=4, cols=5, forward="kernel")))
     assert load_config(now).forward == "kernel"
+
+
+def test_auto_agrees_across_processes_on_the_xla_fit_when_one_cannot_build(monkeypatch):
+    """Several processes (a multi-host run): where one of them has no compiler, every one uses
+    the XLA fit, so no seed is computed otherwise than process 0 records."""
+    from jaxswarm.runtime import training
+
+    monkeypatch.setattr(training.jax, "process_count", lambda: 2)
+    gathered = {}
+
+    def allgather(flag):
+        gathered["mine"] = int(flag)
+        return np.array([int(flag), 0])  # process 1: no kernel
+
+    monkeypatch.setattr(training.multihost_utils, "process_allgather", allgather)
+    cfg, note = training.agree_forward(TrainConfig(), "cpu")
+    assert gathered["mine"] == 1 and cfg.forward == "folded"
+    assert note.startswith("forward: folded (auto: process(es) 1 cannot run the fit kernel")
+    monkeypatch.setattr(
+        training.multihost_utils, "process_allgather", lambda flag: np.array([1, 1])
+    )
+    assert training.agree_forward(TrainConfig(), "cpu")[0].forward == "kernel"
+    explicit = TrainConfig(forward="kernel")  # only "auto" is negotiated
+    assert training.agree_forward(explicit, "cpu") == (explicit, None)

@@ -145,7 +145,7 @@ def run_training(
     local = part.stop - part.start
     group = min(seed_chunk or local, local)  # seeds played at once
     mesh = dist.seed_mesh(devices, seeds=group)
-    cfg, note = resolve_forward(cfg, next(iter(mesh.devices.flat)).platform)
+    cfg, note = agree_forward(cfg, next(iter(mesh.devices.flat)).platform)
     if note is not None:
         log(note)
     guards.check_memory(
@@ -223,6 +223,23 @@ def run_training(
         devices=mesh.size,
         resumed_from_chunk=resumed_from,
         cfg=cfg,
+    )
+
+
+def agree_forward(cfg: TrainConfig, platform: str) -> tuple[TrainConfig, str | None]:
+    """``resolve_forward`` for this run's platform, the same in every process: where one
+    process of several cannot run the fit kernel (no compiler on its node), all of them use
+    the XLA fit, so every seed is computed (and recorded, by process 0) one way."""
+    resolved, note = resolve_forward(cfg, platform)
+    if cfg.forward != "auto" or jax.process_count() == 1:
+        return resolved, note
+    kernel = np.asarray(multihost_utils.process_allgather(np.int32(resolved.forward == "kernel")))
+    if kernel.all():
+        return resolved, note
+    without = ", ".join(str(i) for i in np.flatnonzero(kernel == 0))
+    return cfg.replace(forward="folded"), (
+        f"forward: folded (auto: process(es) {without} cannot run the fit kernel, so every "
+        "process uses the XLA fit)"
     )
 
 
