@@ -325,3 +325,5 @@ def test_auto_agrees_across_processes_on_the_xla_fit_when_one_cannot_build(monke
     assert training.agree_forward(TrainConfig(), "cpu")[0].forward == "kernel"
     explicit = TrainConfig(forward="kernel")  # only "auto" is negotiated
     assert training.agree_forward(explicit, "cpu") == (explicit, None)
+    with pytest.raises(ValueError, match="'kernel' runs on CPUs, and this run is on a gpu"):
+        training.agree_forward(explicit, "gpu")

@@ -229,7 +229,13 @@ def run_training(
 def agree_forward(cfg: TrainConfig, platform: str) -> tuple[TrainConfig, str | None]:
     """``resolve_forward`` for this run's platform, the same in every process: where one
     process of several cannot run the fit kernel (no compiler on its node), all of them use
-    the XLA fit, so every seed is computed (and recorded, by process 0) one way."""
+    the XLA fit, so every seed is computed (and recorded, by process 0) one way. An explicit
+    ``"kernel"`` off a CPU is a one-line error (the kernel is registered for CPUs only)."""
+    if cfg.forward == "kernel" and platform != "cpu":
+        raise ValueError(
+            f"forward = 'kernel' runs on CPUs, and this run is on a {platform}: "
+            "use forward = 'auto' (the default) or 'folded'"
+        )
     resolved, note = resolve_forward(cfg, platform)
     if cfg.forward != "auto" or jax.process_count() == 1:
         return resolved, note
