@@ -24,6 +24,9 @@ fallback is a weaker check than the pins: it catches a changed algorithm, not ev
 from __future__ import annotations
 
 import hashlib
+import os
+import re
+import subprocess
 
 import jax
 import numpy as np
@@ -76,17 +79,29 @@ FINGERPRINTS = {  # per leaf of the networks (jax.tree.leaves order): sum, sum |
     ),
 }
 TOLERANCE = 1e-4  # of a leaf's sum of magnitudes (its sum of squares: of itself)
-# forward = "kernel" (what "auto", the default, runs where a compiler is): CPU model: (preset,
-# controller): (metrics, networks) sha256[:16]. The kernel is built with -march=native, so its
-# bits are pinned per CPU, metrics too; recorded at its introduction (7d24850) on 2026-12-22,
+# forward = "kernel" (what "auto", the default, runs where a compiler is): (CPU model, the
+# compiler's -march=native target): (preset, controller): (metrics, networks) sha256[:16]. The
+# kernel is built with -march=native, so its bits are pinned per build target (an AVX-512 CPU
+# sums in other orders), metrics too; recorded at its introduction (7d24850) on 2026-12-22,
 # the same with and without FAST_COMPILE (XLA's options do not reach the kernel's arithmetic).
 KERNEL = {
-    "AMD EPYC": {
+    ("AMD EPYC", "znver3"): {
         ("paper", "global"): ("3fae0097af7fb65e", "5ff3a579af2f55ed"),
         ("original-code", "per-uav"): ("3172303786b2a0df", "0ca83bfc36e89ec8"),
         ("original-code", "global"): ("70cc625b13a1bb2e", "8a8cb4fb61bd1f91"),
     },
 }
+
+
+def native_target() -> str:
+    """What ``-march=native`` means to the C++ compiler here (GCC's name, e.g. ``znver3``)."""
+    command = [os.environ.get("CXX", "c++"), "-march=native", "-Q", "--help=target"]
+    try:
+        out = subprocess.run(command, capture_output=True, text=True, check=False).stdout
+    except OSError:
+        return "unknown"
+    found = re.search(r"^\s+-march=\s+(\S+)", out, re.M)
+    return found.group(1) if found else "unknown"
 
 
 def digest(tree) -> str:
@@ -133,9 +148,10 @@ def test_golden_run_is_bit_identical(preset, controller):
 
 @pytest.mark.parametrize("preset, controller", sorted(PINS))
 def test_golden_run_of_the_fit_kernel_is_bit_identical_on_a_pinned_cpu(preset, controller):
-    pins = KERNEL.get(cpu_model())
+    machine = (cpu_model(), native_target())
+    pins = KERNEL.get(machine)
     if pins is None:
-        pytest.skip(f"no fit-kernel pin for {cpu_model()} (its bits follow the CPU)")
+        pytest.skip(f"no fit-kernel pin for {machine} (its bits follow the build target)")
     base = BASE.replace(controller=controller, forward="kernel")
     cfg = load_config(CONFIGS_DIR / f"{preset}.toml", base)
     train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)

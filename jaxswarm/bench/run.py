@@ -689,14 +689,14 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
     done: dict[tuple, dict] = {}
     states: dict[tuple, tuple] = {}  # (cfg, final state) of the profiled cases
     profiled = {(*case, "global") for case in plan.profile} if "profile" in cases else set()
-    # the other forward values beside the default's (not itself; the kernel only where it runs)
-    default_forward = resolve_forward(TrainConfig())[0].forward
-    other_forwards = [
-        f
-        for f in plan.other_forwards
-        if f != default_forward and (f != "kernel" or kernel_unavailable() is None)
-    ]
     if "learner" in cases:
+        # the other forward values beside the default's (not itself; the kernel where it runs)
+        default_forward = resolve_forward(TrainConfig())[0].forward
+        other_forwards = [
+            f
+            for f in plan.other_forwards
+            if f != default_forward and (f != "kernel" or kernel_unavailable() is None)
+        ]
         for key in plan.learner:
             if key in profiled:
                 done[key], *states[key] = learner(*key, state=True)

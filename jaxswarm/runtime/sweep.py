@@ -579,13 +579,11 @@ def _commit(
         for name in (PARAMS, LAST_PARAMS):  # the paper learner's runs write only the first
             (tmp / name).unlink(missing_ok=True)
     ran = getattr(result, "cfg", None)  # the config as run (forward "auto" made concrete)
-    requested = experiment.cfg.to_dict()
+    ran = {} if ran is None else ran.to_dict()
     meta = {
         **experiment.meta(),
         # the keys config.toml records otherwise than the hashed config asked (forward: "auto")
-        "requested": {}
-        if ran is None
-        else {k: v for k, v in requested.items() if ran.to_dict().get(k) != v},
+        "requested": {k: v for k, v in experiment.cfg.to_dict().items() if ran.get(k, v) != v},
         "hash_of": HASH_OF,
         "jaxswarm_version": __version__,
         "sweep": sweep_name,

@@ -26,7 +26,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.fit_kernel import resolve_forward
+from jaxswarm.core.fit_kernel import FALLBACK, resolve_forward
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import TrainState, make_stages
 from jaxswarm.runtime import calibrate, guards
@@ -243,8 +243,8 @@ def agree_forward(cfg: TrainConfig, platform: str) -> tuple[TrainConfig, str | N
     if kernel.all():
         return resolved, note
     without = ", ".join(str(i) for i in np.flatnonzero(kernel == 0))
-    return cfg.replace(forward="folded"), (
-        f"forward: folded (auto: process(es) {without} cannot run the fit kernel, so every "
+    return cfg.replace(forward=FALLBACK), (
+        f"forward: {FALLBACK} (auto: process(es) {without} cannot run the fit kernel, so every "
         "process uses the XLA fit)"
     )
 
