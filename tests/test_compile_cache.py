@@ -12,6 +12,7 @@ import sys
 
 import pytest
 
+from jaxswarm.runtime import compile_cache, devices
 from tests.conftest import subprocess_env
 
 PROBE = (
@@ -31,6 +32,25 @@ def _probe(tmp_path, **env) -> list[str]:
 def test_the_cache_goes_under_the_project_cache_folder(tmp_path):
     folder, config = _probe(tmp_path)
     assert folder == config and folder.startswith(str(tmp_path / "root" / "xla") + "/")
+
+
+@pytest.mark.parametrize(
+    "flags, isa",
+    [
+        ({"fma", "avx", "avx2", "avx512f"}, "avx512"),
+        ({"fma", "avx", "avx2"}, "avx2"),
+        ({"avx"}, "avx"),
+    ],
+)
+def test_the_cache_is_per_vector_extension_not_per_model_name(monkeypatch, flags, isa):
+    """A Zen 3 and a Zen 4 both say "AMD EPYC" in a VM; XLA's code for one may not run on the
+    other, so they keep apart folders."""
+    monkeypatch.setattr(devices, "cpu_model", lambda: "AMD EPYC")
+    monkeypatch.setattr(devices, "cpu_flags", lambda: frozenset(flags))
+    assert devices.vector_isa() == isa and isa in devices.cpu_signature()
+    folder = compile_cache.cache_dir()
+    monkeypatch.setattr(devices, "cpu_flags", lambda: frozenset(flags | {"sha_ni"}))
+    assert compile_cache.cache_dir() != folder
 
 
 def test_jax_own_variable_and_the_off_switch_win(tmp_path):

@@ -170,6 +170,17 @@ def test_build_is_cached_per_source_and_rebuilt_when_it_changes(monkeypatch, tmp
     assert not list((tmp_path / "kernels").glob(".*"))  # no temporary file left behind
 
 
+def test_a_build_is_keyed_by_what_march_native_means_on_this_cpu(monkeypatch):
+    """Hosts sharing a cache folder under one model name (a Zen 3 and a Zen 4 "AMD EPYC") must
+    not load each other's build: -march=native gives them other instructions."""
+    cxx, source = build.compiler(), build.SOURCES / "paper_fit.cc"
+    here = build.build_key(source, cxx)
+    assert build.build_key(source, cxx) == here
+    assert "-march=" in build.native_target(cxx) or "__x86_64__" in build.native_target(cxx)
+    monkeypatch.setattr(build, "native_target", lambda _: "  -mavx512f  [disabled]")
+    assert build.build_key(source, cxx) != here
+
+
 def test_kernel_trainings_are_bit_identical_across_seed_block_widths():
     """The kernel loops over the batch XLA hands it, one network at a time, so vmapping seeds
     in blocks of 1, 2 or 4 plays every seed with the same bits (the XLA fit does not: its

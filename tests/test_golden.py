@@ -9,24 +9,25 @@ map, the paper's printed constants). The refactor of that change was checked aga
 pins first: with the old terminal rule put back, the paper pin was unchanged.
 
 The networks' last bits depend on the CPU: XLA's CPU code and the matmul's blocking follow the
-processor. On an AMD EPYC the metrics (every action, reward and count) are the Intel Xeon's bit
-for bit, but the trained weights differ in rounding. So the network pins are kept per CPU model
-(``runtime.devices.cpu_model``), each recorded from the commit that recorded the first ones
-(bc7aba0, which has the same learner), never from the code under test. On a CPU with no pin the
-networks are checked against a fingerprint instead (per leaf: the sum, the sum of magnitudes,
-the sum of squares; recorded on the AMD EPYC), to a relative 1e-4 of the leaf's magnitude.
-Measured on the AMD EPYC: other XLA options (a stand-in for another CPU's rounding) move the
-fingerprint by up to 8e-6, a 1% larger learning rate by 1e-2 to 3e-2, and gamma 1e-3 lower by
-6e-5 (per-uav) and 3e-6 (global), which only the bit pins and the metrics catch. So the
-fallback is a weaker check than the pins: it catches a changed algorithm, not every changed bit.
+processor's vector extension. On an AMD EPYC with AVX2 the metrics (every action, reward and
+count) are the Intel Xeon's bit for bit, but the trained weights differ in rounding; an AMD
+EPYC with AVX-512 (the same model name in a VM) gives the Intel Xeon's weights bit for bit. So
+the network pins are kept per vector extension (``runtime.devices.vector_isa``), each recorded
+from the commit that recorded the first ones (bc7aba0, which has the same learner; the AVX-512
+EPYC's agree with the Xeon's recorded there), never from the code under test. On a CPU with no
+pin the networks are checked against a fingerprint instead (per leaf: the sum, the sum of
+magnitudes, the sum of squares; recorded on the AMD EPYC), to a relative 1e-4 of the leaf's
+magnitude. Measured on the AMD EPYC: other XLA options (a stand-in for another CPU's rounding)
+move the fingerprint by up to 8e-6, a 1% larger learning rate by 1e-2 to 3e-2, and gamma 1e-3
+lower by 6e-5 (per-uav) and 3e-6 (global), which only the bit pins and the metrics catch. So
+the fallback is a weaker check than the pins: it catches a changed algorithm, not every changed
+bit.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
 import re
-import subprocess
 
 import jax
 import numpy as np
@@ -35,7 +36,8 @@ from flax import serialization
 
 from jaxswarm.config import CONFIGS_DIR, TrainConfig, load_config
 from jaxswarm.core.train import make_train, square_task
-from jaxswarm.runtime.devices import cpu_model
+from jaxswarm.kernels import build
+from jaxswarm.runtime.devices import cpu_model, vector_isa
 from tests.xla_options import FAST_COMPILE
 
 # 4x5, 2 UAVs, 2 seeds of 2 episodes of at most 40 steps; the fit as XLA kernels (the pins
@@ -46,13 +48,13 @@ PINS = {  # (preset, controller): metrics sha256[:16], the same on every CPU pin
     ("original-code", "per-uav"): "e81d55c110008ae6",
     ("original-code", "global"): "b4aaf646e8612274",  # a new net each episode
 }
-NETS = {  # CPU model: (preset, controller): networks sha256[:16]
-    "Intel(R) Xeon(R) Processor": {
+NETS = {  # vector extension: (preset, controller): networks sha256[:16]
+    "avx512": {  # recorded on an "Intel(R) Xeon(R) Processor"; an AVX-512 "AMD EPYC" agrees
         ("paper", "global"): "116b46a84c78a279",
         ("original-code", "per-uav"): "aa7c0486f2f7e8c0",
         ("original-code", "global"): "8a8cb4fb61bd1f91",
     },
-    "AMD EPYC": {
+    "avx2": {  # recorded on an "AMD EPYC" (Zen 3)
         ("paper", "global"): "3aeb79279d80c396",
         ("original-code", "per-uav"): "059bf681cd15fc26",
         ("original-code", "global"): "8a8cb4fb61bd1f91",
@@ -80,11 +82,18 @@ FINGERPRINTS = {  # per leaf of the networks (jax.tree.leaves order): sum, sum |
 }
 TOLERANCE = 1e-4  # of a leaf's sum of magnitudes (its sum of squares: of itself)
 # forward = "kernel" (what "auto", the default, runs where a compiler is): (CPU model, the
-# compiler's -march=native target): (preset, controller): (metrics, networks) sha256[:16]. The
-# kernel is built with -march=native, so its bits are pinned per build target (an AVX-512 CPU
-# sums in other orders), metrics too; recorded at its introduction (7d24850) on 2026-12-22,
-# the same with and without FAST_COMPILE (XLA's options do not reach the kernel's arithmetic).
+# compiler's -march=native target and whether it turns on AVX-512): (preset, controller):
+# (metrics, networks) sha256[:16]. The kernel is built with -march=native, so its bits are
+# pinned per build target, metrics too. GCC 12 names a Zen 4 "znver3" but enables AVX-512 there,
+# and the networks differ, hence the second part. Recorded from the kernel's introduction
+# (7d24850): the AVX2 pins on 2026-12-22, the AVX-512 ones on 2026-12-24; the same with and
+# without FAST_COMPILE (XLA's options do not reach the kernel's arithmetic).
 KERNEL = {
+    ("AMD EPYC", "znver3+avx512"): {
+        ("paper", "global"): ("3fae0097af7fb65e", "66ca70b2dae70451"),
+        ("original-code", "per-uav"): ("3172303786b2a0df", "ebcd042e0669e71c"),
+        ("original-code", "global"): ("70cc625b13a1bb2e", "8a8cb4fb61bd1f91"),
+    },
     ("AMD EPYC", "znver3"): {
         ("paper", "global"): ("3fae0097af7fb65e", "5ff3a579af2f55ed"),
         ("original-code", "per-uav"): ("3172303786b2a0df", "0ca83bfc36e89ec8"),
@@ -94,14 +103,17 @@ KERNEL = {
 
 
 def native_target() -> str:
-    """What ``-march=native`` means to the C++ compiler here (GCC's name, e.g. ``znver3``)."""
-    command = [os.environ.get("CXX", "c++"), "-march=native", "-Q", "--help=target"]
+    """What ``-march=native`` means to the C++ compiler here: GCC's name (e.g. ``znver3``),
+    with ``+avx512`` where it turns AVX-512 on."""
     try:
-        out = subprocess.run(command, capture_output=True, text=True, check=False).stdout
-    except OSError:
+        out = build.native_target(build.compiler())
+    except (OSError, build.KernelBuildError):
         return "unknown"
     found = re.search(r"^\s+-march=\s+(\S+)", out, re.M)
-    return found.group(1) if found else "unknown"
+    if not found:
+        return "unknown"
+    avx512 = re.search(r"^\s+-mavx512f\s+\[enabled\]", out, re.M)
+    return found.group(1) + ("+avx512" if avx512 else "")
 
 
 def digest(tree) -> str:
@@ -135,14 +147,15 @@ def test_golden_run_is_bit_identical(preset, controller):
     assert digest(metrics) == PINS[preset, controller], (
         f"{preset} {controller}: the episodes changed (jax {jax.__version__}; see the docstring)"
     )
-    pins = NETS.get(cpu_model())
+    machine = f"{cpu_model()} ({vector_isa()})"
+    pins = NETS.get(vector_isa())
     if pins is None:  # a CPU with no bit pin: the fingerprint (see the docstring)
         problem = fingerprint_mismatch(state.net, FINGERPRINTS[preset, controller])
-        assert problem is None, f"{preset} {controller} on {cpu_model()}: {problem}"
+        assert problem is None, f"{preset} {controller} on {machine}: {problem}"
         return
     nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
     assert nets == pins[preset, controller], (
-        f"{preset} {controller}: the networks changed on {cpu_model()} (see the docstring)"
+        f"{preset} {controller}: the networks changed on {machine} (see the docstring)"
     )
 
 

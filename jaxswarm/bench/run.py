@@ -47,7 +47,7 @@ from jaxswarm.core.env import NUM_ACTIONS
 from jaxswarm.core.fit_kernel import kernel_unavailable, resolve_forward
 from jaxswarm.core.paper import fit
 from jaxswarm.runtime import compile_cache
-from jaxswarm.runtime.devices import cpu_model
+from jaxswarm.runtime.devices import cpu_model, vector_isa
 
 # Recorded, not re-measured (docs/original-code.md): the published TensorFlow code's
 # steady state on a 2-core x86 CPU, 5x5/1 UAV and 9x9/3 UAVs.
@@ -401,6 +401,7 @@ def machine_info() -> dict:
     return {
         "slug": slug,
         "cpu": cpu,
+        "vector_isa": vector_isa(),
         "nproc": cores,
         "memory_gib": _memory_gib(),
         "device": f"{device.platform}: {device.device_kind}",

@@ -4,9 +4,10 @@ A kernel is compiled on first use with the system C++ compiler (``$CXX``, else `
 the XLA FFI headers that jaxlib ships (``jax.ffi.include_dir()``), into
 ``$JAXSWARM_CACHE_DIR/kernels`` (default ``$XDG_CACHE_HOME/jaxswarm/kernels`` or
 ``~/.cache/jaxswarm/kernels``). The file name holds a hash of the source, the flags, the
-compiler's version and jax's version, so a changed source or toolchain builds anew and two
-builds never share a file. The build is written to a temporary name and renamed into place, so
-processes building at once (test workers) cannot load a half-written library.
+compiler's version, what ``-march=native`` means on this CPU and jax's version, so a changed
+source, toolchain or CPU builds anew and two builds never share a file. The build is written to
+a temporary name and renamed into place, so processes building at once (test workers) cannot
+load a half-written library.
 
 The flags are fixed (``-O3 -march=native``, multiply-adds contracted): the kernel's bits depend
 on the build machine's vector width, as XLA's own CPU code does, and are the same on every call
@@ -84,6 +85,33 @@ def _version(cxx: str) -> str:
     return result.stdout.splitlines()[0] if result.stdout else cxx
 
 
+@functools.cache
+def native_target(cxx: str) -> str:
+    """What ``-march=native`` turns on for ``cxx`` on this CPU (GCC/Clang's own listing of the
+    target options; else the empty string): part of a build's key, so that hosts sharing a
+    cache folder never load a kernel built for other instructions (an AVX-512 build on an AVX2
+    host dies of an illegal instruction)."""
+    command = [cxx, "-march=native", "-Q", "--help=target"]
+    result = subprocess.run(command, capture_output=True, text=True, check=False)
+    if result.returncode == 0 and result.stdout:
+        return result.stdout
+    macros = subprocess.run(  # Clang has no -Q: the predefined macros say the same
+        [cxx, "-march=native", "-dM", "-E", "-x", "c++", os.devnull],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return "\n".join(sorted(macros.stdout.splitlines()))
+
+
+def build_key(source: Path, cxx: str) -> str:
+    """The hash naming a build of ``source`` with ``cxx`` here (see the module docstring)."""
+    digest = hashlib.sha256(source.read_bytes())
+    for part in (" ".join(FLAGS), _version(cxx), native_target(cxx), jax.__version__):
+        digest.update(part.encode())
+    return digest.hexdigest()[:16]
+
+
 def library_path(name: str) -> Path:
     """Where the built kernel ``name`` lives (built now if it is not there yet)."""
     if not hasattr(jax, "ffi") or not hasattr(jax.ffi, "include_dir"):
@@ -94,11 +122,7 @@ def library_path(name: str) -> Path:
     source = SOURCES / KERNELS[name][0]
     cxx = compiler()
     include = jax.ffi.include_dir()
-    digest = hashlib.sha256()
-    for part in (source.read_bytes(), " ".join(FLAGS).encode(), _version(cxx).encode()):
-        digest.update(part)
-    digest.update(jax.__version__.encode())
-    target = cache_dir() / f"{name}-{digest.hexdigest()[:16]}.so"
+    target = cache_dir() / f"{name}-{build_key(source, cxx)}.so"
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)

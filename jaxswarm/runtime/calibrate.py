@@ -69,7 +69,7 @@ def cache_file() -> Path:
 def machine_key(device: Any) -> str:
     """One string naming the machine a measurement holds for."""
     return (
-        f"{device.platform} | {device.device_kind} | {dist.cpu_model()} | "
+        f"{device.platform} | {device.device_kind} | {dist.cpu_signature()} | "
         f"{dist.cpu_cores()} cores | jax {jax.__version__}"
     )
 

@@ -20,14 +20,14 @@ import jax
 from jax.experimental.compilation_cache import compilation_cache
 
 from jaxswarm.kernels.build import cache_root
-from jaxswarm.runtime.devices import cpu_model
+from jaxswarm.runtime.devices import cpu_signature
 
 OFF_ENV = "JAXSWARM_XLA_CACHE"
 MAX_BYTES = 2 << 30  # jax evicts the least recently used entries beyond this
 
 
 def cache_dir() -> Path:
-    machine = hashlib.sha256(f"{cpu_model()} | jax {jax.__version__}".encode()).hexdigest()
+    machine = hashlib.sha256(f"{cpu_signature()} | jax {jax.__version__}".encode()).hexdigest()
     return cache_root() / "xla" / machine[:12]
 
 

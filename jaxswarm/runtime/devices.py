@@ -34,6 +34,7 @@ with keys from the GLOBAL seed index (``global_keys``), and ``gather_seeds`` col
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import platform as host_platform
@@ -92,6 +93,37 @@ def cpu_model() -> str:
     except OSError:
         pass
     return host_platform.processor() or host_platform.machine()
+
+
+def cpu_flags() -> frozenset[str]:
+    """The CPU's feature flags (``/proc/cpuinfo``; empty where there is none)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def vector_isa() -> str:
+    """The widest x86 vector extension the CPU has (``avx512``, ``avx2``, ``avx``, else the
+    machine's name): XLA's CPU code and the fit kernel follow it, so their last bits do too.
+    One model name can hide either (an "AMD EPYC" in a VM is a Zen 3 with AVX2 or a Zen 4 with
+    AVX-512)."""
+    flags = cpu_flags()
+    for isa, needs in (("avx512", {"avx512f"}), ("avx2", {"avx2", "fma"}), ("avx", {"avx"})):
+        if needs <= flags:
+            return isa
+    return host_platform.machine() or "unknown"
+
+
+def cpu_signature() -> str:
+    """The model name, the vector extension and a hash of every feature flag: what code built
+    for this CPU (XLA's, the kernel's, a calibration) is keyed by, so that hosts sharing a
+    cache folder under one model name never load each other's."""
+    flags = hashlib.sha256(" ".join(sorted(cpu_flags())).encode()).hexdigest()[:8]
+    return f"{cpu_model()} | {vector_isa()} | flags {flags}"
 
 
 def cpu_cores() -> int:
