@@ -238,12 +238,17 @@ void rms_update(float* __restrict w, float* __restrict nu, const float* __restri
 // which holds dbf b1^T), and the RMSprop update with dW1 = G W2^T from the old W2 (w2t (A, H)).
 // g (A, D) is G^T. An input no valid sample sets has a zero gradient row: its weights stay
 // (w + -0 is w) and its moment decays (rho nu + (1 - rho) 0 is rho nu), the same numbers
-// without the sqrt and the divide.
+// without the sqrt and the divide. The live rows go two at a time, so that each load and store
+// of W2^T and of the dW2^T accumulators serves two rows; the accumulators still take the rows
+// in order, so the sums are those of one row at a time bit for bit.
+inline bool zero_row(const float* g, int64_t d, int64_t i) {
+  return g[i] == 0.f && g[d + i] == 0.f && g[2 * d + i] == 0.f && g[3 * d + i] == 0.f;
+}
+
 void w1_pass(float* __restrict w1, float* __restrict nw1, const float* __restrict g,
              const float* __restrict w2t, float* __restrict dw2t, int64_t d, int64_t h,
              const Params& prm, float neg_lr) {
   const float rho = prm.rho, omr = prm.one_minus_rho, eps = prm.eps;
-  {
   const float* t0 = w2t;
   const float* t1 = t0 + h;
   const float* t2 = t1 + h;
@@ -252,27 +257,63 @@ void w1_pass(float* __restrict w1, float* __restrict nw1, const float* __restric
   float* a1 = a0 + h;
   float* a2 = a1 + h;
   float* a3 = a2 + h;
-  for (int64_t i = 0; i < d; ++i) {
-    float* row = w1 + i * h;
+  auto decay = [&](int64_t i) {
     float* nrow = nw1 + i * h;
-    const float g0 = g[i], g1 = g[d + i], g2 = g[2 * d + i], g3 = g[3 * d + i];
-    if (g0 == 0.f && g1 == 0.f && g2 == 0.f && g3 == 0.f) {
-      for (int64_t k = 0; k < h; ++k) nrow[k] = rho * nrow[k];
+#pragma omp simd
+    for (int64_t k = 0; k < h; ++k) nrow[k] = rho * nrow[k];
+  };
+  int64_t i = 0;
+  while (i < d) {
+    if (zero_row(g, d, i)) {
+      decay(i++);
       continue;
     }
+    int64_t j = i + 1;  // the next live row; the zero rows between decay first
+    while (j < d && zero_row(g, d, j)) decay(j++);
+    float* ra = w1 + i * h;
+    float* na = nw1 + i * h;
+    const float p0 = g[i], p1 = g[d + i], p2 = g[2 * d + i], p3 = g[3 * d + i];
+    if (j == d) {  // the last live row, alone
+#pragma omp simd
+      for (int64_t k = 0; k < h; ++k) {
+        const float old = ra[k];
+        a0[k] += p0 * old;
+        a1[k] += p1 * old;
+        a2[k] += p2 * old;
+        a3[k] += p3 * old;
+        const float grad = p0 * t0[k] + p1 * t1[k] + p2 * t2[k] + p3 * t3[k];
+        const float v = omr * (grad * grad) + rho * na[k];
+        na[k] = v;
+        ra[k] = old + neg_lr * (grad / (std::sqrt(v) + eps));
+      }
+      break;
+    }
+    float* rb = w1 + j * h;
+    float* nb = nw1 + j * h;
+    const float q0 = g[j], q1 = g[d + j], q2 = g[2 * d + j], q3 = g[3 * d + j];
 #pragma omp simd
     for (int64_t k = 0; k < h; ++k) {
-      const float old = row[k];
-      a0[k] += g0 * old;
-      a1[k] += g1 * old;
-      a2[k] += g2 * old;
-      a3[k] += g3 * old;
-      const float grad = g0 * t0[k] + g1 * t1[k] + g2 * t2[k] + g3 * t3[k];
-      const float v = omr * (grad * grad) + rho * nrow[k];
-      nrow[k] = v;
-      row[k] = old + neg_lr * (grad / (std::sqrt(v) + eps));
+      const float oa = ra[k], ob = rb[k];
+      const float x0 = t0[k], x1 = t1[k], x2 = t2[k], x3 = t3[k];
+      float s0 = a0[k], s1 = a1[k], s2 = a2[k], s3 = a3[k];
+      s0 += p0 * oa;
+      s1 += p1 * oa;
+      s2 += p2 * oa;
+      s3 += p3 * oa;
+      a0[k] = s0 + q0 * ob;
+      a1[k] = s1 + q1 * ob;
+      a2[k] = s2 + q2 * ob;
+      a3[k] = s3 + q3 * ob;
+      const float ga = p0 * x0 + p1 * x1 + p2 * x2 + p3 * x3;
+      const float gb = q0 * x0 + q1 * x1 + q2 * x2 + q3 * x3;
+      const float va = omr * (ga * ga) + rho * na[k];
+      const float vb = omr * (gb * gb) + rho * nb[k];
+      na[k] = va;
+      nb[k] = vb;
+      ra[k] = oa + neg_lr * (ga / (std::sqrt(va) + eps));
+      rb[k] = ob + neg_lr * (gb / (std::sqrt(vb) + eps));
     }
-  }
+    i = j + 1;
   }
 }
 
