@@ -28,7 +28,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import runs
 from jaxswarm.runtime import sweep as sw
-from jaxswarm.runtime.devices import cpu_cores
+from jaxswarm.runtime.devices import cpu_cores, cpu_model, vector_isa
 from jaxswarm.runtime.runs import write_run
 from jaxswarm.runtime.tasks import square_task
 from tests.conftest import REPO as ROOT
@@ -255,7 +255,9 @@ def test_resume_after_sigkill_skips_finished_and_loses_none(tmp_path, presets, m
     toml = (folder / "config.toml").read_text()
     # config.toml says what ran, experiment.json what the (hashed) config asked for
     assert experiment.cfg.forward == "auto" and 'forward = "kernel"' in toml
-    assert json.loads((folder / "experiment.json").read_text())["requested"] == {"forward": "auto"}
+    recorded = json.loads((folder / "experiment.json").read_text())
+    assert recorded["requested"] == {"forward": "auto"}
+    assert recorded["machine"].startswith(f"{cpu_model()} | {vector_isa()} | flags ")
     older = [line for line in toml.splitlines() if not line.startswith("holes_as_visited")]
     (folder / "config.toml").write_text("\n".join(older) + "\n")
     stored = json.loads((folder / "experiment.json").read_text())

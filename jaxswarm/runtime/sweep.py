@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import jax
 from tqdm import tqdm
 
 from jaxswarm import __version__
@@ -41,6 +42,7 @@ from jaxswarm.config import (
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import KEYS as PQN_KEYS
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
+from jaxswarm.runtime.devices import cpu_signature
 from jaxswarm.runtime.files import atomic_write_text
 from jaxswarm.runtime.pqn_training import (
     LAST_PARAMS,
@@ -586,6 +588,8 @@ def _commit(
         "requested": {k: v for k, v in experiment.cfg.to_dict().items() if ran.get(k, v) != v},
         "hash_of": HASH_OF,
         "jaxswarm_version": __version__,
+        # a row's last bits follow the CPU's vector extension (docs/cluster.md): say which
+        "machine": f"{cpu_signature()} | jax {jax.__version__}",
         "sweep": sweep_name,
         "wall_s": time.perf_counter() - t0,
         "compile_s": result.compile_s,
