@@ -4,9 +4,9 @@
 caches and branch predictors stay warm. This script times the kernel where it really runs: it
 writes a copy of ``jaxswarm/kernels/paper_fit.cc`` with a clock read between the parts of
 ``fit_one`` into a temporary folder, builds that copy instead of the real one (its own cache
-key: the source differs), trains 2 episodes of 100 steps of SEEDS seeds (9x9, 3 UAVs, global,
-the code's defaults) in blocks of BLOCK, and prints the wall time per agent-step beside the
-kernel's time per fit and per part. The clock reads cost well under a microsecond per fit.
+key: the source differs), plays ``profile_step.py``'s work (2 episodes of 100 steps of SEEDS
+seeds, 9x9, 3 UAVs, global) in blocks of BLOCK, and prints the wall time per agent-step beside
+the kernel's time per fit and per part. The clock reads cost well under a microsecond per fit.
 
     python results/bench/experiments/kernel_in_training.py [SEEDS BLOCK]   # default 4 1
 
@@ -18,11 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
+from profile_step import compiled_blocks  # this folder: the same work as the profile
 
-from jaxswarm.config import TrainConfig
-from jaxswarm.core import train
 from jaxswarm.kernels import build
 
 PARTS = ("inputs to float", "fold", "targets' forwards", "epoch forward", "loss and G = X^T dZ",
@@ -84,18 +81,10 @@ def main() -> None:
     source = build.SOURCES / build.KERNELS["paper_fit"][0]
     (folder / source.name).write_text(instrumented(source.read_text()))
     build.SOURCES = folder
-    cfg = TrainConfig(
-        rows=9, cols=9, num_uavs=3, seeds=seeds, episodes=2, max_steps=100, forward="kernel"
-    )
-    init, run = train.make_stages(cfg, train.square_task(cfg))
-    states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), seeds))
-    until = jnp.int32(cfg.episodes)
-    blocks = jax.jit(lambda s, u: jax.lax.map(lambda x: run(x, u), s, batch_size=block))
-    compiled = blocks.lower(states, until).compile()
-    jax.block_until_ready(compiled(states, until))
+    cfg, _, call = compiled_blocks(seeds, block, "kernel")  # builds the copy, then plays once
     start = time.perf_counter()
     for _ in range(3):
-        jax.block_until_ready(compiled(states, until))
+        call()
     wall = (time.perf_counter() - start) / 3
     agent_steps = seeds * cfg.episodes * cfg.max_steps * cfg.num_uavs
     print(

@@ -34,9 +34,10 @@ from jaxswarm.core import train
 NOT_KERNELS = ("$", "ThunkExecutor", "PjitFunction", "CommonPjRt", "while.")
 
 
-def main() -> None:
-    seeds, block = (int(a) for a in sys.argv[1:3]) if len(sys.argv) > 2 else (1, 1)
-    forward = next((a.split("=", 1)[1] for a in sys.argv[3:] if a.startswith("forward=")), "folded")
+def compiled_blocks(seeds: int, block: int, forward: str):
+    """The profiled work: 2 episodes of 100 steps of ``seeds`` seeds (9x9, 3 UAVs, global, the
+    code's defaults) in vmapped blocks of ``block``, compiled and run once (the warm-up).
+    Returns ``(cfg, compiled, call)``; ``call()`` plays it again and blocks until it is done."""
     cfg = TrainConfig(
         rows=9, cols=9, num_uavs=3, seeds=seeds, episodes=2, max_steps=100, forward=forward
     )
@@ -45,16 +46,27 @@ def main() -> None:
     until = jnp.int32(cfg.episodes)
     blocks = jax.jit(lambda s, u: jax.lax.map(lambda x: run(x, u), s, batch_size=block))
     compiled = blocks.lower(states, until).compile()
-    jax.block_until_ready(compiled(states, until))
+
+    def call():
+        return jax.block_until_ready(compiled(states, until))
+
+    call()
+    return cfg, compiled, call
+
+
+def main() -> None:
+    seeds, block = (int(a) for a in sys.argv[1:3]) if len(sys.argv) > 2 else (1, 1)
+    forward = next((a.split("=", 1)[1] for a in sys.argv[3:] if a.startswith("forward=")), "folded")
+    cfg, compiled, call = compiled_blocks(seeds, block, forward)
     walls = []
     for _ in range(5):
         start = time.perf_counter()
-        jax.block_until_ready(compiled(states, until))
+        call()
         walls.append(time.perf_counter() - start)
     wall = statistics.median(walls)
     folder = tempfile.mkdtemp(prefix="jaxswarm-profile-")
     with jax.profiler.trace(folder):
-        jax.block_until_ready(compiled(states, until))
+        call()
     (path,) = glob.glob(f"{folder}/**/*.trace.json.gz", recursive=True)
     with gzip.open(path) as f:
         events = json.load(f)["traceEvents"]

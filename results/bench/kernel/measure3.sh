@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
-# The headline command with default flags, before (7d24850: forward = "folded" by default) and
-# after (forward = "auto", the fit kernel where it can run), back to back, nothing else running:
-#   results/bench/kernel/measure3.sh OLD_CHECKOUT [OUT]     (OLD_CHECKOUT: a worktree of 7d24850)
+# The headline command with default flags, before (OLD_CHECKOUT) and after (this checkout), back
+# to back, nothing else running:
+#   results/bench/kernel/measure3.sh OLD_CHECKOUT [OUT]     (OLD_CHECKOUT: the code before)
+# The eighteenth session ran it with a worktree of 7d24850 (forward = "folded" by default then;
+# measure3.txt), the nineteenth with one of 7659ed9 (the one-row W1 pass; measure4.txt, with a
+# third pair of the same two commands appended). The machine lines were added for the nineteenth.
 # Each side has its own empty cache folder: run 1 is a first run on the machine (it builds the
 # kernel, calibrates the seed block, compiles), run 2 the same command again (all cached).
 set -u
@@ -9,6 +12,7 @@ old=$1
 out=${2:-/tmp/jaxswarm-headline}
 mkdir -p "$out"
 echo "== start $(date -u +%FT%TZ) $(uptime)"
+nproc; grep -m1 "model name" /proc/cpuinfo; grep -c avx512f /proc/cpuinfo | sed "s/^/cpus with avx512f: /"
 git log --oneline -1
 git -C "$old" log --oneline -1
 for run in 1 2; do
