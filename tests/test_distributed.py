@@ -13,11 +13,17 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import numpy as np
 import pytest
 
+from jaxswarm.config import TrainConfig
+from jaxswarm.core.fit_kernel import bits_free_of_vmap
+from jaxswarm.core.train import make_stages
 from jaxswarm.runtime import devices as dist
-from tests.conftest import subprocess_env
+from jaxswarm.runtime.tasks import square_task
+from jaxswarm.runtime.training import RunnerCache, run_training
+from tests.conftest import assert_trees_equal, subprocess_env
 
 COMMON = """
 import sys
@@ -203,3 +209,29 @@ def test_bad_device_and_process_settings_are_one_line_errors(monkeypatch):
     with pytest.raises(ValueError, match="--devices 9"):
         dist.seed_mesh(9)
     assert dist.seed_mesh(1).shape == {"seeds": 1}
+
+
+@pytest.mark.parametrize("forward", ["folded", "kernel"])
+def test_a_block_of_one_is_played_unvmapped_only_where_the_bits_allow_it(forward):
+    """XLA's fit rounds differently without the vmap of a block of one, so its runs keep that
+    vmap (the committed rows were made with it); the kernel's bits are the same either way, and
+    its runs drop it. Either way a run gives the bits of the plain vmapped block of one."""
+    cfg = TrainConfig(
+        rows=3, cols=3, num_uavs=2, episodes=2, max_steps=12, seeds=2, forward=forward
+    )
+    task = square_task(cfg)
+    cache = RunnerCache()
+    result = run_training(cfg, task, devices=1, seed_block=1, cache=cache, log=lambda line: None)
+    (runner,) = cache.entries.values()
+    assert runner.vmap_one is (forward == "folded")
+    init, run = make_stages(cfg, task.env_params)
+    states = jax.jit(jax.vmap(init))(dist.global_keys(cfg.seed, cfg.seeds))
+    vmapped = jax.jit(lambda s: jax.lax.map(lambda x: run(x, cfg.episodes), s, batch_size=1))
+    assert_trees_equal(result.state.net, vmapped(states).net)
+    assert_trees_equal(result.state.metrics, vmapped(states).metrics)
+
+
+def test_only_the_kernel_has_bits_free_of_the_vmap():
+    for forward in ("folded", "folded-matmul", "plain"):
+        assert not bits_free_of_vmap(TrainConfig(forward=forward))
+    assert bits_free_of_vmap(TrainConfig(forward="kernel"))

@@ -22,6 +22,7 @@ from jaxswarm.config import ConfigError, TrainConfig, load_config
 from jaxswarm.core import fit_kernel, train
 from jaxswarm.core.paper import fit, make_optimizer
 from jaxswarm.kernels import build
+from jaxswarm.runtime.devices import map_blocks
 from jaxswarm.runtime.runs import config_to_toml
 from tests.conftest import assert_trees_equal, assert_weights_agree, tree_leaves
 from tests.test_learner import random_memory, random_params
@@ -192,13 +193,20 @@ def test_kernel_trainings_are_bit_identical_across_seed_block_widths():
     states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), 4))
     until = jnp.int32(cfg.episodes)
 
-    def blocks(width):
-        return jax.jit(lambda s: jax.lax.map(lambda x: run(x, until), s, batch_size=width))
+    def blocks(width, vmap_one=True):
+        def play(s):
+            return map_blocks(lambda x: run(x, until), s, width, vmap_one=vmap_one)
+
+        return jax.jit(play)
 
     one, two, four = (blocks(w)(states) for w in (1, 2, 4))
+    unvmapped = blocks(1, vmap_one=False)(states)  # the runner's block of one with the kernel
     assert_trees_equal(one.net, two.net)
     assert_trees_equal(one.net, four.net)
     assert_trees_equal(one.metrics, four.metrics)
+    assert_trees_equal(one.net, unvmapped.net)
+    assert_trees_equal(one.opt_state, unvmapped.opt_state)
+    assert_trees_equal(one.metrics, unvmapped.metrics)
     assert not leaves_equal(
         one.net["params"]["hidden"]["kernel"][0], one.net["params"]["hidden"]["kernel"][1]
     )

@@ -44,10 +44,10 @@ from jaxswarm.bench import hlo
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
-from jaxswarm.core.fit_kernel import kernel_unavailable, resolve_forward
+from jaxswarm.core.fit_kernel import bits_free_of_vmap, kernel_unavailable, resolve_forward
 from jaxswarm.core.paper import fit
 from jaxswarm.runtime import compile_cache
-from jaxswarm.runtime.devices import cpu_model, vector_isa
+from jaxswarm.runtime.devices import cpu_model, map_blocks, vector_isa
 
 # Recorded, not re-measured (docs/original-code.md): the published TensorFlow code's
 # steady state on a 2-core x86 CPU, 5x5/1 UAV and 9x9/3 UAVs.
@@ -245,7 +245,8 @@ def learner_throughput(
     ``looped=False``: ``jit(vmap(run))`` over ``seeds``; ``looped=True``: ``jit(run)`` of one seed
     called ``seeds`` times in a Python loop (dispatch is asynchronous; blocks at the end);
     ``seed_block=B``: one compiled call playing blocks of ``B`` vmapped seeds one after another
-    (``lax.map(..., batch_size=B)``, the CLI's default layout on a CPU with ``B = 1``).
+    (``devices.map_blocks``, as the runner plays them: the CLI's default layout on a CPU has
+    ``B = 1``, unvmapped with the fit kernel).
     ``forward``: how the network is evaluated and fitted (``TrainConfig.forward``; the default
     "auto" is ``"kernel"``, the fit as one C++ kernel, where it can run, else ``"folded"``).
     """
@@ -326,9 +327,10 @@ def _compiled_run(cfg: TrainConfig, states, until, seed_block: int | None):
     """``run`` of ``cfg`` compiled for ``states`` in the vmapped or seed-block layout."""
     _, run = train.make_stages(cfg, train.square_task(cfg))
     if seed_block:
+        vmap_one = not bits_free_of_vmap(cfg)
 
         def blocks(states, until):
-            return jax.lax.map(lambda s: run(s, until), states, batch_size=seed_block)
+            return map_blocks(lambda s: run(s, until), states, seed_block, vmap_one=vmap_one)
 
         return jax.jit(blocks).lower(states, until).compile()
     return jax.jit(jax.vmap(run, in_axes=(0, None))).lower(states, until).compile()

@@ -91,6 +91,14 @@ def concrete(cfg: TrainConfig) -> TrainConfig:
     return resolved
 
 
+def bits_free_of_vmap(cfg: TrainConfig) -> bool:
+    """Whether a run's bits are the same with its seeds vmapped in blocks of any width, one
+    included, or not vmapped at all: true of the kernel, which loops over whatever batch XLA
+    hands it (tests/test_fit_kernel.py), not of XLA's fits, whose batched matmuls round
+    differently. Where true, ``devices.map_blocks`` may play a block of one seed unvmapped."""
+    return concrete(cfg).forward == "kernel"
+
+
 def _rms_state(opt_state: optax.OptState) -> optax.ScaleByRmsState:
     state = opt_state[0]
     if not isinstance(state, optax.ScaleByRmsState) or any(

@@ -42,6 +42,7 @@ import numpy as np
 
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.env import EnvParams
+from jaxswarm.core.fit_kernel import bits_free_of_vmap
 from jaxswarm.core.train import make_stages
 from jaxswarm.kernels.build import CACHE_ENV as CACHE_ENV  # the variable naming the folder
 from jaxswarm.kernels.build import cache_root
@@ -82,7 +83,16 @@ def shape_of(cfg: TrainConfig, params: EnvParams, devices: int, per_device: int)
         if k not in _NOT_SHAPE and not isinstance(v, float) and v is not None
     }
     grid = list(np.asarray(params.visitable).shape)
-    return {**static, "grid": grid, "devices": devices, "seeds_per_device": per_device}
+    # width 1 unvmapped (devices.map_blocks) is another program than width 1 vmapped: a field
+    # of its own, so that a choice measured before it existed is measured again
+    one = "unvmapped" if bits_free_of_vmap(cfg) else "vmapped"
+    return {
+        **static,
+        "grid": grid,
+        "devices": devices,
+        "seeds_per_device": per_device,
+        "block_of_one": one,
+    }
 
 
 def shape_key(shape: dict) -> str:
@@ -109,13 +119,20 @@ def measure(
 ) -> dict[int, float]:
     """Median agent-steps/s of real seeds for each width in ``blocks`` (module docstring)."""
     init, run = make_stages(cfg, params)
+    vmap_one = not bits_free_of_vmap(cfg)
     width = max(blocks)
     group = width * mesh.size
     keys = dist.global_keys(cfg.seed, group)
     played: dict[int, tuple[dist.SeedRunner, dist.Group]] = {}
     for block in blocks:
         runner = dist.SeedRunner(
-            init, run, group=group, episodes=cfg.episodes, block=block, mesh=mesh
+            init,
+            run,
+            group=group,
+            episodes=cfg.episodes,
+            block=block,
+            mesh=mesh,
+            vmap_one=vmap_one,
         )
         seeds, _ = runner.play(runner.place(keys, group), steps)  # warm: first-call costs
         played[block] = runner, seeds

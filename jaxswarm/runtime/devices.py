@@ -8,7 +8,8 @@ chunks and checkpoints) and by ``jaxswarm-sweep``:
 - a group is split over the local devices of a 1-D ``Mesh`` (axis ``"seeds"``) into contiguous
   blocks of one width, and its state is one global ``jax.Array`` per leaf with a
   ``NamedSharding`` over that mesh;
-- each device plays its block ``block`` vmapped seeds at a time (``lax.map``), in calls of a
+- each device plays its block ``block`` vmapped seeds at a time (``lax.map``, ``map_blocks``;
+  a block of one seed is played without vmap where the learner's bits allow it), in calls of a
   fixed number of steps (``train.make_stages``' ``run``).
 
 Per-seed results depend only on the seed, the config and ``block``: not on the number of
@@ -187,6 +188,23 @@ def default_seed_block(seeds_per_device: int, platform: str | None = None) -> in
     return 1 if (platform or jax.default_backend()) == "cpu" else seeds_per_device
 
 
+def map_blocks(f: Callable, xs: Any, block: int, *, vmap_one: bool = True) -> Any:
+    """``lax.map(f, xs)`` over the leading (seed) axis, ``block`` seeds vmapped per step.
+
+    ``vmap_one=False`` plays a block of one seed without any vmap. It matters for the step loop:
+    a vmapped ``while_loop`` has a batched predicate even at width 1, so JAX ends every step
+    with a select between the new and the old state, and XLA copies the whole state (networks,
+    optimiser, memories) each step to keep the old one alive: at 9x9 and 3 UAVs with the fit
+    kernel, 1.2-1.3x of the step's time (results/bench/kernel/README.md). The XLA fits round
+    differently with and without that batch axis of one, so the layouts they recorded keep it
+    (``vmap_one=True``, the default); the kernel's bits are the same either way
+    (``fit_kernel.bits_free_of_vmap``, tests/test_fit_kernel.py).
+    """
+    if block == 1 and not vmap_one:
+        return jax.lax.map(f, xs)
+    return jax.lax.map(f, xs, batch_size=block)
+
+
 @dataclass
 class Group:
     """A group of seeds on the devices: ``state`` has global leaves sharded over the mesh,
@@ -220,6 +238,8 @@ class SeedRunner:
     ``init(key) -> state`` and ``run(state, until_episode, max_steps) -> state`` are the per-seed
     stages of ``train.make_stages``. Every device holds ``width`` seeds (a multiple of
     ``block``) whatever the group's real size, so one compilation per device serves all groups.
+    ``vmap_one=False`` plays a block of one seed unvmapped (``map_blocks``): only for learners
+    whose bits do not depend on it (``fit_kernel.bits_free_of_vmap``).
     """
 
     def __init__(
@@ -231,6 +251,7 @@ class SeedRunner:
         episodes: int,
         block: int | None = None,
         mesh: Mesh | None = None,
+        vmap_one: bool = True,
     ):
         if group < 1:
             raise DistributedError(f"need at least one seed per group, got {group}")
@@ -241,10 +262,14 @@ class SeedRunner:
         platform = self.devices[0].platform
         self.block = min(block or default_seed_block(per_device, platform), per_device)
         self.width = math.ceil(per_device / self.block) * self.block
+        self.vmap_one = vmap_one
         batch = self.block
 
         def blocks(state, until, max_steps):
-            return jax.lax.map(lambda s: run(s, until, max_steps), state, batch_size=batch)
+            def one(s):
+                return run(s, until, max_steps)
+
+            return map_blocks(one, state, batch, vmap_one=vmap_one)
 
         self.init = init  # per seed: checkpoints take their template from it
         self._init_jit, self._run_jit = jax.jit(jax.vmap(init)), jax.jit(blocks)

@@ -26,7 +26,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.fit_kernel import FALLBACK, resolve_forward
+from jaxswarm.core.fit_kernel import FALLBACK, bits_free_of_vmap, resolve_forward
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import TrainState, make_stages
 from jaxswarm.runtime import calibrate, guards
@@ -159,7 +159,13 @@ def run_training(
     def build() -> dist.SeedRunner:
         init, run = make_stages(cfg, task.env_params)
         return dist.SeedRunner(
-            init, run, group=group, episodes=cfg.episodes, block=seed_block, mesh=mesh
+            init,
+            run,
+            group=group,
+            episodes=cfg.episodes,
+            block=seed_block,
+            mesh=mesh,
+            vmap_one=not bits_free_of_vmap(cfg),
         )
 
     recipe = json.dumps(task.recipe, sort_keys=True)

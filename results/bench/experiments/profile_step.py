@@ -30,6 +30,8 @@ import jax.numpy as jnp
 
 from jaxswarm.config import TrainConfig
 from jaxswarm.core import train
+from jaxswarm.core.fit_kernel import bits_free_of_vmap
+from jaxswarm.runtime.devices import map_blocks
 
 NOT_KERNELS = ("$", "ThunkExecutor", "PjitFunction", "CommonPjRt", "while.")
 
@@ -44,7 +46,8 @@ def compiled_blocks(seeds: int, block: int, forward: str):
     init, run = train.make_stages(cfg, train.square_task(cfg))
     states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), seeds))
     until = jnp.int32(cfg.episodes)
-    blocks = jax.jit(lambda s, u: jax.lax.map(lambda x: run(x, u), s, batch_size=block))
+    vmap_one = not bits_free_of_vmap(cfg)  # as the runner plays a block (devices.map_blocks)
+    blocks = jax.jit(lambda s, u: map_blocks(lambda x: run(x, u), s, block, vmap_one=vmap_one))
     compiled = blocks.lower(states, until).compile()
 
     def call():
