@@ -956,7 +956,10 @@ def write_readme(path: Path, report: dict) -> None:
             "",
             "agent-steps/s = agent-steps played (from the metrics) / median run time; "
             "FLOP/s and utilisation use the counts below; `vmap` = `jit(vmap(run))` over seeds, "
-            "`loop` = `jit(run)` called once per seed from Python; best call = agent-steps / the "
+            "`loop` = `jit(run)` called once per seed from Python; `blockB` = blocks of B "
+            "vmapped seeds played one after another in one call (`devices.map_blocks`; a block "
+            "of one runs unvmapped with the kernel, vmapped with the XLA fits, as `jaxswarm-train` "
+            "plays it); best call = agent-steps / the "
             "fastest timed call (closest to an unloaded machine); vs plain reference = this "
             "case's median rate over that of the same work with `forward = \"plain\"` (flax's "
             "two layers, no fold) in the same layout, the two timed in turn (`--quick`); "
