@@ -1017,9 +1017,13 @@ def write_readme(path: Path, report: dict) -> None:
             "|---|---|---|---|---|---|---|",
         ]
         for r in prof:
+            # the fit kernel's arithmetic is invisible to XLA's cost analysis (it counts zero or
+            # less for a custom call): no figure rather than a wrong one
+            flops = r["xla_flops_per_fit"]
+            flops_cell = f"{flops / 1e6:.2f} M" if flops > 0 else "- (inside the fit kernel)"
             lines.append(
                 f"| {r['map']} | {r['uavs']} | {r['seeds']} | {_fmt(r['fits_per_s'])} | "
-                f"{_pct(r['fit_share_of_step'])} | {r['xla_flops_per_fit'] / 1e6:.2f} M | "
+                f"{_pct(r['fit_share_of_step'])} | {flops_cell} | "
                 f"{r['xla_bytes_per_fit'] / 1e6:.2f} M |"
             )
         lines.append("")
