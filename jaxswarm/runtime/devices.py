@@ -195,7 +195,7 @@ def map_blocks(f: Callable, xs: Any, block: int, *, vmap_one: bool = True) -> An
     a vmapped ``while_loop`` has a batched predicate even at width 1, so JAX ends every step
     with a select between the new and the old state, and XLA copies the whole state (networks,
     optimiser, memories) each step to keep the old one alive: at 9x9 and 3 UAVs with the fit
-    kernel, 1.2-1.3x of the step's time (results/bench/kernel/README.md). The XLA fits round
+    kernel, the step was 1.1-1.3x slower for it (results/bench/kernel/README.md). The XLA fits round
     differently with and without that batch axis of one, so the layouts they recorded keep it
     (``vmap_one=True``, the default); the kernel's bits are the same either way
     (``fit_kernel.bits_free_of_vmap``, tests/test_fit_kernel.py).

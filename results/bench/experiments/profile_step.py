@@ -1,7 +1,8 @@
 """Where the paper learner's step spends its time on a CPU: a profile by kernel (issue 15).
 
 Plays 100 steps x 2 episodes of SEEDS seeds (9x9, 3 UAVs, global, the code's defaults) in
-vmapped blocks of BLOCK seeds, played one after another in one call, under ``jax.profiler.trace``,
+blocks of BLOCK seeds (``devices.map_blocks``, as the runner plays them: a block of one is
+unvmapped with the fit kernel), played one after another in one call, under ``jax.profiler.trace``,
 and sums the trace's kernel events by name. It also times the same call without the profiler
 (median of 5), so the profiler's own cost per event shows as the gap between the two. The shares
 survive a loaded machine better than the absolute times.
@@ -38,7 +39,7 @@ NOT_KERNELS = ("$", "ThunkExecutor", "PjitFunction", "CommonPjRt", "while.")
 
 def compiled_blocks(seeds: int, block: int, forward: str):
     """The profiled work: 2 episodes of 100 steps of ``seeds`` seeds (9x9, 3 UAVs, global, the
-    code's defaults) in vmapped blocks of ``block``, compiled and run once (the warm-up).
+    code's defaults) in blocks of ``block`` as the runner plays them, compiled and run once.
     Returns ``(cfg, compiled, call)``; ``call()`` plays it again and blocks until it is done."""
     cfg = TrainConfig(
         rows=9, cols=9, num_uavs=3, seeds=seeds, episodes=2, max_steps=100, forward=forward
