@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -52,6 +53,20 @@ def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
         # fixed work: every seed played every step of every episode
         assert r["agent_steps"] == r["seeds"] * r["episodes"] * r["max_steps"] * r["uavs"]
         assert r["executed_util"] > 0 and r["paper_util"] > r["executed_util"]
+        # the FLOPs of the forward that ran, against every core's peak and one core's
+        cost = bench.flops_per_agent_step(3, 3, TrainConfig(forward=r["forward"]))
+        assert r["executed_flops_per_s"] == pytest.approx(
+            cost["executed_flops"] * r["agent_steps_per_s"]
+        )
+    peaks = {r.get("cores"): r for r in lines if r["case"] == "peak_matmul"}
+    for r in learner:
+        assert r["executed_util"] == pytest.approx(
+            r["executed_flops_per_s"] / peaks[max(peaks)]["flops_per_s"]
+        )
+        if 1 in peaks and max(peaks) > 1:
+            assert r["executed_util_core"] == pytest.approx(
+                r["executed_flops_per_s"] / peaks[1]["flops_per_s"]
+            )
     assert lines[-1]["case"] == "summary"
 
 
@@ -91,6 +106,16 @@ def test_smoke_runs_the_headline_command_in_a_fresh_process(smoke):
     assert head["command"].startswith("jaxswarm-train --map 3x3")
     assert head["wall_s"] >= head["run_s"] > 0 and head["agent_steps"] > 0
     assert head["agent_steps_per_s_wall"] == pytest.approx(head["agent_steps"] / head["wall_s"])
+    # read back from the run's config: what ran, and its FLOPs against every core's peak
+    assert (head["map"], head["forward"]) == ("3x3", "kernel")
+    peak = max((r for r in lines if r["case"] == "peak_matmul"), key=lambda r: r["cores"])
+    cost = bench.flops_per_agent_step(3, 3, TrainConfig(forward="kernel"))
+    assert head["executed_util"] == pytest.approx(
+        cost["executed_flops"] * head["agent_steps_per_s"] / peak["flops_per_s"]
+    )
+    share = lines[-1]["targets"]["headline_peak_share_all_cores"]
+    assert share["measured"] == head["executed_util"]
+    assert "headline_wall_s" not in lines[-1]["targets"]  # only the headline command's own
 
 
 @pytest.mark.slow
@@ -163,6 +188,34 @@ def test_flop_and_byte_counts_match_hand_arithmetic_for_9x9():
     assert cost["bytes"] == 14 * 40_581 * 4 + 2 * 60 * 243 == 2_301_696
 
 
+def test_the_fit_kernels_flop_and_byte_counts_by_hand_for_9x9():
+    cost = bench.flops_per_agent_step(9, 9, TrainConfig(forward="kernel"))
+    rmsprop = 10 * 41_420 * 2
+    # folds: to act (XLA), the targets' (also the first epoch's), the second epoch's: 3 x
+    # 162,992 MACs; per sample: act 1, targets 2 x 60, the second epoch's forward 60, G 2 x 60
+    # = 301 x 972; backward 2 x 2 x 162,324
+    macs = 3 * 162_992 + 301 * 972 + 4 * 162_324
+    assert cost["executed_flops"] == 2 * macs + rmsprop == 3_690_088
+    # W1-sized arrays: the act fold, the targets' fold, 2 passes x 4, the second epoch's fold
+    assert cost["bytes"] == 11 * 40_581 * 4 + 2 * 60 * 243
+    # a fit that zeroes a channel runs its own first forward: 60 more samples
+    zeros = bench.flops_per_agent_step(
+        9, 9, TrainConfig(forward="kernel", train_third_channel="zeros")
+    )
+    assert zeros["executed_flops"] == cost["executed_flops"] + 2 * 60 * 972
+    # "auto" counts the XLA fit as written (what the tables have always shown)
+    assert bench.flops_per_agent_step(9, 9, TrainConfig())["executed_flops"] == 4_132_712
+
+
+@pytest.mark.skipif(not hasattr(bench.os, "sched_setaffinity"), reason="needs CPU affinity")
+def test_the_one_core_peak_runs_in_a_child_held_to_one_cpu():
+    record = bench.peak_matmul_one_core(n=64, repeats=2)
+    assert record is not None and record["case"] == "peak_matmul"
+    assert record["cores"] == 1 and record["cpu"] == min(os.sched_getaffinity(0))
+    assert record["flops_per_s"] >= record["median_flops_per_s"] > 0
+    assert bench.peak_matmul(n=64, repeats=2)["cores"] == len(os.sched_getaffinity(0))
+
+
 def test_flops_grow_with_the_map_and_the_algebra_saves_work():
     small, large = (bench.flops_per_agent_step(s, s, TrainConfig()) for s in (5, 15))
     assert large["executed_flops"] > small["executed_flops"]
@@ -208,6 +261,7 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
         "run_s": 1.0,
         "repeats": 3,
         "executed_flops_per_s": 1e9,
+        "executed_util_core": 0.25,
         "paper_flops_per_s": 1e10,
         "bytes_per_s": 1e9,
     }
@@ -236,6 +290,7 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
     text = path.read_text()
     assert "keep me" in text and "old table" not in text
     assert "| 9x9 | 3 | global | 64 | vmap | folded | 20 x 1 | 3,500 | 3,840 |" in text
+    assert "| 1.00 | - | 25.0% | - |" in text  # exec GFLOP/s, of every core's peak, of one core's
     assert "load average: 2.0" in text
 
 

@@ -41,7 +41,7 @@ from matplotlib.ticker import NullLocator
 from jaxswarm.bench import coverage as bench_coverage
 from jaxswarm.bench import env as bench_env
 from jaxswarm.bench import hlo
-from jaxswarm.config import TrainConfig
+from jaxswarm.config import TrainConfig, load_config
 from jaxswarm.core import train
 from jaxswarm.core.env import NUM_ACTIONS
 from jaxswarm.core.fit_kernel import bits_free_of_vmap, kernel_unavailable, resolve_forward
@@ -62,6 +62,7 @@ COVERAGE_TARGET = 50_000
 ALL_CASES = ("peak", "env", "learner", "coverage", "headline", "loop", "profile", "scaling")
 # the command the project is known by (issue 15's target: <= 2 minutes on this 2-core CPU)
 HEADLINE = ("--map", "9x9", "--uavs", "3", "--seeds", "64")
+HEADLINE_WALL_S = 120.0
 DEFAULT_OUT = Path("results/bench/local")  # git-ignored; the tracked results are in results/bench
 F32 = 4  # bytes
 
@@ -90,6 +91,15 @@ def flops_per_agent_step(rows: int, cols: int, cfg: TrainConfig) -> dict[str, fl
       (folds to act and for targets) + per epoch 6 (fold, ``W1^T G``, RMSprop reads ``W1`` and
       ``nu`` and writes both; ``dW1`` fused into the update), plus reading the bool replay memory
       (``2 M D`` bytes).
+
+    With ``cfg.forward == "kernel"`` (concrete: "auto" counts as the XLA fit as written),
+    ``executed`` and ``bytes`` are the fit kernel's own (``kernels/paper_fit.cc``): its first
+    epoch runs on the targets' fold and, unless the fit zeroes an input channel
+    (``train_third_channel = "zeros"``), on the targets' forward of the inputs; per epoch one
+    pass reads and writes ``W1`` and ``nu`` while forming ``dW2``, and a fold follows every
+    epoch but the last: 2 + 4 E + (E - 1) ``W1``-sized arrays move. Both are dense counts: the
+    kernel also skips the sqrt and divide of the ``W1`` rows whose input no sample sets, which
+    depends on the data, so for it they are an upper bound.
     """
     d = rows * cols * cfg.num_channels
     h, a, m, e = cfg.hidden, NUM_ACTIONS, cfg.memory_size, cfg.epochs
@@ -100,9 +110,16 @@ def flops_per_agent_step(rows: int, cols: int, cfg: TrainConfig) -> dict[str, fl
     fold = d * h * a + h * a  # MACs: W1 @ W2 and b1 @ W2
     macs = fold + d * a  # act
     macs += fold + 2 * m * d * a  # targets
-    macs += e * (fold + m * d * a + m * d * a + 2 * d * h * a)  # epochs: fwd, G, dW1, dW2
+    if cfg.forward == "kernel":
+        shared = 0 if cfg.train_third_channel == "zeros" else 1  # the targets' forward reused
+        macs += e * (m * d * a + 2 * d * h * a)  # epochs: G, dW1 and dW2
+        macs += (e - shared) * m * d * a + (e - 1) * fold  # the other forwards and folds
+        arrays = 2 + 4 * e + (e - 1)
+    else:
+        macs += e * (fold + m * d * a + m * d * a + 2 * d * h * a)  # epochs: fwd, G, dW1, dW2
+        arrays = 2 + 6 * e
     executed = 2.0 * macs + rmsprop
-    traffic = (2 + 6 * e) * d * h * F32 + 2 * m * d
+    traffic = arrays * d * h * F32 + 2 * m * d
     return {
         "obs_dim": d,
         "params": params,
@@ -158,7 +175,28 @@ def peak_matmul(n: int = 1024, repeats: int = 20) -> dict:
         "median_flops_per_s": 2.0 * n**3 / median_s,
         "run_s": best_s,
         "repeats": repeats,
+        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
     }
+
+
+def peak_matmul_one_core(n: int = 1024, repeats: int = 20) -> dict | None:
+    """``peak_matmul`` in a child process held to one CPU (its affinity set before JAX starts,
+    so XLA's thread pool has one core): the ceiling of work that runs on one core, as one
+    device's learner does. ``peak_matmul`` in this process uses every core it may run on (XLA
+    splits a large matmul over its thread pool). None where the affinity cannot be set (not
+    Linux) or the child fails."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cpu = min(os.sched_getaffinity(0))
+    code = (
+        f"import json, os; os.sched_setaffinity(0, {{{cpu}}}); "
+        "from jaxswarm.bench.run import peak_matmul; "
+        f"print(json.dumps(peak_matmul({int(n)}, {int(repeats)})))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    if done.returncode != 0 or not done.stdout.strip():
+        return None
+    return {**json.loads(done.stdout.strip().splitlines()[-1]), "cores": 1, "cpu": cpu}
 
 
 def stream_bandwidth(num_bytes: int, repeats: int = 5) -> dict:
@@ -542,8 +580,11 @@ def headline_run(flags: tuple[str, ...]) -> dict:
             tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
             raise BenchError(f"headline run failed ({done.returncode}): {tail}")
         summary = json.loads((out / "summary.json").read_text())
+        ran = load_config(out / "config.toml")
     return {
         "case": "headline",
+        "map": f"{ran.rows}x{ran.cols}",
+        "forward": ran.forward,
         "command": "jaxswarm-train " + " ".join(flags),
         "wall_s": wall,
         "compile_s": summary.get("compile_s"),
@@ -556,23 +597,43 @@ def headline_run(flags: tuple[str, ...]) -> dict:
     }
 
 
-def _annotate(record: dict, peak: dict, bandwidth: dict) -> dict:
-    """Add FLOP/s and bandwidth utilisation to a learner record (peak and DRAM bandwidth)."""
+def _annotate(record: dict, peak: dict, bandwidth: dict, peak_core: dict | None = None) -> dict:
+    """Add FLOP/s and bandwidth utilisation to a learner record: against the matmul peak of
+    every core (``executed_util``, ``paper_util``) and of one (``executed_util_core``: one
+    device's learner runs on one core), and against the bandwidths. The FLOPs are those of the
+    ``forward`` that ran (``flops_per_agent_step``)."""
     rows, cols = map(int, record["map"].split("x"))
-    cost = flops_per_agent_step(rows, cols, TrainConfig())
+    cost = flops_per_agent_step(rows, cols, TrainConfig(forward=record.get("forward", "folded")))
     rate = record["agent_steps_per_s"]
     out = dict(record)
+    out["executed_flops_per_agent_step"] = cost["executed_flops"]
     out["executed_flops_per_s"] = cost["executed_flops"] * rate
     out["paper_flops_per_s"] = cost["paper_flops"] * rate
     out["bytes_per_s"] = cost["bytes"] * rate
     if peak:
         out["executed_util"] = out["executed_flops_per_s"] / peak["flops_per_s"]
         out["paper_util"] = out["paper_flops_per_s"] / peak["flops_per_s"]
+    if peak_core:
+        out["executed_util_core"] = out["executed_flops_per_s"] / peak_core["flops_per_s"]
     if bandwidth:
         out["bandwidth_util"] = {
             _size_name(b["array_bytes"]): out["bytes_per_s"] / b["bytes_per_s"]
             for b in bandwidth.values()
         }
+    return out
+
+
+def _annotate_headline(record: dict, peak: dict) -> dict:
+    """The headline run's executed FLOP/s over its run time, against the matmul peak of every
+    core (the run has a device per core)."""
+    rows, cols = map(int, record["map"].split("x"))
+    cost = flops_per_agent_step(rows, cols, TrainConfig(forward=record["forward"]))
+    out = dict(record)
+    out["executed_flops_per_agent_step"] = cost["executed_flops"]
+    if record.get("agent_steps_per_s"):
+        out["executed_flops_per_s"] = cost["executed_flops"] * record["agent_steps_per_s"]
+        if peak:
+            out["executed_util"] = out["executed_flops_per_s"] / peak["flops_per_s"]
     return out
 
 
@@ -594,8 +655,13 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
         emit(record)
         return record
 
-    if "peak" in cases or "learner" in cases or "coverage" in cases:
+    peak_core: dict | None = None
+    if cases & {"peak", "learner", "coverage", "headline"}:
         peak = add(peak_matmul(plan.matmul_n, max(4 * plan.repeats, 12)))
+        if (peak.get("cores") or 1) > 1:
+            peak_core = peak_matmul_one_core(plan.matmul_n, max(4 * plan.repeats, 12))
+            if peak_core is not None:
+                add(peak_core)
         for num_bytes in plan.bandwidth_bytes:
             bandwidth[num_bytes] = add(stream_bandwidth(num_bytes, max(plan.repeats, 3)))
     if "env" in cases:
@@ -630,7 +696,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
             forward=forward,
         )
         record, extra = (result[0], result[1:]) if state else (result, ())
-        record = _annotate(record, peak, bandwidth)
+        record = _annotate(record, peak, bandwidth, peak_core)
         if tag:
             record["suite"] = tag
         add(record)
@@ -687,7 +753,7 @@ def run_bench(mode: str, cases: Iterable[str], emit: Callable[[dict], None]) -> 
                 )
 
     if "headline" in cases:
-        add(headline_run(plan.headline))
+        add(_annotate_headline(headline_run(plan.headline), peak))
 
     done: dict[tuple, dict] = {}
     states: dict[tuple, tuple] = {}  # (cfg, final state) of the profiled cases
@@ -780,6 +846,36 @@ def summarise(records: list[dict]) -> dict:
                 "measured": value,
                 "target": target,
                 "met": value >= target,
+            }
+    # issue 15's share of the matmul peak, on the cores the work runs on: one device's learner
+    # on one core (the CLI's layout, blocks of one; the 64-seed rows), the headline on all
+    shares = [
+        r
+        for r in records
+        if r["case"] == "learner"
+        and (r["map"], r["uavs"], r["seeds"], r["controller"]) == ("9x9", 3, 64, "global")
+        and r.get("suite") in (None, "block")
+        and "executed_util_core" in r
+    ]
+    if shares:
+        value = max(r["executed_util_core"] for r in shares)
+        targets["learner_9x9_3uav_64seeds_peak_share_one_core"] = {
+            "measured": value,
+            "target": 0.5,
+            "met": value >= 0.5,
+        }
+    for r in records:
+        if r["case"] == "headline" and "executed_util" in r:
+            targets["headline_peak_share_all_cores"] = {
+                "measured": r["executed_util"],
+                "target": 0.5,
+                "met": r["executed_util"] >= 0.5,
+            }
+        if r["case"] == "headline" and r["command"] == "jaxswarm-train " + " ".join(HEADLINE):
+            targets["headline_wall_s"] = {
+                "measured": r["wall_s"],
+                "target": HEADLINE_WALL_S,
+                "met": r["wall_s"] <= HEADLINE_WALL_S,
             }
     env_map, env_uavs, env_batch, env_target = ENV_TARGET
     for r in records:
@@ -884,8 +980,10 @@ def write_readme(path: Path, report: dict) -> None:
             median = r.get("median_flops_per_s")  # absent: a record made before, a median
             how = "median" if median is None else f"fastest of {r['repeats']} calls"
             shown = "" if median is None else f" (median {median / 1e9:.1f})"
+            cores = r.get("cores")  # absent: a record made before (every core)
+            on = "" if cores is None else f"{cores} core{'s' if cores > 1 else ''}, "
             lines.append(
-                f"| f32 matmul {r['n']}x{r['n']} (jit, {how}) | "
+                f"| f32 matmul {r['n']}x{r['n']} (jit, {on}{how}) | "
                 f"{r['flops_per_s'] / 1e9:.1f} GFLOP/s{shown} |"
             )
         for r in bws:
@@ -900,7 +998,14 @@ def write_readme(path: Path, report: dict) -> None:
             f"`{r['command']}` in a fresh process: {r['wall_s']:.0f} s of wall time, compile "
             f"included ({r['compile_s']:.0f} s compile, {r['run_s']:.0f} s run), on "
             f"{r['devices']} device(s) with seed block {r['seed_block']}: "
-            f"{_fmt(r['agent_steps_per_s_wall'])} agent-steps/s over the wall time.",
+            f"{_fmt(r['agent_steps_per_s_wall'])} agent-steps/s over the wall time."
+            + (
+                f" Over its run time it executed {r['executed_flops_per_s'] / 1e9:.1f} GFLOP/s "
+                f"(the count of forward = {r['forward']}), {_pct(r['executed_util'])} of the "
+                "matmul peak of every core."
+                if "executed_util" in r
+                else ""
+            ),
             "",
         ]
     covs = [r for r in recs if r["case"] == "coverage_learner"]
@@ -968,12 +1073,15 @@ def write_readme(path: Path, report: dict) -> None:
             "forward = the `TrainConfig.forward` that ran (the default, `auto`, is `kernel` "
             "where it can run: the fit as one C++ kernel, `jaxswarm/kernels/paper_fit.cc`; "
             "else `folded`, the fit as XLA kernels; rows of the `forward` suite are the other "
-            "value, timed beside the default).",
+            "value, timed beside the default); exec util = executed FLOP/s (the count of the "
+            "`forward` that ran) over the matmul peak of every core, one core = over that of "
+            "one core: a case runs on one device, and one device's blocks run on one core "
+            "(a wide vmap also splits some larger ops over the others).",
             "",
             "| map | UAVs | ctrl | seeds | mode | forward | steps x eps | "
             "agent-steps/s (min-max) | best call | vs plain reference | compile s | run s | "
-            "exec GFLOP/s | exec util | paper util | GB/s | kernels / agent-step |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "exec GFLOP/s | exec util | one core | paper util | GB/s | kernels / agent-step |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in learners:
             spread = ""
@@ -988,6 +1096,7 @@ def write_readme(path: Path, report: dict) -> None:
                 f"{_fmt(r['agent_steps'] / min(r['times_s']))} | {versus} | "
                 f"{r['compile_s']:.1f} | {r['run_s']:.2f} | "
                 f"{r['executed_flops_per_s'] / 1e9:.2f} | {_pct(r.get('executed_util'))} | "
+                f"{_pct(r.get('executed_util_core'))} | "
                 f"{_pct(r.get('paper_util'))} | {r['bytes_per_s'] / 1e9:.2f} | "
                 f"{_kernels(r.get('kernels_per_agent_step'))} |"
             )
@@ -1028,22 +1137,28 @@ def write_readme(path: Path, report: dict) -> None:
             )
         lines.append("")
     cost = {s: flops_per_agent_step(s, s, TrainConfig()) for s in (5, 9, 15)}
+    kernel = {s: flops_per_agent_step(s, s, TrainConfig(forward="kernel")) for s in (5, 9, 15)}
     lines += [
         "## FLOPs and bytes per agent-step (analytic, `flops_per_agent_step`)",
         "",
-        "| map | obs_dim | params | paper-algorithm FLOPs | executed FLOPs | bytes |",
-        "|---|---|---|---|---|---|",
+        "| map | obs_dim | params | paper-algorithm FLOPs | executed FLOPs (XLA fit) | bytes | "
+        "executed FLOPs (kernel) | bytes (kernel) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for size, c in cost.items():
+        k = kernel[size]
         lines.append(
             f"| {size}x{size} | {c['obs_dim']} | {c['params']:,} | {c['paper_flops'] / 1e6:.2f} M |"
             f" {c['executed_flops'] / 1e6:.2f} M | {c['bytes'] / 1e6:.2f} M |"
+            f" {k['executed_flops'] / 1e6:.2f} M | {k['bytes'] / 1e6:.2f} M |"
         )
     lines += [
         "",
         "paper-algorithm: the plain network, 1 forward to act, 2 x 60 forwards for targets, "
         "2 epochs of forward + backward (= 3 forwards) over the 60 samples, RMSprop 10 FLOPs per "
         "parameter per epoch. executed: the collapsed/folded map of `network.py` as written. "
+        "kernel: the fit kernel's own, which runs its first epoch on the targets' fold and "
+        "forward (an upper bound: it also skips the rows of W1 whose input no sample sets). "
         "Paper-algorithm utilisation can exceed 100%: the algebra removes work.",
         "",
     ]

@@ -2,9 +2,12 @@
 # The headline command with default flags, before (OLD_CHECKOUT) and after (this checkout), back
 # to back, nothing else running:
 #   results/bench/kernel/measure3.sh OLD_CHECKOUT [OUT]     (OLD_CHECKOUT: the code before)
+#   RUNS=1 results/bench/kernel/measure3.sh ...               (first runs only; default RUNS=2)
 # The eighteenth session ran it with a worktree of 7d24850 (forward = "folded" by default then;
 # measure3.txt), the nineteenth with one of 7659ed9 (the one-row W1 pass; measure4.txt, with a
 # third pair of the same two commands appended). The machine lines were added for the nineteenth.
+# The twentieth ran it twice against 71d0b8a (measure5.txt); the twenty-first once with RUNS=1
+# against 899a538, the code issue 15 was filed against (measure6.txt).
 # Each side has its own empty cache folder: run 1 is a first run on the machine (it builds the
 # kernel, calibrates the seed block, compiles), run 2 the same command again (all cached).
 set -u
@@ -15,7 +18,7 @@ echo "== start $(date -u +%FT%TZ) $(uptime)"
 nproc; grep -m1 "model name" /proc/cpuinfo; grep -c avx512f /proc/cpuinfo | sed "s/^/cpus with avx512f: /"
 git log --oneline -1
 git -C "$old" log --oneline -1
-for run in 1 2; do
+for run in $(seq 1 "${RUNS:-2}"); do
   for side in after before; do
     echo "== $side run $run $(date -u +%FT%TZ) $(uptime)"
     rm -rf "$out/${side}_$run"
