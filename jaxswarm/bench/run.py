@@ -175,17 +175,25 @@ def peak_matmul(n: int = 1024, repeats: int = 20) -> dict:
         "median_flops_per_s": 2.0 * n**3 / median_s,
         "run_s": best_s,
         "repeats": repeats,
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "cores": _cpu_cores(),
     }
+
+
+def _cpu_cores() -> int | None:
+    """The CPUs this process may run on, where JAX computes on the CPU (else None: the peak is
+    an accelerator's)."""
+    if jax.default_backend() != "cpu" or not hasattr(os, "sched_getaffinity"):
+        return None
+    return len(os.sched_getaffinity(0))
 
 
 def peak_matmul_one_core(n: int = 1024, repeats: int = 20) -> dict | None:
     """``peak_matmul`` in a child process held to one CPU (its affinity set before JAX starts,
     so XLA's thread pool has one core): the ceiling of work that runs on one core, as one
     device's learner does. ``peak_matmul`` in this process uses every core it may run on (XLA
-    splits a large matmul over its thread pool). None where the affinity cannot be set (not
-    Linux) or the child fails."""
-    if not hasattr(os, "sched_setaffinity"):
+    splits a large matmul over its thread pool). None off the CPU, where the affinity cannot be
+    set (not Linux), or where the child fails."""
+    if _cpu_cores() is None or not hasattr(os, "sched_setaffinity"):
         return None
     cpu = min(os.sched_getaffinity(0))
     code = (
@@ -193,7 +201,10 @@ def peak_matmul_one_core(n: int = 1024, repeats: int = 20) -> dict | None:
         "from jaxswarm.bench.run import peak_matmul; "
         f"print(json.dumps(peak_matmul({int(n)}, {int(repeats)})))"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=False, env=env
+    )
     if done.returncode != 0 or not done.stdout.strip():
         return None
     return {**json.loads(done.stdout.strip().splitlines()[-1]), "cores": 1, "cpu": cpu}
