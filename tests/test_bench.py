@@ -207,7 +207,7 @@ def test_the_fit_kernels_flop_and_byte_counts_by_hand_for_9x9():
     assert bench.flops_per_agent_step(9, 9, TrainConfig())["executed_flops"] == 4_132_712
 
 
-@pytest.mark.skipif(not hasattr(bench.os, "sched_setaffinity"), reason="needs CPU affinity")
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="needs CPU affinity")
 def test_the_one_core_peak_runs_in_a_child_held_to_one_cpu():
     record = bench.peak_matmul_one_core(n=64, repeats=2)
     assert record is not None and record["case"] == "peak_matmul"

@@ -608,13 +608,19 @@ def headline_run(flags: tuple[str, ...]) -> dict:
     }
 
 
+def _cost_of(record: dict) -> dict[str, float]:
+    """``flops_per_agent_step`` of a record's map and the ``forward`` that ran (a record made
+    before the key existed ran the XLA fit)."""
+    rows, cols = map(int, record["map"].split("x"))
+    return flops_per_agent_step(rows, cols, TrainConfig(forward=record.get("forward", "folded")))
+
+
 def _annotate(record: dict, peak: dict, bandwidth: dict, peak_core: dict | None = None) -> dict:
     """Add FLOP/s and bandwidth utilisation to a learner record: against the matmul peak of
     every core (``executed_util``, ``paper_util``) and of one (``executed_util_core``: one
     device's learner runs on one core), and against the bandwidths. The FLOPs are those of the
     ``forward`` that ran (``flops_per_agent_step``)."""
-    rows, cols = map(int, record["map"].split("x"))
-    cost = flops_per_agent_step(rows, cols, TrainConfig(forward=record.get("forward", "folded")))
+    cost = _cost_of(record)
     rate = record["agent_steps_per_s"]
     out = dict(record)
     out["executed_flops_per_agent_step"] = cost["executed_flops"]
@@ -637,8 +643,7 @@ def _annotate(record: dict, peak: dict, bandwidth: dict, peak_core: dict | None 
 def _annotate_headline(record: dict, peak: dict) -> dict:
     """The headline run's executed FLOP/s over its run time, against the matmul peak of every
     core (the run has a device per core)."""
-    rows, cols = map(int, record["map"].split("x"))
-    cost = flops_per_agent_step(rows, cols, TrainConfig(forward=record["forward"]))
+    cost = _cost_of(record)
     out = dict(record)
     out["executed_flops_per_agent_step"] = cost["executed_flops"]
     if record.get("agent_steps_per_s"):
