@@ -114,6 +114,7 @@ from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.train import make_stages, square_task
+from jaxswarm.runtime.learners import paper_stages
 
 run_dir, slow = sys.argv[1], float(sys.argv[2])
 cfg = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=12, max_steps=20, seeds=3, epochs=1)
@@ -130,12 +131,37 @@ def on_chunk(loop):
     ckpt.save_loop(run_dir, loop, {"config": cfg.to_dict()}, seed_chunk=2)
     time.sleep(slow)
 
-runner = dist.SeedRunner(init, run, group=2, episodes=cfg.episodes)
+runner = dist.SeedRunner(paper_stages(cfg, square_task(cfg)), group=2)
 loop = dist.run_seeds(runner, keys, chunk_steps=6, resume=resume, on_chunk=on_chunk)
 leaves = [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x)
           for x in jax.tree.leaves(loop.finished)]
 np.savez(f"{run_dir}/final.npz", *leaves, executed=loop.executed, chunks=loop.chunks)
 print("done", loop.chunks, flush=True)
+"""
+
+
+PQN_SCRIPT = """
+import sys, time
+from pathlib import Path
+import jax, numpy as np
+from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import devices as dist
+from jaxswarm.runtime.pqn_training import run_pqn
+from jaxswarm.runtime.training import Checkpointing
+from tests.test_pqn import TINY
+
+run_dir, slow = Path(sys.argv[1]), float(sys.argv[2])
+cfg = TINY.replace(total_agent_steps=8 * 4 * 2 * 6, eval_every=1, seeds=3)  # 6 blocks a seed
+latest = ckpt.latest_checkpoint(run_dir)
+if latest is not None:
+    print("resumed", latest.name, flush=True)
+every = Checkpointing(run_dir, every_chunks=1, resume="if_matching")
+result = run_pqn(cfg, on_chunk=lambda loop: time.sleep(slow), checkpointing=every,
+                 log=lambda line: None, seed_chunk=2)
+leaves = [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x)
+          for x in jax.tree.leaves((result.state, result.metrics))]
+np.savez(f"{run_dir}/final.npz", *leaves)
+print("done", flush=True)
 """
 
 
@@ -150,9 +176,11 @@ def _start(script: Path, run_dir: Path, slow: float, cache: Path) -> subprocess.
 
 
 @pytest.mark.slow
-def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path):
+@pytest.mark.parametrize("learner", ["paper", "pqn"])
+def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path, learner):
+    """Either learner, through the one runner (seed chunks, checkpoints after every call)."""
     script = tmp_path / "train_chunks.py"
-    script.write_text(textwrap.dedent(SCRIPT))
+    script.write_text(textwrap.dedent(SCRIPT if learner == "paper" else PQN_SCRIPT))
     cache = tmp_path / "jax-cache"
     straight_dir, killed_dir = tmp_path / "straight", tmp_path / "killed"
     straight = _start(script, straight_dir, 0.0, cache)

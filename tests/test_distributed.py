@@ -30,10 +30,11 @@ import sys
 import jax, numpy as np
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.train import make_stages, square_task
+from jaxswarm.core.train import square_task
+from jaxswarm.runtime.learners import paper_stages
 
 CFG = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=4, epochs=1)
-INIT, RUN = make_stages(CFG, square_task(CFG))
+STAGES = paper_stages(CFG, square_task(CFG))
 KEYS = dist.global_keys(CFG.seed, CFG.seeds)
 
 def leaves(tree):
@@ -42,7 +43,7 @@ def leaves(tree):
 
 def runner(devices, block=1):
     mesh = dist.seed_mesh(devices)
-    return dist.SeedRunner(INIT, RUN, group=4, episodes=CFG.episodes, block=block, mesh=mesh)
+    return dist.SeedRunner(STAGES, group=4, block=block, mesh=mesh)
 
 def train(runner, num_seeds=CFG.seeds, seed_chunk=None):
     loop = dist.run_seeds(runner, KEYS[:num_seeds], chunk_steps=7, seed_chunk=seed_chunk)
@@ -52,8 +53,8 @@ def train(runner, num_seeds=CFG.seeds, seed_chunk=None):
 DEVICES = """
 out = sys.argv[1]
 assert len(jax.devices()) == 2
-plain = jax.jit(lambda s: jax.lax.map(lambda x: RUN(x, 2, 10**4), s, batch_size=1))(
-    jax.jit(jax.vmap(INIT))(KEYS))
+plain = jax.jit(lambda s: jax.lax.map(lambda x: STAGES.run(x, 2, 10**4), s, batch_size=1))(
+    jax.jit(jax.vmap(STAGES.init))(KEYS))
 one, two, one_b2, two_b2 = runner(1), runner(2), runner(1, 2), runner(2, 2)
 runs = {"plain": plain, "one": train(one), "two": train(two), "two3": train(two, 3),
         "two_chunked": train(two, seed_chunk=3), "one_b2": train(one_b2), "two_b2": train(two_b2)}

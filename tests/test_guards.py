@@ -11,6 +11,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.core.train import make_stages, square_task
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime import guards
+from jaxswarm.runtime.learners import paper_stages
 from tests.conftest import assert_trees_equal, tree_leaves
 
 TINY = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=3, epochs=1)
@@ -107,7 +108,8 @@ def test_seed_chunks_cover_every_seed_once():
 @pytest.mark.slow
 def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
     init, run, keys, _, _, final = tiny
-    runner = dist.SeedRunner(init, run, group=2, episodes=TINY.episodes, block=TINY.seeds)
+    stages = paper_stages(TINY, square_task(TINY))
+    runner = dist.SeedRunner(stages, group=2, block=TINY.seeds)
     loop = dist.run_seeds(runner, keys, chunk_steps=9)
     assert loop.group == 2 and loop.chunks >= 2
     assert_trees_equal(final, loop.finished)

@@ -16,7 +16,7 @@ from jaxswarm.cli import fly as fly_cli
 from jaxswarm.cli import pqn as pqn_cli
 from jaxswarm.cli import train as train_cli
 from jaxswarm.cli.plot import plot_main
-from jaxswarm.runtime.pqn_training import EvalCollector, finite_or_none
+from jaxswarm.runtime.pqn_training import finite_or_none
 from tests.conftest import REPO
 
 NL_FIELD = REPO / "tests" / "data" / "nl_field_188.wkt"
@@ -102,15 +102,21 @@ def test_baselines_on_a_row_by_hand():
     assert two == 2.0
 
 
-def test_eval_collector_waits_for_every_seed_in_any_order():
-    seen = []
-    collect = EvalCollector(3, lambda i, m, f, n: seen.append((i, m.tolist(), n)))
-    collect(1, 100, np.array([5]), np.array([True]))
-    collect(0, 50, np.array([9]), np.array([False]))
-    assert seen == []
-    collect(1, 100, np.array([6]), np.array([True]))
-    collect(1, 100, np.array([7]), np.array([True]))
-    assert seen == [(1, [[5], [6], [7]], 100)]
+@pytest.mark.slow
+def test_pqn_takes_the_runners_flags_seed_chunks_and_a_resume(tmp_path, capsys):
+    """--seed-chunk, --devices and --checkpoint-every / --resume: the one runner's, for pqn too;
+    a resumed finished run rewrites the same learning curve."""
+    out = tmp_path / "chunked"
+    argv = [*TINY, "--seed-chunk", "1", "--devices", "1", "--checkpoint-every", "1"]
+    assert train_cli.train_main([*argv, "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed_block"] == 1 and summary["devices"] == 1
+    curve = (out / "learning_curve.csv").read_text()
+    assert train_cli.train_main([*argv, "--resume", str(out)]) == 0
+    assert "resuming from" in capsys.readouterr().out
+    assert (out / "learning_curve.csv").read_text() == curve
+    code = train_cli.train_main([*TINY, "--resume", str(out)])  # without --seed-chunk 1
+    assert code == 2 and "--seed-chunk 1" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -32,9 +32,11 @@ from jaxswarm.core.tasks import counting_bound
 from jaxswarm.geo import drone
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
+from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.pqn_training import (
     LEARNER_KEY,
     best_flight,
+    eval_progress,
     finite_or_none,
     fly,
     pqn_summary,
@@ -44,19 +46,9 @@ from jaxswarm.runtime.pqn_training import (
 from jaxswarm.runtime.tasks import FieldOptions, field_grid
 from jaxswarm.runtime.training import ResumeError
 
-# flags of jaxswarm-train that mean nothing to this learner: refused with one line
-PAPER_ONLY = (
-    "controller",
-    "episodes",
-    "max_steps",
-    "chunk",
-    "seed_block",
-    "devices",
-    "seed_chunk",
-    "coordinator",
-    "num_processes",
-    "process_id",
-)
+# flags of jaxswarm-train that mean nothing to this learner: refused with one line (it counts
+# --agent-steps, plays one evaluation block per call and vmaps all of a device's seeds at once)
+PAPER_ONLY = ("controller", "episodes", "max_steps", "chunk", "seed_block")
 
 
 def learner_of(config: str | None) -> str:
@@ -122,25 +114,23 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
         f"{cfg.num_envs} envs x {cfg.rollout_length} steps (~{per_seed:,} agent-steps per "
         f"seed); greedy evaluation every {cfg.updates_per_eval} updates on {len(names)} task(s)"
     )
-    bar = (
-        None
-        if args.quiet
-        else tqdm(total=cfg.num_evals, unit="eval", desc="training", file=sys.stderr)
-    )
-    bounds = None
+    quiet = args.quiet or jax.process_index() != 0
+    local = dist.process_seed_slice(cfg.seeds)
+    total = (local.stop - local.start) * cfg.num_evals  # evaluation blocks of this process
+    bar = None if quiet else tqdm(total=total, unit="block", desc="training", file=sys.stderr)
 
-    def on_eval(index: int, makespan: np.ndarray, finished: np.ndarray, steps: int) -> None:
-        if bar is None:
+    def on_chunk(loop) -> None:
+        seen = eval_progress(loop)
+        if bar is None or seen is None:
             return
-        spans = np.where(finished, makespan, np.inf)[:, 0]  # the first eval task
+        spans = np.where(seen.finished, seen.makespan, np.inf)[:, 0]  # the first eval task
         median = np.median(spans)
         shown = "unfinished" if math.isinf(median) else f"{median:.0f}"
-        bound = "" if bounds is None else f" (bound {bounds[0]})"
         bar.set_postfix_str(
-            f"{names[0]} greedy makespan {shown}{bound}, finished {np.mean(finished[:, 0]):.0%},"
-            f" {steps:,} agent-steps/seed"
+            f"eval {seen.index}: {names[0]} greedy makespan {shown} (bound {bounds[0]}), "
+            f"finished {np.mean(seen.finished[:, 0]):.0%}, {seen.agent_steps:,} agent-steps/seed"
         )
-        bar.update(index + 1 - bar.n)
+        bar.update(seen.blocks - bar.n)
 
     _, tasks = pqn.eval_tasks(cfg)
     bounds = [int(b) for b in np.asarray(_counting_bounds(tasks))]
@@ -148,12 +138,21 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     t0 = time.perf_counter()
     log = print if bar is None else bar.write
     try:
-        result = run_pqn(cfg, on_eval=on_eval, checkpointing=checkpointing, log=log)
+        result = run_pqn(
+            cfg,
+            on_chunk=on_chunk,
+            checkpointing=checkpointing,
+            log=log,
+            devices=args.devices or 1,
+            seed_chunk=args.seed_chunk,
+        )
     except ResumeError as error:
         raise UserError(str(error)) from None
     finally:
         if bar is not None:
             bar.close()
+    if jax.process_index() != 0:  # process 0 writes the run folder for everyone
+        return 0
     rows = judge_run(cfg, result.metrics.eval, result.names, result.kept_eval)
     summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
     summary["task"] = what

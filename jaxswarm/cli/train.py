@@ -227,6 +227,12 @@ def train_main(argv: Sequence[str] | None = None) -> int:
 
 
 def _train_pqn(args) -> int:
+    # before anything starts JAX's backends, as for the paper's learner: N CPU devices on
+    # request (a pqn run keeps one by default: a device's seeds are one vmap, whose width sets
+    # the rounding), then the processes of a multi-process run
+    if args.devices is not None:
+        dist.claim_cpu_cores(args.devices)
+    dist.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
     cfg_name = Path(args.config).stem if Path(args.config).suffix else args.config
     stamp = time.strftime("%Y%m%d-%H%M%S")
     where = args.map or ("field" if args.field else "tasks")
@@ -255,8 +261,9 @@ def _progress(bar: tqdm | None, cfg: TrainConfig):
                     line = f"warning: seed {seed} became non-finite (NaN/inf) in episode {episode}"
                     (print if bar is None else bar.write)(line, file=sys.stderr)
         if bar is not None:
-            bar.set_postfix_str(f"solutions/seed {loop.solved().mean():.1f}")
-            bar.update(loop.episodes_done() - bar.n)
+            solved = loop.per_seed(lambda state: state.metrics.solved.sum(axis=1))
+            bar.set_postfix_str(f"solutions/seed {solved.mean():.1f}")
+            bar.update(int(loop.per_seed(lambda state: state.episode).sum()) - bar.n)
 
     return on_chunk
 

@@ -43,11 +43,11 @@ import numpy as np
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.env import EnvParams
 from jaxswarm.core.fit_kernel import bits_free_of_vmap
-from jaxswarm.core.train import make_stages
 from jaxswarm.kernels.build import CACHE_ENV as CACHE_ENV  # the variable naming the folder
 from jaxswarm.kernels.build import cache_root
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.files import atomic_write_text
+from jaxswarm.runtime.learners import paper_stages
 
 CACHE_NAME = "seed_blocks.json"
 MAX_BLOCK = 16
@@ -118,22 +118,13 @@ def measure(
     repeats: int = REPEATS,
 ) -> dict[int, float]:
     """Median agent-steps/s of real seeds for each width in ``blocks`` (module docstring)."""
-    init, run = make_stages(cfg, params)
-    vmap_one = not bits_free_of_vmap(cfg)
+    stages = paper_stages(cfg, params)
     width = max(blocks)
     group = width * mesh.size
     keys = dist.global_keys(cfg.seed, group)
     played: dict[int, tuple[dist.SeedRunner, dist.Group]] = {}
     for block in blocks:
-        runner = dist.SeedRunner(
-            init,
-            run,
-            group=group,
-            episodes=cfg.episodes,
-            block=block,
-            mesh=mesh,
-            vmap_one=vmap_one,
-        )
+        runner = dist.SeedRunner(stages, group=group, block=block, mesh=mesh)
         seeds, _ = runner.play(runner.place(keys, group), steps)  # warm: first-call costs
         played[block] = runner, seeds
     rates: dict[int, list[float]] = {block: [] for block in blocks}

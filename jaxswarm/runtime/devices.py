@@ -228,51 +228,73 @@ class Group:
 
         return jax.tree.map(take, self.state)
 
-    def episodes_done(self) -> int:
-        return int(np.asarray(self.state.episode)[self.real].sum())
+    def per_seed(self, read: Callable[[Any], Any]) -> np.ndarray:
+        """``read(state)`` (a per-seed array) for the real seeds only."""
+        return np.asarray(read(self.state))[self.real]
+
+
+@dataclass(frozen=True)
+class Stages:
+    """A learner as the runner plays it: the learner protocol.
+
+    ``init(key) -> state`` and ``run(state, until, max_steps) -> state`` are pure per-seed
+    stages: ``run`` advances one seed by at most ``max_steps`` of its steps and never past
+    ``until`` units (the paper learner: episodes; pqn: evaluation blocks, one per call).
+    ``total``: the units a seed plays. ``units(state)`` and ``work(state)`` read, per seed, the
+    units done and the work executed so far (env-steps or agent-steps), for progress and for
+    the executed count. ``vmap_one=False`` plays a block of one seed unvmapped (``map_blocks``;
+    only where the learner's bits do not depend on it); ``whole_vmap`` plays all of a device's
+    seeds as one ``vmap`` (a learner whose recorded bits were made that way).
+    """
+
+    init: Callable[[jax.Array], Any]
+    run: Callable[[Any, Any, Any], Any]
+    total: int
+    units: Callable[[Any], Any]
+    work: Callable[[Any], Any]
+    vmap_one: bool = True
+    whole_vmap: bool = False
 
 
 class SeedRunner:
-    """Plays groups of at most ``group`` seeds over the devices of ``mesh`` (module docstring).
-
-    ``init(key) -> state`` and ``run(state, until_episode, max_steps) -> state`` are the per-seed
-    stages of ``train.make_stages``. Every device holds ``width`` seeds (a multiple of
-    ``block``) whatever the group's real size, so one compilation per device serves all groups.
-    ``vmap_one=False`` plays a block of one seed unvmapped (``map_blocks``): only for learners
-    whose bits do not depend on it (``fit_kernel.bits_free_of_vmap``).
+    """Plays groups of at most ``group`` seeds of a learner's ``Stages`` over the devices of
+    ``mesh`` (module docstring). Every device holds ``width`` seeds (a multiple of ``block``)
+    whatever the group's real size, so one compilation per device serves all groups.
     """
 
     def __init__(
         self,
-        init: Callable,
-        run: Callable,
+        stages: Stages,
         *,
         group: int,
-        episodes: int,
         block: int | None = None,
         mesh: Mesh | None = None,
-        vmap_one: bool = True,
     ):
         if group < 1:
             raise DistributedError(f"need at least one seed per group, got {group}")
+        self.stages = stages
         self.mesh = mesh or seed_mesh(1)
         self.devices = tuple(self.mesh.devices.flat)
-        self.group, self.episodes = group, episodes
+        self.group, self.total = group, stages.total
         per_device = math.ceil(group / len(self.devices))
         platform = self.devices[0].platform
+        if stages.whole_vmap:
+            block = per_device
         self.block = min(block or default_seed_block(per_device, platform), per_device)
         self.width = math.ceil(per_device / self.block) * self.block
-        self.vmap_one = vmap_one
-        batch = self.block
+        batch, run, vmap_one = self.block, stages.run, stages.vmap_one
 
         def blocks(state, until, max_steps):
             def one(s):
                 return run(s, until, max_steps)
 
+            if stages.whole_vmap:
+                return jax.vmap(one)(state)
             return map_blocks(one, state, batch, vmap_one=vmap_one)
 
-        self.init = init  # per seed: checkpoints take their template from it
-        self._init_jit, self._run_jit = jax.jit(jax.vmap(init)), jax.jit(blocks)
+        self.init = stages.init  # per seed: checkpoints take their template from it
+        self.vmap_one = vmap_one
+        self._init_jit, self._run_jit = jax.jit(jax.vmap(stages.init)), jax.jit(blocks)
         self._compiled: dict[Any, tuple[Any, Any]] = {}
 
     def compile(self) -> float:
@@ -291,7 +313,7 @@ class SeedRunner:
                 jax.eval_shape(self._init_jit, keys),
             )
             init = self._init_jit.lower(keys).compile()
-            return init, self._run_jit.lower(state, self.episodes, 1).compile()
+            return init, self._run_jit.lower(state, self.total, 1).compile()
 
         if len(self.devices) == 1:
             compiled = [one(self.devices[0])]
@@ -351,18 +373,19 @@ class SeedRunner:
         Returns the group and the env-steps executed: a block of ``block`` vmapped seeds runs at
         its slowest seed's pace, so it executes ``block x`` that seed's steps (padding included).
         """
-        before = np.asarray(group.state.steps_played)
+        before = np.asarray(self.stages.work(group.state))
         outs = [
-            self._compiled[device][1](piece, self.episodes, max_steps)
+            self._compiled[device][1](piece, self.total, max_steps)
             for device, piece in zip(self.devices, self._pieces(group.state), strict=True)
         ]
         state = self._assemble(outs)
-        delta = np.asarray(state.steps_played) - before  # waits for every device
+        delta = np.asarray(self.stages.work(state)) - before  # waits for every device
         executed = int(delta.reshape(-1, self.block).max(axis=1).sum()) * self.block
         return Group(state, group.real), executed
 
     def finished(self, group: Group) -> bool:
-        return bool((np.asarray(group.state.episode)[group.real] >= self.episodes).all())
+        units = np.asarray(self.stages.units(group.state))[group.real]
+        return bool((units >= self.total).all())
 
 
 def _shard_on(x: jax.Array, device: Any) -> jax.Array:
@@ -503,17 +526,13 @@ class LoopState:
         """The current group's state as host arrays (None between groups)."""
         return self.live.host() if self.live is not None else self.current
 
-    def episodes_done(self) -> int:
-        """Episodes finished over all seeds so far (progress)."""
-        done = 0 if self.finished is None else int(np.asarray(self.finished.episode).sum())
-        return done + (self.live.episodes_done() if self.live is not None else 0)
-
-    def solved(self) -> np.ndarray:
-        """Solutions found so far per seed of the finished groups and the live one."""
-        parts = [] if self.finished is None else [np.asarray(self.finished.metrics.solved)]
+    def per_seed(self, read: Callable[[Any], Any]) -> np.ndarray:
+        """``read(state)`` over the seeds of the finished groups and the live one, in seed
+        order: e.g. ``loop.per_seed(stages.units).sum()`` is the units done so far."""
+        parts = [] if self.finished is None else [np.asarray(read(self.finished))]
         if self.live is not None:
-            parts.append(np.asarray(self.live.state.metrics.solved)[self.live.real])
-        return np.concatenate(parts).sum(axis=1) if parts else np.zeros(0)
+            parts.append(self.live.per_seed(read))
+        return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def run_seeds(

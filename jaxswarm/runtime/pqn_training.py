@@ -1,37 +1,35 @@
 """The PQN learner's run path (host only): train S seeds, judge them greedily beside the
 baselines, write the run folder, fly a field.
 
-``run_pqn`` jits ``vmap`` of ``core.pqn.make_stages(cfg)`` over the seeds and plays one
-evaluation block per call (checkpoints and resumes between calls); the greedy evaluations that
-the training makes between blocks of updates reach the host live (``on_eval``) for the progress
-bar and leave each call as a metrics pytree. ``judge_run`` sets the last evaluation of every
-eval task beside the lower bound, the classic planner and the random walk on the same task.
+``run_pqn`` plays the learner's stages (``learners.pqn_stages``) with the one runner
+(``training.run_learner``: devices, seed chunks, processes, checkpoints and resumes), one
+evaluation block per compiled call; each seed's metrics travel in its state, so the host reads
+the greedy evaluations for the progress bar between calls (``eval_progress``). ``judge_run``
+sets the last evaluation of every eval task beside the lower bound, the classic planner and the
+random walk on the same task.
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import json
-import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
 from jaxswarm.core import env, pqn
 from jaxswarm.pqn_config import PQNConfig
-from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.files import atomic_write_bytes, atomic_write_text
+from jaxswarm.runtime.learners import pqn_stages
 from jaxswarm.runtime.runs import config_to_toml
-from jaxswarm.runtime.training import Checkpointing, ResumeError
+from jaxswarm.runtime.training import Checkpointing, layout_of, run_learner
 
 LEARNING_CURVE = "learning_curve.csv"
 LEARNER_KEY = "algorithm"  # the first key of a config file: which learner family reads it
@@ -48,6 +46,8 @@ class PQNResult:
     run_s: float  # includes the sessions before a resume
     resumed_from_chunk: int | None = None  # the evaluation block a resume started at
     kept: pqn.KeptNet | None = None  # keep = "best": each seed's best-evaluated network
+    devices: int = 1  # devices the seeds were split over
+    seed_block: int | None = None  # seeds vmapped together on a device
 
     @property
     def agent_steps(self) -> int:
@@ -68,124 +68,80 @@ class PQNResult:
         return np.asarray(self.kept.eval)
 
 
-class EvalCollector:
-    """Gathers the per-seed greedy evaluations that ``jax.debug.callback`` reports one seed at a
-    time (in any order) and calls ``on_complete(index, makespans (S, n), finished (S, n),
-    agent_steps)`` once every seed has reported evaluation ``index``."""
-
-    def __init__(self, seeds: int, on_complete: Callable[..., None]):
-        self.seeds, self.on_complete = seeds, on_complete
-        self.parts: dict[int, list[tuple]] = {}
-        self.lock = threading.Lock()
-
-    def __call__(self, index, agent_steps, makespan, finished) -> None:
-        with self.lock:
-            got = self.parts.setdefault(int(index), [])
-            got.append((int(agent_steps), np.asarray(makespan), np.asarray(finished)))
-            if len(got) < self.seeds:
-                return
-            del self.parts[int(index)]
-        steps = max(g[0] for g in got)
-        self.on_complete(
-            int(index), np.stack([g[1] for g in got]), np.stack([g[2] for g in got]), steps
-        )
-
-
-CHECKPOINT_FILE = "pqn-checkpoint.msgpack"
 PARAMS = "params.msgpack"  # the networks a run keeps
 LAST_PARAMS = "params-last.msgpack"  # keep = "best": the last networks as well
 
 
 def run_pqn(
     cfg: PQNConfig,
-    on_eval: Callable[..., None] | None = None,
+    on_chunk: Callable[[dist.LoopState], None] | None = None,
     checkpointing: Checkpointing | None = None,
     log: Callable[[str], None] = print,
+    *,
+    devices: int | None = None,
+    seed_chunk: int | None = None,
 ) -> PQNResult:
-    """Train ``cfg.seeds`` seeds at once (keys ``split(key(cfg.seed), seeds)``).
-
-    One jitted call per evaluation block (``core.pqn.make_stages``), so a run with checkpoints,
-    resumed or not, gives the numbers of one without, bit for bit. (``jit(vmap(make_train))``,
-    one call for the whole run, is another XLA program: the same to float32 rounding.) With
-    ``checkpointing`` the seeds' state plus the metrics so far are saved to
-    ``folder/pqn-checkpoint.msgpack`` every
-    ``every_chunks`` blocks or ``every_s`` seconds (and at the end if ``at_end``). ``resume``:
-    ``"required"`` continues a checkpoint of this config or raises ``ResumeError``;
-    ``"if_matching"`` continues a matching one and starts afresh otherwise; ``"never"``
-    starts afresh. ``result.resumed_from_chunk``: the block a resume started at, else None.
+    """Train ``cfg.seeds`` seeds (keys ``split(key(cfg.seed), seeds)``) with the one runner
+    (``training.run_learner``): one evaluation block per compiled call, the seeds of a device
+    as one ``vmap``, over ``devices`` devices in groups of ``seed_chunk``, with checkpoints and
+    resumes between calls (``Checkpointing``; a resumed run gives the numbers of an
+    uninterrupted one bit for bit). ``on_chunk(loop)`` after every block: ``eval_progress``
+    reads the latest greedy evaluation from it. Every process returns all seeds.
     """
     names, _ = pqn.eval_tasks(cfg)
-    hook = None if on_eval is None else EvalCollector(cfg.seeds, on_eval)
-    keys = jax.random.split(jax.random.key(cfg.seed), cfg.seeds)
-    return _run_in_blocks(cfg, hook, keys, names, checkpointing, log)
-
-
-def _run_in_blocks(cfg, hook, keys, names, checkpointing: Checkpointing | None, log) -> PQNResult:
-    init, run = pqn.make_stages(cfg, on_eval=hook)
-    init_all = jax.jit(jax.vmap(init))
-    run_all = jax.jit(jax.vmap(run, in_axes=(0, None)))
-    t0 = time.perf_counter()
-    runner = init_all(keys)
-    one = jnp.zeros((1,), jnp.int32)
-    compiled = run_all.lower(runner, one).compile()
-    compile_s = time.perf_counter() - t0
-    # the metrics of every block, filled in as the blocks are played (seed axis first)
-    shapes = jax.eval_shape(run_all, runner, jnp.arange(cfg.num_evals, dtype=jnp.int32))[1]
-    metrics = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), shapes)
-    meta = {"learner": "pqn", "config": cfg.to_dict(), "seeds": cfg.seeds}
-    start, run_before, resumed = 0, 0.0, None
-    if checkpointing is None:
-        checkpointing = Checkpointing(Path("."), resume="never", at_end=False)  # never saves
-    path = checkpointing.folder / CHECKPOINT_FILE
-    template = {"runner": jax.device_get(runner), "metrics": metrics}
-    if checkpointing.resume != "never" and path.is_file():
-        try:
-            saved, saved_meta = ckpt.load_checkpoint(path, template)
-            matches = {k: saved_meta.get(k) for k in meta} == json.loads(json.dumps(meta))
-        except ckpt.CheckpointError as error:
-            if checkpointing.resume == "required":
-                raise ResumeError(str(error)) from None
-            saved, matches = None, False
-        if matches:
-            runner, metrics = saved["runner"], saved["metrics"]
-            start, run_before = int(saved_meta["next_block"]), float(saved_meta["run_s"])
-            resumed = start
-            log(f"{checkpointing.label or path.parent}: resuming at evaluation {start}")
-        elif checkpointing.resume == "required":
-            raise ResumeError(f"{path} was made with another config: start a new run")
-    elif checkpointing.resume == "required":
-        raise ResumeError(f"{path} does not exist: nothing to resume")
-    last_save, since_save = time.monotonic(), 0
-    t0 = time.perf_counter()
-    for block in range(start, cfg.num_evals):
-        runner, part = compiled(runner, jnp.asarray([block], jnp.int32))
-        part = jax.device_get(part)
-        metrics = jax.tree.map(lambda full, new, b=block: _put(full, new, b), metrics, part)
-        since_save += 1
-        last = block == cfg.num_evals - 1
-        due = checkpointing.every_chunks is not None and since_save >= checkpointing.every_chunks
-        due |= (
-            checkpointing.every_s is not None
-            and time.monotonic() - last_save >= checkpointing.every_s
-        )
-        if (due and not last) or (last and checkpointing.at_end):
-            run_s = run_before + time.perf_counter() - t0
-            state = {"runner": jax.device_get(runner), "metrics": metrics}
-            ckpt.save_checkpoint(path, state, {**meta, "next_block": block + 1, "run_s": run_s})
-            last_save, since_save = time.monotonic(), 0
-    jax.block_until_ready(runner)
-    run_s = run_before + time.perf_counter() - t0
+    layout = layout_of(cfg.seed, cfg.seeds, devices, seed_chunk)
+    played = run_learner(
+        lambda: pqn_stages(cfg),
+        layout,
+        {"learner": "pqn", "config": cfg.to_dict(), "recipe": {"kind": "pqn", "tasks": names}},
+        seeds=cfg.seeds,
+        seed_chunk=seed_chunk,
+        checkpointing=checkpointing,
+        on_chunk=on_chunk,
+        log=log,
+    )
     jax.effects_barrier()
-    kept = jax.device_get(runner.best) if isinstance(runner, pqn.BestRunner) else None
-    result = PQNResult(jax.device_get(runner.train), metrics, names, compile_s, run_s, kept=kept)
-    return dataclasses.replace(result, resumed_from_chunk=resumed)
+    seeds = played.state
+    runner = seeds.runner
+    kept = runner.best if isinstance(runner, pqn.BestRunner) else None
+    train = runner.train
+    return PQNResult(
+        train,
+        seeds.metrics,
+        names,
+        played.compile_s,
+        played.run_s,
+        resumed_from_chunk=played.resumed_from_chunk,
+        kept=kept,
+        devices=played.devices,
+        seed_block=played.seed_block,
+    )
 
 
-def _put(full: np.ndarray, new: np.ndarray, block: int) -> np.ndarray:
-    """Write one block's metrics ``new`` (S, 1, ...) into ``full`` (S, blocks, ...)."""
-    full = np.array(full, copy=True) if not full.flags.writeable else full
-    full[:, block] = np.asarray(new)[:, 0]
-    return full
+class EvalProgress(NamedTuple):
+    """The newest greedy evaluation of a pqn run in progress (``eval_progress``)."""
+
+    blocks: int  # evaluation blocks played, summed over all seeds
+    index: int  # the newest evaluation any seed played
+    makespan: np.ndarray  # (n, tasks): of the n seeds that played it
+    finished: np.ndarray  # (n, tasks) bool
+    agent_steps: int  # per seed, at that evaluation
+
+
+def eval_progress(loop: dist.LoopState) -> EvalProgress | None:
+    """Read a pqn run's ``EvalProgress`` from the runner's loop state (None before the first
+    evaluation): its seeds carry their metrics, so nothing leaves the jitted code but the
+    state."""
+    blocks = loop.per_seed(lambda seed: seed.blocks)
+    if blocks.size == 0 or blocks.max() < 1:
+        return None
+    index = int(blocks.max()) - 1
+    at = blocks > index
+    ev = lambda seed: seed.metrics.eval  # noqa: E731
+    makespan = loop.per_seed(lambda seed: ev(seed).makespan[:, index])[at]
+    finished = loop.per_seed(lambda seed: ev(seed).finished[:, index])[at]
+    steps = loop.per_seed(lambda seed: ev(seed).agent_steps[:, index])[at]
+    return EvalProgress(int(blocks.sum()), index, makespan, finished, int(steps.max()))
 
 
 def pqn_summary(
@@ -201,6 +157,8 @@ def pqn_summary(
         "run_s": result.run_s,
         "wall_s": wall_s,
         "agent_steps_per_s": result.agent_steps / result.run_s,
+        "devices": result.devices,
+        "seed_block": result.seed_block,
         "rows": rows,
     }
     if result.kept is not None:

@@ -551,7 +551,7 @@ def run_experiment(
         checkpointing=Checkpointing(
             partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
         ),
-        on_chunk=lambda loop: show(loop.episodes_done()),
+        on_chunk=lambda loop: show(int(loop.per_seed(lambda seed: seed.episode).sum())),
         cache=cache,
         log=log,
     )
@@ -621,10 +621,10 @@ def _run_pqn_experiment(
         partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
     )
 
-    def on_eval(index: int, *_) -> None:
-        show(index + 1)
+    def on_chunk(loop) -> None:
+        show(int(loop.per_seed(lambda seed: seed.blocks).min()))
 
-    result = run_pqn(cfg, on_eval=on_eval, checkpointing=checkpointing, log=log)
+    result = run_pqn(cfg, on_chunk=on_chunk, checkpointing=checkpointing, log=log)
     rows = judge_run(cfg, result.metrics.eval, result.names, result.kept_eval)
     summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"

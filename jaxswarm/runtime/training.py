@@ -26,12 +26,13 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.fit_kernel import FALLBACK, bits_free_of_vmap, resolve_forward
+from jaxswarm.core.fit_kernel import FALLBACK, resolve_forward
 from jaxswarm.core.rollout import make_greedy_episode
-from jaxswarm.core.train import TrainState, make_stages
+from jaxswarm.core.train import TrainState
 from jaxswarm.runtime import calibrate, guards
 from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
+from jaxswarm.runtime.learners import paper_stages
 from jaxswarm.runtime.tasks import Task
 
 DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates and checkpoints
@@ -116,70 +117,86 @@ def default_cpu_devices(cfg: TrainConfig, cores: int | None = None) -> int:
     return max(1, min(cores, MAX_DEFAULT_CPU_DEVICES, cfg.seeds))
 
 
-def run_training(
-    cfg: TrainConfig,
-    task: Task,
+@dataclass(frozen=True)
+class Layout:
+    """Where a run's seeds go: this process's slice of the seeds, their keys (by global seed
+    index), the group played at once and the mesh of devices it is split over."""
+
+    part: slice
+    keys: jax.Array  # (seeds of this process,) keys
+    group: int
+    mesh: Any
+
+    @property
+    def process(self) -> tuple[int, int]:
+        return jax.process_index(), jax.process_count()
+
+
+def layout_of(seed: int, seeds: int, devices: int | None, seed_chunk: int | None) -> Layout:
+    """This process's seeds (``process_seed_slice``) in groups of ``seed_chunk`` over the first
+    ``devices`` local devices (None: all, at most one per seed)."""
+    part = dist.process_seed_slice(seeds)
+    keys = dist.global_keys(seed, seeds)[part]
+    local = part.stop - part.start
+    group = min(seed_chunk or local, local)
+    return Layout(part, keys, group, dist.seed_mesh(devices, seeds=group))
+
+
+@dataclass(frozen=True)
+class Played:
+    """What ``run_learner`` returns: all seeds' final state (host arrays, leading seed axis) and
+    how the seeds were played."""
+
+    state: Any
+    compile_s: float
+    run_s: float  # includes the sessions before a resume
+    executed: int  # the learner's work units executed over all seeds (padding included)
+    seed_block: int
+    devices: int
+    resumed_from_chunk: int | None
+
+
+def run_learner(
+    stages: Callable[[], dist.Stages],
+    layout: Layout,
+    meta: dict[str, Any],
     *,
-    devices: int | None = None,
-    seed_block: int | Literal["auto"] | None = None,
+    seeds: int,
+    seed_block: int | None = None,
     seed_chunk: int | None = None,
     chunk_steps: int | None = None,
     checkpointing: Checkpointing | None = None,
     on_chunk: Callable[[dist.LoopState], None] | None = None,
     cache: RunnerCache | None = None,
+    cache_key: tuple | None = None,
     log: Callable[[str], None] = print,
-) -> RunResult:
-    """Train every seed of ``cfg`` on ``task``: this process's seeds, in groups of
-    ``seed_chunk``, over the first ``devices`` local devices (None: all, at most one per seed),
-    ``seed_block`` vmapped seeds at a time, ``chunk_steps`` steps per compiled call.
-    ``seed_block``: None is the platform's default (``devices.default_seed_block``); ``"auto"``
-    calibrates it (``resolve_seed_block``).
+) -> Played:
+    """The one runner: play every seed of ``layout`` with the learner's ``stages()`` (built
+    once, or taken from ``cache`` under ``cache_key``), ``seed_block`` vmapped seeds at a time,
+    ``chunk_steps`` steps per compiled call, with checkpoints and resumes.
 
-    ``on_chunk(loop)`` runs on the host after every call (progress). Every process returns all
-    seeds' final state, and the config as run (``forward = "auto"`` resolved for the devices'
-    platform, with a line to ``log`` saying what it chose).
+    ``meta`` identifies the run in its checkpoints (``config`` and ``recipe``: a resume refuses
+    a checkpoint of other settings). ``on_chunk(loop)`` runs on the host after every call.
+    Every process returns all ``seeds`` seeds' final state.
     """
-    process = (jax.process_index(), jax.process_count())
-    part = dist.process_seed_slice(cfg.seeds)
-    keys = dist.global_keys(cfg.seed, cfg.seeds)[part]
-    local = part.stop - part.start
-    group = min(seed_chunk or local, local)  # seeds played at once
-    mesh = dist.seed_mesh(devices, seeds=group)
-    cfg, note = agree_forward(cfg, next(iter(mesh.devices.flat)).platform)
-    if note is not None:
-        log(note)
-    guards.check_memory(
-        cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=mesh.size
-    )
-
-    if seed_block == "auto":
-        per_device = math.ceil(group / mesh.size)
-        seed_block = resolve_seed_block(cfg, task, mesh, per_device, checkpointing, log)
 
     def build() -> dist.SeedRunner:
-        init, run = make_stages(cfg, task.env_params)
-        return dist.SeedRunner(
-            init,
-            run,
-            group=group,
-            episodes=cfg.episodes,
-            block=seed_block,
-            mesh=mesh,
-            vmap_one=not bits_free_of_vmap(cfg),
-        )
+        return dist.SeedRunner(stages(), group=layout.group, block=seed_block, mesh=layout.mesh)
 
-    recipe = json.dumps(task.recipe, sort_keys=True)
-    runner_key = (cfg.replace(seed=0), recipe, group, seed_block, mesh.size)
-    runner = build() if cache is None else cache.get(runner_key, build)
-    meta = {
-        "config": cfg.to_dict(),
-        "recipe": task.recipe,
-        "seeds": [part.start, part.stop],
-        "seed_block": runner.block,
-    }
+    if cache is None or cache_key is None:
+        runner = build()
+    else:
+        runner = cache.get((*cache_key, layout.group, seed_block, layout.mesh.size), build)
+    part, process = layout.part, layout.process
+    # as a checkpoint gives it back (tuples as lists), so that a comparison means the settings
+    meta = json.loads(json.dumps({**meta, "seeds": [part.start, part.stop]}))
+    meta["seed_chunk"] = seed_chunk
+    meta["seed_block"] = runner.block
     loop, run_before = None, 0.0  # a refused resume fails here, before any compilation
     if checkpointing is not None and checkpointing.resume != "never":
-        loop, run_before = _resume(checkpointing, meta, runner.init, keys, seed_chunk, process, log)
+        loop, run_before = _resume(
+            checkpointing, meta, runner.init, layout.keys, seed_chunk, process, log
+        )
     resumed_from = None if loop is None else loop.chunks
     compile_s = runner.compile()  # 0 for a cached runner
     t0 = last_save = time.perf_counter()
@@ -208,7 +225,7 @@ def run_training(
 
     loop = dist.run_seeds(
         runner,
-        keys,
+        layout.keys,
         chunk_steps=chunk_steps or DEFAULT_CHUNK_STEPS,
         seed_chunk=seed_chunk,
         resume=loop,
@@ -220,14 +237,72 @@ def run_training(
     executed = loop.executed
     if process[1] > 1:
         executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
-    return RunResult(
-        state=dist.gather_seeds(loop.finished, cfg.seeds),
+    return Played(
+        state=dist.gather_seeds(loop.finished, seeds),
         compile_s=compile_s,
         run_s=run_s,
-        executed_steps=executed,
+        executed=executed,
         seed_block=runner.block,
-        devices=mesh.size,
+        devices=layout.mesh.size,
         resumed_from_chunk=resumed_from,
+    )
+
+
+def run_training(
+    cfg: TrainConfig,
+    task: Task,
+    *,
+    devices: int | None = None,
+    seed_block: int | Literal["auto"] | None = None,
+    seed_chunk: int | None = None,
+    chunk_steps: int | None = None,
+    checkpointing: Checkpointing | None = None,
+    on_chunk: Callable[[dist.LoopState], None] | None = None,
+    cache: RunnerCache | None = None,
+    log: Callable[[str], None] = print,
+) -> RunResult:
+    """Train every seed of the paper's learner ``cfg`` on ``task`` with ``run_learner``: this
+    process's seeds, in groups of ``seed_chunk``, over the first ``devices`` local devices (None:
+    all, at most one per seed), ``seed_block`` vmapped seeds at a time, ``chunk_steps`` steps
+    per compiled call. ``seed_block``: None is the platform's default
+    (``devices.default_seed_block``); ``"auto"`` calibrates it (``resolve_seed_block``).
+
+    Returns all seeds' final state, and the config as run (``forward = "auto"`` resolved for
+    the devices' platform, with a line to ``log`` saying what it chose).
+    """
+    layout = layout_of(cfg.seed, cfg.seeds, devices, seed_chunk)
+    cfg, note = agree_forward(cfg, next(iter(layout.mesh.devices.flat)).platform)
+    if note is not None:
+        log(note)
+    local = layout.part.stop - layout.part.start
+    guards.check_memory(
+        cfg.replace(seeds=local), task.env_params, seed_chunk=seed_chunk, devices=layout.mesh.size
+    )
+    if seed_block == "auto":
+        per_device = math.ceil(layout.group / layout.mesh.size)
+        seed_block = resolve_seed_block(cfg, task, layout.mesh, per_device, checkpointing, log)
+    played = run_learner(
+        lambda: paper_stages(cfg, task.env_params),
+        layout,
+        {"config": cfg.to_dict(), "recipe": task.recipe},
+        seeds=cfg.seeds,
+        seed_block=seed_block,
+        seed_chunk=seed_chunk,
+        chunk_steps=chunk_steps,
+        checkpointing=checkpointing,
+        on_chunk=on_chunk,
+        cache=cache,
+        cache_key=(cfg.replace(seed=0), json.dumps(task.recipe, sort_keys=True)),
+        log=log,
+    )
+    return RunResult(
+        state=played.state,
+        compile_s=played.compile_s,
+        run_s=played.run_s,
+        executed_steps=played.executed,
+        seed_block=played.seed_block,
+        devices=played.devices,
+        resumed_from_chunk=played.resumed_from_chunk,
         cfg=cfg,
     )
 
@@ -298,14 +373,26 @@ def _resume(
         if required:
             raise ResumeError(f"--resume {folder}: no checkpoint of process {process[0]} there")
         return None, 0.0
-    saved = ckpt.read_meta(latest)
+    try:
+        saved = ckpt.read_meta(latest)
+    except ckpt.CheckpointError as error:
+        if required:
+            raise ResumeError(f"--resume {folder}: {error}") from None
+        shutil.rmtree(folder, ignore_errors=True)  # a scratch folder: never mixed in
+        return None, 0.0
     problem = _mismatch(saved, meta)
     if problem is not None:
         if required:
             raise ResumeError(f"--resume {folder}: {problem}")
         shutil.rmtree(folder, ignore_errors=True)  # a scratch folder: never mixed in
         return None, 0.0
-    loop, _ = ckpt.load_loop(latest, init, keys, seed_chunk=seed_chunk)
+    try:
+        loop, _ = ckpt.load_loop(latest, init, keys, seed_chunk=seed_chunk)
+    except ckpt.CheckpointError as error:
+        if required:
+            raise ResumeError(f"--resume {folder}: {error}") from None
+        shutil.rmtree(folder, ignore_errors=True)
+        return None, 0.0
     if checkpointing.label is None:
         log(f"resuming from {latest} (chunk {loop.chunks})")
     else:
@@ -326,6 +413,8 @@ def _mismatch(saved: dict[str, Any], meta: dict[str, Any]) -> str | None:
         )
     if saved.get("seeds", meta["seeds"]) != meta["seeds"]:
         return f"the checkpoint holds seeds {saved['seeds']}, this run {meta['seeds']}"
+    if saved.get("seed_chunk", meta["seed_chunk"]) != meta["seed_chunk"]:
+        return f"the checkpoint was made with --seed-chunk {saved['seed_chunk']}: pass it again"
     if saved.get("seed_block", meta["seed_block"]) != meta["seed_block"]:
         return (
             f"the checkpoint was made with --seed-block {saved['seed_block']} "
