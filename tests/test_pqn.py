@@ -214,13 +214,72 @@ def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
         load_pqn_config(bad)
 
 
-def test_the_fields_preset_is_the_measured_l2_configuration():
-    # configs/pqn-fields.toml is what results/learned_coverage/dev/l2-alone-4seeds trained with
+# The resolved config.toml of the L2 run that results/learned_coverage reports (4 seeds, the
+# network alone and with the loop rescue on the two test fields); the preset must stay it.
+MEASURED_L2_CONFIG = """
+algorithm = "pqn"
+task = "sampled"
+rows = 16
+cols = 16
+num_uavs = 1
+start_row = 0
+start_col = 0
+max_uavs = 3
+min_rows = 2
+min_cols = 2
+max_hole_fraction = 0.15
+max_blocks = 2
+max_block_size = 3
+uav_weights = []
+corner_cuts = 0
+budget_factor = 4.0
+view = "crop+pooled"
+view_radius = 4
+pooled_size = 5
+pooled = "mean+max"
+guide = "frontier"
+guide_prior = 1.0
+guide_prior_moves = "heuristic-alone"
+width = 256
+depth = 2
+num_envs = 128
+rollout_length = 32
+epochs = 2
+minibatches = 16
+total_agent_steps = 6000000
+eval_every = 25
+keep = "best"
+seed = 0
+seeds = 4
+optimizer = "radam"
+learning_rate = 0.0005
+lr_decay = true
+max_grad_norm = 10.0
+gamma = 0.99
+lam = 0.65
+epsilon_start = 1.0
+epsilon_end = 0.05
+epsilon_decay_fraction = 0.5
+mask_invalid = true
+decisions = "sequential"
+mixer = "sum"
+reward = "shaped"
+credit = "once"
+team_share = 0.5
+new_cell_reward = 1.0
+step_cost = 0.1
+invalid_penalty = 0.0
+completion_bonus = 0.0
+paper_scale = 0.0027875646320421454
+"""
+
+
+def test_the_fields_preset_is_the_measured_l2_configuration(tmp_path):
     from jaxswarm.cli.common import config_path
-    from jaxswarm.config import CONFIGS_DIR
 
     cfg = load_pqn_config(config_path("pqn-fields"))
-    run = CONFIGS_DIR.parent / "results/learned_coverage/dev/l2-alone-4seeds/config.toml"
+    run = tmp_path / "config.toml"
+    run.write_text(MEASURED_L2_CONFIG)
     assert cfg == load_pqn_config(run)
     assert cfg.guide_prior_moves == "heuristic-alone" and cfg.task == "sampled"
 
