@@ -6,9 +6,10 @@
    at most a quarter, half and three quarters of the budget. An approximation of a run with a
    shorter budget, which would also train on shorter episodes.
 
-Run from the repository root: python results/paper_table3/extra_stats.py
+Run from the repository root: python scripts/table3_extra_stats.py [--sweep DIR]
 """
 
+import argparse
 import csv
 import json
 from pathlib import Path
@@ -17,7 +18,6 @@ import numpy as np
 
 from jaxswarm.analysis.stats import loglog_slope
 
-SWEEP = Path("results/paper_table3/sweep")
 MAPS = {"5x5": 25, "6x6": 36, "7x7": 49, "8x8": 64, "9x9": 81}
 
 
@@ -56,8 +56,11 @@ def within_budget(folder: Path, fractions: tuple[float, ...]) -> tuple[int, list
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sweep", type=Path, default=Path("results/paper_table3/sweep"))
+    sweep = parser.parse_args().sweep
     print("share of seeds solving: episodes 1-5 -> last 5")
-    for folder in sorted(p for p in SWEEP.iterdir() if (p / "metrics.csv").exists()):
+    for folder in sorted(p for p in sweep.iterdir() if (p / "metrics.csv").exists()):
         early, late = early_late(folder)
         print(f"  {folder.name}: {early:.0f}% -> {late:.0f}%")
     print("median over seeds of each seed's best makespan, and the slope on cells")
@@ -65,7 +68,7 @@ def main() -> None:
         for preset in ("paper", "original-code", "improved"):
             cells, medians = [], []
             for name, count in MAPS.items():
-                folder = SWEEP / f"{preset}-{name}-{line}"
+                folder = sweep / f"{preset}-{name}-{line}"
                 if (folder / "metrics.csv").exists():
                     cells.append(count)
                     medians.append(median_best(folder))
@@ -74,7 +77,7 @@ def main() -> None:
                 print(f"  {preset} {line}: {dict(zip(cells, medians, strict=True))}, {slope:.2f}")
     fractions = (0.25, 0.5, 0.75, 1.0)
     print(f"solutions per seed within {', '.join(map(str, fractions))} of the step budget")
-    for folder in sorted(p for p in SWEEP.iterdir() if (p / "metrics.csv").exists()):
+    for folder in sorted(p for p in sweep.iterdir() if (p / "metrics.csv").exists()):
         budget, counts = within_budget(folder, fractions)
         shown = ", ".join(f"{c:.2f}" for c in counts)
         print(f"  {folder.name} (budget {budget} steps): {shown}")

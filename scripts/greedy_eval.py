@@ -7,12 +7,12 @@ greedy policy are deterministic, so one episode per network is all there is. Bes
 random walk of the same budget (``jaxswarm.core.rollout``) and the training count.
 
 Run from the repository root, one process per preset (each keeps about one core busy):
-python results/greedy_eval/run.py paper & python results/greedy_eval/run.py original-code
-(writes greedy_<preset>.csv here)
+python scripts/greedy_eval.py paper & python scripts/greedy_eval.py original-code
+(writes results/greedy_eval/greedy_<preset>.csv)
 """
 
+import argparse
 import csv
-import sys
 import time
 from pathlib import Path
 
@@ -87,4 +87,6 @@ def main(presets: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["paper"])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("presets", nargs="*", default=["paper"], help="presets (default paper)")
+    main(parser.parse_args().presets)

@@ -1,7 +1,7 @@
 """The defect ablation table of README.md: each row's solutions per seed, and a two-sided
 Mann-Whitney U test against the paper preset with the same network (same 32 seed keys).
 
-Run from the repository root: python results/defect_ablation/make_table.py
+Run from the repository root: python scripts/defect_table.py
 """
 
 import csv

@@ -1,10 +1,10 @@
-"""Every number of the "What they say" section of results/paper_table3/README.md, recomputed.
+"""The numbers of results/paper_table3/README.md that table3.md does not show, recomputed.
 
 Read-only: reads table3.csv and table3_tests.csv (a table folder), the sweep folder's
 metrics.csv / summary.json (only of experiments the table marks done, so that the numbers agree
 with the table), and the paper's reference table. Nothing heavy: pandas-free, numpy + scipy.
 
-Run from the repository root: python results/paper_table3/findings.py [--table FOLDER]
+Run from the repository root: python scripts/table3_findings.py [--table FOLDER] [--sweep DIR]
 (default: results/paper_table3; any folder written by ``jaxswarm-sweep --table``).
 
 A number that needs an experiment the table does not mark done prints as PENDING(...).
@@ -22,21 +22,11 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from jaxswarm.analysis.stats import holm
+
 MAPS = {"5x5": 25, "6x6": 36, "7x7": 49, "8x8": 64, "9x9": 81}
 PRESETS = ("paper", "original-code", "improved")
 ROWS = [("baseline", 1), ("per-uav", 2), ("per-uav", 3), ("global", 2), ("global", 3)]
-
-
-def holm(pvalues):
-    """Holm-Bonferroni adjusted p-values (same as jaxswarm.analysis.stats.holm)."""
-    p = np.asarray(pvalues, np.float64)
-    order = np.argsort(p)
-    adjusted = np.empty_like(p)
-    running = 0.0
-    for rank, i in enumerate(order):
-        running = max(running, min(1.0, (len(p) - rank) * p[i]))
-        adjusted[i] = running
-    return adjusted
 
 
 def slope(x, y):
@@ -532,7 +522,7 @@ def b9_greedy(d: Data):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--table", default=Path("results/paper_table3"), type=Path)
     ap.add_argument("--sweep", default="results/paper_table3/sweep", type=Path)
     ap.add_argument("--paper", default=Path("jaxswarm/data/paper_table3.csv"), type=Path)
