@@ -59,3 +59,9 @@ def test_training_scripts_parse_their_arguments(script, words):
     out = run(script, "--help")
     assert out.startswith("usage:")
     assert all(word in out for word in words)
+
+
+def test_coverage_spread_counts_the_seeds_over_the_bound():
+    out = run("coverage_spread.py")
+    assert "9x9/1 median 87.0 table 87.0 count bound 80" in out  # the median is the table's
+    assert out.splitlines()[-1] == "seed runs 240 over 1.125x 18 over 1.25x 2"
