@@ -19,9 +19,9 @@ dirs = [
 dirs += [L / "sweep" / f"pqn-{m}-1uav-shared" for m in ("5x5", "6x6", "7x7", "8x8", "9x9")]
 n = over1 = over2 = 0
 for d in dirs:
-    row = json.load(open(d / "summary.json"))["rows"][0]
+    row = json.loads((d / "summary.json").read_text())["rows"][0]
     last = {}
-    for r in csv.DictReader(open(d / "learning_curve.csv")):
+    for r in csv.DictReader((d / "learning_curve.csv").read_text().splitlines()):
         last[int(r["seed"])] = float(r["makespan"])  # rows are in eval order: the last eval wins
     ms = [last[s] for s in sorted(last)]
     count = math.ceil((row["cells"] - 1) / row["uavs"])
