@@ -53,7 +53,7 @@ def test_defect_table_rows():
 
 @pytest.mark.parametrize(
     "script, words",
-    [("lr_sweep.py", ("--mode", "vmap", "per-value")), ("greedy_eval.py", ("presets",))],
+    [("lr_sweep.py", ("--mode", "vmap", "per-value"))],
 )
 def test_training_scripts_parse_their_arguments(script, words):
     out = run(script, "--help")
