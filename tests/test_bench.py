@@ -10,8 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from jaxswarm.bench import cases, cli, flops, probes
 from jaxswarm.bench import coverage as bench_coverage
-from jaxswarm.bench import run as bench
+from jaxswarm.bench import report as bench_report
+from jaxswarm.bench import summary as bench_summary
 from jaxswarm.config import TrainConfig
 from tests.conftest import REPO
 
@@ -23,9 +25,9 @@ def smoke(tmp_path_factory):
     stdout = io.StringIO()
     with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(stdout):
         mp.chdir(cwd)
-        code = bench.main(["--smoke"])
+        code = cli.main(["--smoke"])
     lines = [json.loads(line) for line in stdout.getvalue().splitlines() if line.strip()]
-    return code, lines, cwd / bench.DEFAULT_OUT
+    return code, lines, cwd / cli.DEFAULT_OUT
 
 
 @pytest.mark.slow
@@ -54,7 +56,7 @@ def test_smoke_prints_one_json_object_per_case_with_the_required_keys(smoke):
         assert r["agent_steps"] == r["seeds"] * r["episodes"] * r["max_steps"] * r["uavs"]
         assert r["executed_util"] > 0 and r["paper_util"] > r["executed_util"]
         # the FLOPs of the forward that ran, against every core's peak and one core's
-        cost = bench.flops_per_agent_step(3, 3, TrainConfig(forward=r["forward"]))
+        cost = flops.flops_per_agent_step(3, 3, TrainConfig(forward=r["forward"]))
         assert r["executed_flops_per_s"] == pytest.approx(
             cost["executed_flops"] * r["agent_steps_per_s"]
         )
@@ -109,7 +111,7 @@ def test_smoke_runs_the_headline_command_in_a_fresh_process(smoke):
     # read back from the run's config: what ran, and its FLOPs against every core's peak
     assert (head["map"], head["forward"]) == ("3x3", "kernel")
     peak = max((r for r in lines if r["case"] == "peak_matmul"), key=lambda r: r["cores"])
-    cost = bench.flops_per_agent_step(3, 3, TrainConfig(forward="kernel"))
+    cost = flops.flops_per_agent_step(3, 3, TrainConfig(forward="kernel"))
     assert head["executed_util"] == pytest.approx(
         cost["executed_flops"] * head["agent_steps_per_s"] / peak["flops_per_s"]
     )
@@ -161,19 +163,19 @@ def test_smoke_writes_the_machine_json(smoke):
 
 
 def test_default_out_is_a_git_ignored_folder_with_no_tracked_file():
-    assert bench._parser().parse_args(["--quick"]).out == bench.DEFAULT_OUT
-    assert bench._parser().parse_args(["--quick", "--out", "here"]).out == Path("here")
+    assert cli._parser().parse_args(["--quick"]).out == cli.DEFAULT_OUT
+    assert cli._parser().parse_args(["--quick", "--out", "here"]).out == Path("here")
     if shutil.which("git") is None or not (REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    target = bench.DEFAULT_OUT / "cpu-2core-x-quick.json"
+    target = cli.DEFAULT_OUT / "cpu-2core-x-quick.json"
     git = ["git", "-C", str(REPO)]
     assert subprocess.run([*git, "check-ignore", "-q", str(target)]).returncode == 0
-    tracked = subprocess.run([*git, "ls-files", str(bench.DEFAULT_OUT)], capture_output=True)
+    tracked = subprocess.run([*git, "ls-files", str(cli.DEFAULT_OUT)], capture_output=True)
     assert tracked.returncode == 0 and tracked.stdout == b""
 
 
 def test_flop_and_byte_counts_match_hand_arithmetic_for_9x9():
-    cost = bench.flops_per_agent_step(9, 9, TrainConfig())
+    cost = flops.flops_per_agent_step(9, 9, TrainConfig())
     # D = 81 cells x 3 channels = 243, H = 167, A = 4, M = 60, 2 epochs
     assert cost["obs_dim"] == 243
     assert cost["params"] == 243 * 167 + 167 + 167 * 4 + 4 == 41_420
@@ -189,7 +191,7 @@ def test_flop_and_byte_counts_match_hand_arithmetic_for_9x9():
 
 
 def test_the_fit_kernels_flop_and_byte_counts_by_hand_for_9x9():
-    cost = bench.flops_per_agent_step(9, 9, TrainConfig(forward="kernel"))
+    cost = flops.flops_per_agent_step(9, 9, TrainConfig(forward="kernel"))
     rmsprop = 10 * 41_420 * 2
     # folds: to act (XLA), the targets' (also the first epoch's), the second epoch's: 3 x
     # 162,992 MACs; per sample: act 1, targets 2 x 60, the second epoch's forward 60, G 2 x 60
@@ -199,25 +201,25 @@ def test_the_fit_kernels_flop_and_byte_counts_by_hand_for_9x9():
     # W1-sized arrays: the act fold, the targets' fold, 2 passes x 4, the second epoch's fold
     assert cost["bytes"] == 11 * 40_581 * 4 + 2 * 60 * 243
     # a fit that zeroes a channel runs its own first forward: 60 more samples
-    zeros = bench.flops_per_agent_step(
+    zeros = flops.flops_per_agent_step(
         9, 9, TrainConfig(forward="kernel", train_third_channel="zeros")
     )
     assert zeros["executed_flops"] == cost["executed_flops"] + 2 * 60 * 972
     # "auto" counts the XLA fit as written (what the tables have always shown)
-    assert bench.flops_per_agent_step(9, 9, TrainConfig())["executed_flops"] == 4_132_712
+    assert flops.flops_per_agent_step(9, 9, TrainConfig())["executed_flops"] == 4_132_712
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="needs CPU affinity")
 def test_the_one_core_peak_runs_in_a_child_held_to_one_cpu():
-    record = bench.peak_matmul_one_core(n=64, repeats=2)
+    record = probes.peak_matmul_one_core(n=64, repeats=2)
     assert record is not None and record["case"] == "peak_matmul"
     assert record["cores"] == 1 and record["cpu"] == min(os.sched_getaffinity(0))
     assert record["flops_per_s"] >= record["median_flops_per_s"] > 0
-    assert bench.peak_matmul(n=64, repeats=2)["cores"] == len(os.sched_getaffinity(0))
+    assert probes.peak_matmul(n=64, repeats=2)["cores"] == len(os.sched_getaffinity(0))
 
 
 def test_flops_grow_with_the_map_and_the_algebra_saves_work():
-    small, large = (bench.flops_per_agent_step(s, s, TrainConfig()) for s in (5, 15))
+    small, large = (flops.flops_per_agent_step(s, s, TrainConfig()) for s in (5, 15))
     assert large["executed_flops"] > small["executed_flops"]
     for cost in (small, large):
         assert 5 < cost["paper_flops"] / cost["executed_flops"] < 20
@@ -226,22 +228,22 @@ def test_flops_grow_with_the_map_and_the_algebra_saves_work():
 @pytest.mark.parametrize(("rows", "cols", "uavs"), [(3, 3, 1), (9, 9, 3), (5, 7, 3), (15, 15, 1)])
 def test_fixed_work_never_allows_a_full_coverage(rows, cols, uavs):
     for seeds in (1, 16, 256):
-        work = bench.fixed_work(rows, cols, uavs, seeds, 600)
+        work = cases.fixed_work(rows, cols, uavs, seeds, 600)
         assert 1 <= work.max_steps < -(-(rows * cols - 1) // uavs)
         assert work.episodes >= 1
 
 
 def test_bad_input_is_one_line_value_error():
-    with pytest.raises(bench.BenchError, match="covered in one step"):
-        bench.fixed_work(1, 2, 3, 1, 10)
+    with pytest.raises(cases.BenchError, match="covered in one step"):
+        cases.fixed_work(1, 2, 3, 1, 10)
     with pytest.raises(ValueError, match="--cases: unknown case"):
-        bench.main(["--smoke", "--cases", "warp"])
+        cli.main(["--smoke", "--cases", "warp"])
 
 
 def test_machine_slug():
-    assert bench._slug("Intel(R) Xeon(R) Processor") == "intel-xeon"
-    assert bench._slug("AMD EPYC 7763 64-Core Processor") == "amd-epyc-7763"
-    assert bench._slug("Intel(R) Core(TM) i7-8700 CPU @ 3.20GHz") == "intel-core-i7"
+    assert probes._slug("Intel(R) Xeon(R) Processor") == "intel-xeon"
+    assert probes._slug("AMD EPYC 7763 64-Core Processor") == "amd-epyc-7763"
+    assert probes._slug("Intel(R) Core(TM) i7-8700 CPU @ 3.20GHz") == "intel-core-i7"
 
 
 def test_readme_keeps_the_hand_written_notes(tmp_path):
@@ -280,13 +282,13 @@ def test_readme_keeps_the_hand_written_notes(tmp_path):
         "load_before": "load average: 1.0",
         "load_after": "load average: 2.0",
         "wall_s": 60.0,
-        "summary": bench.summarise([record]),
+        "summary": bench_summary.summarise([record]),
         "records": [record],
     }
     assert report["summary"]["targets"]["learner_9x9_3uav_64seeds"]["met"]
     path = tmp_path / "README.md"
     path.write_text("old\n<!-- notes -->\nkeep me\n<!-- /notes -->\nold table\n")
-    bench.write_readme(path, report)
+    bench_report.write_readme(path, report)
     text = path.read_text()
     assert "keep me" in text and "old table" not in text
     assert "| 9x9 | 3 | global | 64 | vmap | folded | 20 x 1 | 3,500 | 3,840 |" in text
@@ -390,7 +392,7 @@ def test_summary_targets_are_the_default_forward_not_the_one_timed_beside_it():
         return record if suite is None else {**record, "suite": suite}
 
     for default, other in (("kernel", "folded"), ("folded", "kernel")):
-        summary = bench.summarise([row(4000.0, default), row(9000.0, other, "forward")])
+        summary = bench_summary.summarise([row(4000.0, default), row(9000.0, other, "forward")])
         target = summary["targets"]["learner_9x9_3uav_64seeds"]
         assert target == {"measured": 4000.0, "target": 3000.0, "met": True}
         assert summary["best_learner"]["agent_steps_per_s"] == 4000.0

@@ -13,7 +13,7 @@ import json
 import sys
 
 from jaxswarm.bench import coverage as bench
-from jaxswarm.bench.run import peak_matmul
+from jaxswarm.bench.probes import peak_matmul
 
 REPEATS = 3  # timed evaluation blocks per measurement (8 updates each)
 

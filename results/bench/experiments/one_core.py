@@ -1,15 +1,14 @@
 """One device's learner held to one core or free to use both, and the matmul peak each way
 (issue 15's "executed FLOPs >= 50% of the matmul peak").
 
-``jaxswarm-bench`` times a learner case on one device, and until the twenty-first session
-judged it against a matmul peak that XLA spreads over every core. This runs, in turn, ROUNDS
-times, each in a fresh child process:
+``jaxswarm-bench`` times a learner case on one device, while XLA spreads the matmul peak's
+work over every core. This runs, in turn, ROUNDS times, each in a fresh child process:
 
-- ``peak``: ``bench.run.peak_matmul`` (1024 x 1024, the fastest of 30 calls), free and held to
+- ``peak``: ``bench.probes.peak_matmul`` (1024 x 1024, the fastest of 30 calls), free and held to
   one CPU (``os.sched_setaffinity`` before JAX starts, so XLA's thread pool has one core);
 - ``learner``: the bench's 9x9, 3 UAVs, 64 seeds, global case with the default fit (the
   kernel), in blocks of one seed (the CLI's layout) and in one wide vmap, free and held to one
-  CPU, with its executed FLOP/s by the kernel's own count (``bench.run.flops_per_agent_step``).
+  CPU, with its executed FLOP/s by the kernel's own count (``bench.flops.flops_per_agent_step``).
 
     python results/bench/experiments/one_core.py [ROUNDS]    # default 2
 
@@ -26,14 +25,17 @@ import json, os, sys
 cpu = int(sys.argv[2])
 if cpu >= 0:
     os.sched_setaffinity(0, {cpu})
-from jaxswarm.bench import run as bench
+from jaxswarm.bench.cases import learner_throughput
+from jaxswarm.bench.flops import flops_per_agent_step
+from jaxswarm.bench.probes import peak_matmul
+from jaxswarm.config import TrainConfig
 if sys.argv[1] == "peak":
-    print(json.dumps({"flops_per_s": bench.peak_matmul(1024, 30)["flops_per_s"]}))
+    print(json.dumps({"flops_per_s": peak_matmul(1024, 30)["flops_per_s"]}))
 else:
     block = int(sys.argv[1]) or None
-    r = bench.learner_throughput(9, 9, 3, 64, seed_block=block, repeats=5)
+    r = learner_throughput(9, 9, 3, 64, seed_block=block, repeats=5)
     rate = r["agent_steps_per_s"]
-    cost = bench.flops_per_agent_step(9, 9, bench.TrainConfig(forward=r["forward"]))
+    cost = flops_per_agent_step(9, 9, TrainConfig(forward=r["forward"]))
     print(json.dumps({"mode": r["mode"], "forward": r["forward"], "agent_steps_per_s": rate,
                       "best": r["agent_steps_per_s_max"],
                       "executed_flops_per_s": cost["executed_flops"] * rate}))
