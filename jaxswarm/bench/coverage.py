@@ -116,24 +116,12 @@ def pqn_throughput(cfg: PQNConfig, repeats: int) -> dict[str, Any]:
     }
 
 
-def rejax_throughput(cfg: PQNConfig) -> dict[str, Any] | None:
-    """rejax's PQN on ``cfg``'s single-UAV task for the same env steps as ``cfg``, one seed;
-    None without the ``rejax`` extra."""
-    try:
-        import rejax  # noqa: F401
-        from flax import linen as nn
-        from rejax.networks import DiscreteQNetwork, EpsilonGreedyPolicy
-
-        from jaxswarm.integrations.gymnax import CoverageEnv
-    except ImportError:
-        return None
-    if cfg.num_uavs != 1:
-        raise ValueError("the rejax comparison is single-UAV: its PQN acts for one agent")
-    budget = math.ceil(cfg.budget_factor * (cfg.rows * cfg.cols - 1))
-    task = env.square_params(cfg.rows, cfg.cols, 1, budget)
-    wrapped = CoverageEnv(task, observation="centred", reward="shaped", view=cfg.view_spec)
-    params = wrapped.default_params.replace(new_cell=cfg.new_cell_reward, step_cost=cfg.step_cost)
-    widths = (cfg.width,) * cfg.depth
+def _wide_pqn(widths: tuple[int, ...]):
+    """rejax 0.1.3's PQN class with the pqn learner's ``widths`` and the correct Q(lambda)
+    (``rejax_throughput`` has checked that the ``rejax`` extra imports)."""
+    import rejax
+    from flax import linen as nn
+    from rejax.networks import DiscreteQNetwork, EpsilonGreedyPolicy
 
     class WidePQN(rejax.PQN):
         """rejax 0.1.3's PQN with the pqn learner's widths and the correct Q(lambda)."""
@@ -168,8 +156,12 @@ def rejax_throughput(cfg: PQNConfig) -> dict[str, Any] | None:
             )
             return targets
 
-    steps = cfg.num_updates * cfg.num_envs * cfg.rollout_length
-    algo = WidePQN.create(
+    return WidePQN
+
+
+def _rejax_algo(algo_class, cfg: PQNConfig, wrapped, params, steps: int):
+    """``algo_class`` with the pqn learner's sizes, schedule and optimiser settings."""
+    return algo_class.create(
         env=wrapped,
         env_params=params,
         total_timesteps=steps,
@@ -187,6 +179,29 @@ def rejax_throughput(cfg: PQNConfig) -> dict[str, Any] | None:
         eps_end=cfg.epsilon_end,
         exploration_fraction=cfg.epsilon_decay_fraction,
     )
+
+
+def rejax_throughput(cfg: PQNConfig) -> dict[str, Any] | None:
+    """rejax's PQN on ``cfg``'s single-UAV task for the same env steps as ``cfg``, one seed;
+    None without the ``rejax`` extra."""
+    try:
+        import rejax  # noqa: F401
+        from flax import linen  # noqa: F401
+        from rejax.networks import DiscreteQNetwork, EpsilonGreedyPolicy  # noqa: F401
+
+        from jaxswarm.integrations.gymnax import CoverageEnv
+    except ImportError:
+        return None
+    if cfg.num_uavs != 1:
+        raise ValueError("the rejax comparison is single-UAV: its PQN acts for one agent")
+    budget = math.ceil(cfg.budget_factor * (cfg.rows * cfg.cols - 1))
+    task = env.square_params(cfg.rows, cfg.cols, 1, budget)
+    wrapped = CoverageEnv(task, observation="centred", reward="shaped", view=cfg.view_spec)
+    params = wrapped.default_params.replace(new_cell=cfg.new_cell_reward, step_cost=cfg.step_cost)
+    widths = (cfg.width,) * cfg.depth
+    wide_pqn = _wide_pqn(widths)
+    steps = cfg.num_updates * cfg.num_envs * cfg.rollout_length
+    algo = _rejax_algo(wide_pqn, cfg, wrapped, params, steps)
     t0 = time.perf_counter()
     train = jax.jit(algo.train).lower(jax.random.key(cfg.seed)).compile()
     compile_s = time.perf_counter() - t0
