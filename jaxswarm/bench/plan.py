@@ -29,8 +29,8 @@ class Plan:
     coverage: tuple[tuple[int, int, int, int], ...] = ()
     coverage_vs_rejax: tuple[int, int] | None = None
     coverage_changes: tuple[tuple[str, object], ...] = ()
-    # other MLP widths, each measured like the preset's (the coverage cases and rejax): P6 asks
-    # for its speed "with a network of your choice that meets L1"
+    # other MLP widths, each measured like the preset's (the coverage cases and rejax): the
+    # coverage target is a speed "with a network of your choice that meets L1"
     coverage_widths: tuple[int, ...] = ()
     # time every learner case in turn with the plain-forward reference of the same work
     reference: bool = False

@@ -96,10 +96,12 @@ def stream_bandwidth(num_bytes: int, repeats: int = 5) -> dict:
 
 
 def size_name(num_bytes: int) -> str:
+    """A byte count as a short name: "256MiB", "64KiB"."""
     return f"{num_bytes >> 20}MiB" if num_bytes >= 1 << 20 else f"{num_bytes >> 10}KiB"
 
 
 def _memory_gib() -> float:
+    """Total memory in GiB from /proc/meminfo (nan where it cannot be read)."""
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
             if line.startswith("MemTotal:"):
@@ -110,6 +112,7 @@ def _memory_gib() -> float:
 
 
 def _slug(text: str, words: int = 3) -> str:
+    """The first ``words`` words of a CPU model, lower case, without marks and clock speed."""
     text = re.sub(r"\((r|tm)\)|\bprocessor\b|\bcpu\b|@.*$|\d+(\.\d+)?\s*ghz", " ", text.lower())
     return "-".join(re.findall(r"[a-z0-9]+", text)[:words]) or "unknown"
 

@@ -17,6 +17,7 @@ from jaxswarm.config import TrainConfig
 
 
 def _fmt(x: float) -> str:
+    """A rate for a table: "1.23 M", "45 k", "1,234", three digits below 100, "-" for nan."""
     if x != x:  # nan
         return "-"
     if x >= 1e6:
@@ -29,10 +30,12 @@ def _fmt(x: float) -> str:
 
 
 def _pct(x: float | None) -> str:
+    """A share as a percentage with one decimal, "-" for None."""
     return "-" if x is None else f"{100 * x:.1f}%"
 
 
 def _kernels(value: float | None) -> str:
+    """Kernels per agent-step: whole from 10 up, one decimal below, "-" for None."""
     return "-" if value is None else f"{value:,.0f}" if value >= 10 else f"{value:.1f}"
 
 
