@@ -14,6 +14,7 @@ import shapely
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaxswarm.analysis.render import swarm_png
 from jaxswarm.geo.drone import DroneSpec, default_drones, swarm_cell_size_m
 from jaxswarm.geo.export import (
     ExportError,
@@ -266,7 +267,7 @@ def test_kml_parses_with_right_coordinates(tmp_path):
 def test_swarm_files(tmp_path):
     grid = rasterise(rect_field(51.9, 6.54), cell_size_m=(10.0, 15.0))
     paths = random_walks(grid, 3, 15, seed=4)
-    result = export_plans(grid, paths, DRONE, tmp_path)
+    result = export_plans(grid, paths, DRONE, tmp_path, render=swarm_png)
     for name in result["files"]:
         assert Path(name).is_file() and Path(name).parent == tmp_path
     assert len(result["files"]) == 3 * 4 + 3
@@ -293,7 +294,22 @@ def test_swarm_files(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     readme = (tmp_path / "README.txt").read_text()
     assert "merge_straight=True" in readme and "photo=true" in readme
+    assert "swarm.png" in readme
     json.dumps(result, allow_nan=False)
+
+
+def test_without_a_renderer_the_folder_has_no_picture(tmp_path):
+    grid = rasterise(rect_field(51.9, 6.54), cell_size_m=(10.0, 15.0))
+    paths = random_walks(grid, 2, 10, seed=4)
+    result = export_plans(grid, paths, DRONE, tmp_path)
+    assert len(result["files"]) == 2 * 4 + 2
+    assert not (tmp_path / "swarm.png").exists()
+    assert "swarm.png" not in (tmp_path / "README.txt").read_text()
+    calls = []
+    export_plans(grid, paths, DRONE, tmp_path / "r", render=lambda *a: calls.append(a))
+    ((path, drawn_grid, plans, stats),) = calls
+    assert path == tmp_path / "r" / "swarm.png" and drawn_grid is grid
+    assert [p.k for p in plans] == [0, 1] and stats["swarm"]["num_uavs"] == 2
 
 
 def test_default_field_drones_set_heights(tmp_path):

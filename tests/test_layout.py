@@ -122,6 +122,16 @@ def test_core_imports_no_host_library(module, path):
     assert not host, f"{module} (jitted core) imports host-only {sorted(host)}"
 
 
+@pytest.mark.parametrize(
+    "module, path",
+    [(m, p) for m, p in _modules() if m.startswith("jaxswarm.geo")],
+    ids=[m for m, _ in _modules() if m.startswith("jaxswarm.geo")],
+)
+def test_geo_draws_nothing(module, path):
+    # the swarm picture is analysis.render's; the CLI passes it to export_plans
+    assert "matplotlib" not in {n.split(".")[0] for n in _imports(path)}, module
+
+
 def test_rules_cover_every_subpackage():
     packages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
     covered = {prefix.split(".")[1] for prefix in MAY_IMPORT}

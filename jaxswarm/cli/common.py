@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxswarm.analysis.render import swarm_png
 from jaxswarm.config import CONFIGS_DIR
 from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
 from jaxswarm.geo.export import export_plans
@@ -196,7 +197,7 @@ def export_run(out: Path, grid, paths: np.ndarray, drones: tuple, photo_stop_s=N
     k = paths.shape[0]
     per_uav = list(drones) if len(drones) == k else [drones[0]] * k
     stop = DEFAULT_PHOTO_STOP_S if photo_stop_s is None else photo_stop_s
-    stats = export_plans(grid, paths, per_uav, out / "plans", photo_stop_s=stop)
+    stats = export_plans(grid, paths, per_uav, out / "plans", photo_stop_s=stop, render=swarm_png)
     print(format_plan_stats(stats))
     print(f"flight plans: {out / 'plans'}")
     return {key: value for key, value in stats.items() if key != "files"}
