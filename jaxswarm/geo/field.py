@@ -571,6 +571,31 @@ def rasterise(
     in ``dropped_cells``. Raises ``FieldError`` on bad arguments, on more than ``MAX_CELLS``
     cells, and when no cell is visitable.
     """
+    src = _check_rasterise_args(field, shape, cell_size_m, min_fraction)
+    lon0, lat0 = shapely.centroid(field.polygon).coords[0]
+    crs = utm_crs(lon0, lat0)
+    outline_m, flyable = _flyable_m(field, no_fly, crs)
+    angle, left, top, width, height = _frame(outline_m, rotated)
+    rows, cols, cell_h, cell_w = _grid_size(src, shape, cell_size_m, width, height)
+    frame = _frame_grid(crs, angle, left, top, width, height, (rows, cols), (cell_h, cell_w))
+    fraction, visitable = _visitable_cells(src, frame, flyable, min_fraction)
+    start_cell, reachable, dropped = _reachable_from_start(src, frame, visitable, field, start)
+    return Grid(
+        visitable=reachable,
+        start=start_cell,
+        cell_size_m=(cell_h, cell_w),
+        crs=crs,
+        origin_m=frame.origin_m,
+        angle_deg=angle,
+        field_m=flyable,
+        dropped_cells=dropped,
+        fraction=fraction,
+        source=src,
+    )
+
+
+def _check_rasterise_args(field: Any, shape: Any, cell_size_m: Any, min_fraction: Any) -> str:
+    """The field's source, after checking the arguments that need no geometry."""
     if not isinstance(field, FieldSpec):
         raise FieldError(f"rasterise: field must be a FieldSpec, got {type(field).__name__}")
     src = field.source
@@ -582,18 +607,27 @@ def rasterise(
         isinstance(min_fraction, int | float) and 0.0 <= min_fraction <= 1.0
     ):
         raise FieldError(f"field {src}: min_fraction must be in [0, 1], got {min_fraction!r}")
+    return src
 
-    lon0, lat0 = shapely.centroid(field.polygon).coords[0]
-    crs = utm_crs(lon0, lat0)
+
+def _flyable_m(field: FieldSpec, no_fly: Sequence[Any], crs: str) -> tuple[Any, Any]:
+    """(field outline, field minus the ``no_fly`` polygons), both projected to ``crs``."""
     outline_m = _project(field.polygon, crs)
     flyable = outline_m
     for i, zone in enumerate(no_fly):
         if not isinstance(zone, shapely.Geometry):
-            raise FieldError(f"field {src}: no_fly[{i}] must be a shapely polygon (lon/lat)")
-        _check_valid(zone, src, what=f"no_fly[{i}]")
+            raise FieldError(
+                f"field {field.source}: no_fly[{i}] must be a shapely polygon (lon/lat)"
+            )
+        _check_valid(zone, field.source, what=f"no_fly[{i}]")
         flyable = shapely.difference(flyable, _project(zone, crs))
+    return outline_m, flyable
 
-    angle, left, top, width, height = _frame(outline_m, rotated)
+
+def _grid_size(
+    src: str, shape: Any, cell_size_m: Any, width: float, height: float
+) -> tuple[int, int, float, float]:
+    """(rows, cols, cell height m, cell width m) of a ``width`` x ``height`` metre rectangle."""
     if shape is not None:
         if (
             not isinstance(shape, Sequence)
@@ -618,7 +652,21 @@ def rasterise(
         )
     if cell_h <= 0 or cell_w <= 0:
         raise FieldError(f"field {src}: degenerate field rectangle {width:g} x {height:g} m")
+    return rows, cols, cell_h, cell_w
 
+
+def _frame_grid(
+    crs: str,
+    angle: float,
+    left: float,
+    top: float,
+    width: float,
+    height: float,
+    shape: tuple[int, int],
+    cell_m: tuple[float, float],
+) -> Grid:
+    """An all-visitable ``Grid`` centred on the rectangle, for its geometry helpers."""
+    (rows, cols), (cell_h, cell_w) = shape, cell_m
     a = math.radians(angle)
     u_col = np.array([math.cos(a), math.sin(a)])
     u_up = np.array([-math.sin(a), math.cos(a)])
@@ -626,7 +674,7 @@ def rasterise(
     c0 = left - (cols * cell_w - width) / 2.0
     r0 = top + (rows * cell_h - height) / 2.0
     origin = c0 * u_col + r0 * u_up
-    grid = Grid(
+    return Grid(
         visitable=np.ones((rows, cols), bool),  # placeholder for the geometry helpers
         start=(0, 0),
         cell_size_m=(cell_h, cell_w),
@@ -635,7 +683,14 @@ def rasterise(
         angle_deg=angle,
     )
 
-    fraction = _overlap_fraction(grid.cell_polygons_m(), flyable, cell_h * cell_w)
+
+def _visitable_cells(
+    src: str, frame: Grid, flyable: Any, min_fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) flyable share of each cell of ``frame`` and its visitable mask."""
+    rows, cols = frame.shape
+    cell_h, cell_w = frame.cell_size_m
+    fraction = _overlap_fraction(frame.cell_polygons_m(), flyable, cell_h * cell_w)
     fraction = fraction.reshape(rows, cols)
     threshold = max(min_fraction - _AREA_EPS, _AREA_EPS)
     visitable = fraction > _AREA_EPS if min_fraction == 0 else fraction >= threshold
@@ -645,8 +700,18 @@ def rasterise(
             f"{cell_w:.3g} m, min_fraction {min_fraction:g}); the field (or what no_fly leaves "
             "of it) is smaller than a cell: use smaller cells or a lower min_fraction"
         )
+    return fraction, visitable
 
-    start_cell = _start_cell(grid, visitable, field, start)
+
+def _reachable_from_start(
+    src: str,
+    frame: Grid,
+    visitable: np.ndarray,
+    field: FieldSpec,
+    start: tuple[int, int] | None,
+) -> tuple[tuple[int, int], np.ndarray, int]:
+    """(start cell, visitable cells 4-connected to it, number of visitable cells dropped)."""
+    start_cell = _start_cell(frame, visitable, field, start)
     labels, _ = ndimage.label(visitable)  # default structure: 4-connectivity
     reachable = labels == labels[start_cell]
     dropped = int(visitable.sum() - reachable.sum())
@@ -655,20 +720,9 @@ def rasterise(
             f"field {src}: {dropped} visitable cells are not 4-connected to the start "
             f"{start_cell} and were dropped (they can never be covered)",
             FieldWarning,
-            stacklevel=2,
+            stacklevel=3,  # the caller of rasterise
         )
-    return Grid(
-        visitable=reachable,
-        start=start_cell,
-        cell_size_m=(cell_h, cell_w),
-        crs=crs,
-        origin_m=grid.origin_m,
-        angle_deg=angle,
-        field_m=flyable,
-        dropped_cells=dropped,
-        fraction=fraction,
-        source=src,
-    )
+    return start_cell, reachable, dropped
 
 
 def _overlap_fraction(cells: np.ndarray, flyable: Any, cell_area: float) -> np.ndarray:
