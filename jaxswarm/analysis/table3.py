@@ -368,8 +368,28 @@ def write_table3(out: str | Path, dest: str | Path | None = None) -> tuple[Path,
     return dest / "table3.md", dest / "table3.csv"
 
 
+_TABLE3_HEAD = (
+    "| map | ANN | UAVs | paper solutions | paper min time | solutions/seed [95% CI] "
+    "(min-max) | seeds >= paper | random walk [95% CI] | vs walk: P(L>W), p (Holm) | "
+    "best / median makespan | flight time best / median | median PA | greedy: seeds "
+    "finished, median coverage, median makespan | bound |"
+)
+
+
 def _table3_markdown(rows, tests, growth, ctx) -> str:
-    lines = [
+    lines = _intro_lines(ctx)
+    if not ctx["presets"]:
+        lines += ["No finished experiments in this folder.", ""]
+    for preset in ctx["presets"]:
+        lines += _preset_lines(preset, [r for r in rows if r["preset"] == preset])
+    lines += _tests_lines(tests)
+    lines += ["", _verdict(tests), ""]
+    lines += _growth_lines(growth)
+    return "\n".join(lines) + "\n"
+
+
+def _intro_lines(ctx: dict[str, Any]) -> list[str]:
+    return [
         "# Table 3 side by side",
         "",
         "Paper: one run of 30 episodes per row; its time is wall-clock compute time of the "
@@ -388,71 +408,77 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
         f"Flight time of a makespan for the default drones: {ctx['note']}.",
         "",
     ]
-    if not ctx["presets"]:
-        lines += ["No finished experiments in this folder.", ""]
-    head = (
-        "| map | ANN | UAVs | paper solutions | paper min time | solutions/seed [95% CI] "
-        "(min-max) | seeds >= paper | random walk [95% CI] | vs walk: P(L>W), p (Holm) | "
-        "best / median makespan | flight time best / median | median PA | greedy: seeds "
-        "finished, median coverage, median makespan | bound |"
-    )
-    for preset in ctx["presets"]:
-        block = [r for r in rows if r["preset"] == preset]
-        done = [r for r in block if r["status"] == "done"]
-        sizes = sorted({(r["seeds"], r["episodes"]) for r in done})
-        size = ", ".join(f"{s} seeds x {e} episodes" for s, e in sizes) or "nothing run"
-        lines += [f"## Preset `{preset}` ({size})", "", head, "|" + "---|" * 14]
-        for r in block:
-            paper = f"{r['paper_solutions']} / {r['paper_episodes']}"
-            start = f"| {r['map']} | {r['controller']} | {r['uavs']} | {paper} | "
-            start += f"{r['paper_min_time']} | "
-            if r["status"] != "done":
-                lines.append(start + "not run |" + " |" * 7 + f" {r['lower_bound']} |")
-                continue
-            sol = (
-                f"{r['solutions_mean']:.2f} / {r['episodes']} [{r['solutions_ci_low']:.2f}, "
-                f"{r['solutions_ci_high']:.2f}] ({r['solutions_min']}-{r['solutions_max']})"
-            )
-            span = f"{_num(r['best_makespan'], 0)} / {_num(r['median_makespan'], 1)}"
-            flight = f"{_clock(r['best_flight_s'])} / {_clock(r['median_flight_s'])}"
-            share = f"{100 * r['share_seeds_ge_paper']:.0f}%"
-            walk = (
-                f"{r['walk_solutions_mean']:.2f} [{r['walk_solutions_ci_low']:.2f}, "
-                f"{r['walk_solutions_ci_high']:.2f}]"
-            )
-            vs = f"{_num(r['vs_walk_effect'])}, {_p(r['vs_walk_p_holm'])}"
-            lines.append(
-                start + f"{sol} | {share} | {walk} | {vs} | {span} | {flight} | "
-                f"{r['median_pa']:.3f} | {_greedy_cell(r)} | {r['lower_bound']} |"
-            )
-        if done:
-            sig = [r for r in done if r["vs_walk_p_holm"] < 0.05]
-            more = sum(r["vs_walk_effect"] > 0.5 for r in sig)
-            lines += [
-                "",
-                f"Against the random walk (Holm, 5%): the learner solves more episodes in {more}, "
-                f"fewer in {len(sig) - more}, and no significantly different number in "
-                f"{len(done) - len(sig)} of {len(done)} experiments.",
-            ]
-        marks = {m for r in done for n, m in GREEDY_MARKS.items() if n in r.get("greedy_note", "")}
+
+
+def _preset_lines(preset: str, block: list[dict[str, Any]]) -> list[str]:
+    """One preset's section: the table of its experiments (``block``) and the notes under it."""
+    done = [r for r in block if r["status"] == "done"]
+    sizes = sorted({(r["seeds"], r["episodes"]) for r in done})
+    size = ", ".join(f"{s} seeds x {e} episodes" for s, e in sizes) or "nothing run"
+    lines = [f"## Preset `{preset}` ({size})", "", _TABLE3_HEAD, "|" + "---|" * 14]
+    lines += [_experiment_row(r) for r in block]
+    if done:
+        sig = [r for r in done if r["vs_walk_p_holm"] < 0.05]
+        more = sum(r["vs_walk_effect"] > 0.5 for r in sig)
         lines += [
             "",
-            "Greedy: each seed's final network flies one episode with no exploration and no "
-            "learning (deterministic, so one episode per seed); its makespan median counts an "
-            "unfinished seed as longer than any finished one.",
+            f"Against the random walk (Holm, 5%): the learner solves more episodes in {more}, "
+            f"fewer in {len(sig) - more}, and no significantly different number in "
+            f"{len(done) - len(sig)} of {len(done)} experiments.",
         ]
-        if "(L)" in marks:
-            lines.append(
-                f"(L): {LOCKSTEP_NOTE}; the `improved` preset is the same learner with "
-                "an own-position channel."
-            )
-        if "(U)" in marks:
-            lines.append(f"(U): {UNTRAINED_NOTE}, so the network flown is untrained.")
-        if any(r["status"] == "done" and r["episodes"] != PAPER_EPISODES for r in block):
-            lines += ["", f"Note: episodes differ from the paper's {PAPER_EPISODES}."]
-        lines.append("")
+    lines += _greedy_notes(done)
+    if any(r["status"] == "done" and r["episodes"] != PAPER_EPISODES for r in block):
+        lines += ["", f"Note: episodes differ from the paper's {PAPER_EPISODES}."]
+    lines.append("")
+    return lines
 
-    lines += [
+
+def _experiment_row(r: dict[str, Any]) -> str:
+    paper = f"{r['paper_solutions']} / {r['paper_episodes']}"
+    start = f"| {r['map']} | {r['controller']} | {r['uavs']} | {paper} | "
+    start += f"{r['paper_min_time']} | "
+    if r["status"] != "done":
+        return start + "not run |" + " |" * 7 + f" {r['lower_bound']} |"
+    sol = (
+        f"{r['solutions_mean']:.2f} / {r['episodes']} [{r['solutions_ci_low']:.2f}, "
+        f"{r['solutions_ci_high']:.2f}] ({r['solutions_min']}-{r['solutions_max']})"
+    )
+    span = f"{_num(r['best_makespan'], 0)} / {_num(r['median_makespan'], 1)}"
+    flight = f"{_clock(r['best_flight_s'])} / {_clock(r['median_flight_s'])}"
+    share = f"{100 * r['share_seeds_ge_paper']:.0f}%"
+    walk = (
+        f"{r['walk_solutions_mean']:.2f} [{r['walk_solutions_ci_low']:.2f}, "
+        f"{r['walk_solutions_ci_high']:.2f}]"
+    )
+    vs = f"{_num(r['vs_walk_effect'])}, {_p(r['vs_walk_p_holm'])}"
+    return (
+        start + f"{sol} | {share} | {walk} | {vs} | {span} | {flight} | "
+        f"{r['median_pa']:.3f} | {_greedy_cell(r)} | {r['lower_bound']} |"
+    )
+
+
+def _greedy_notes(done: list[dict[str, Any]]) -> list[str]:
+    """What the greedy column means, and the (L) and (U) marks that its cells use."""
+    marks = {m for r in done for n, m in GREEDY_MARKS.items() if n in r.get("greedy_note", "")}
+    lines = [
+        "",
+        "Greedy: each seed's final network flies one episode with no exploration and no "
+        "learning (deterministic, so one episode per seed); its makespan median counts an "
+        "unfinished seed as longer than any finished one.",
+    ]
+    if "(L)" in marks:
+        lines.append(
+            f"(L): {LOCKSTEP_NOTE}; the `improved` preset is the same learner with "
+            "an own-position channel."
+        )
+    if "(U)" in marks:
+        lines.append(f"(U): {UNTRAINED_NOTE}, so the network flown is untrained.")
+    return lines
+
+
+def _tests_lines(tests: list[dict[str, Any]]) -> list[str]:
+    """The global-versus-per-UAV section: its explanation and one row per map/UAV pair."""
+    lines = [
         "## Is a global network better than one per UAV?",
         "",
         "Two-sided Mann-Whitney U test across seeds (scipy.stats.mannwhitneyu), per map and UAV "
@@ -478,8 +504,12 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
             f"{_span(t['best_median_per_uav'])} | {t['best_u']:.1f} | {_p(t['best_p'])} | "
             f"{_p(t['best_p_holm'])} | {_num(t['best_effect'])} |"
         )
-    lines += ["", _verdict(tests), ""]
-    lines += [
+    return lines
+
+
+def _growth_lines(growth: list[dict[str, Any]]) -> list[str]:
+    """The growth section: the slope of makespan on cells per preset and line."""
+    lines = [
         "## How does the time to solution grow with the number of cells?",
         "",
         "Slope a of log(median makespan over solved episodes) on log(cells) across maps "
@@ -512,7 +542,7 @@ def _table3_markdown(rows, tests, growth, ctx) -> str:
             f"| {g['preset']} | {g['line']} | {g['maps']} | {slope} | {rho} | {best} | "
             f"{_num(g['paper_time_slope'])} | {_num(g['lower_bound_slope'])} |"
         )
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 GREEDY_MARKS = {LOCKSTEP_NOTE: "(L)", UNTRAINED_NOTE: "(U)"}
