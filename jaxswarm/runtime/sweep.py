@@ -203,6 +203,45 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
     """Parse and validate a sweep file; ``seeds`` / ``episodes`` override it (the CLI flags)."""
     path = Path(path)
     data = read_toml(path, "sweep", SweepError)
+    name, count, presets, groups = _sweep_top(path, data, seeds)
+    fixed = _sweep_overrides(path, data)
+    fixed_last = {} if episodes is None else {"episodes": episodes}
+    preset_cfgs = _sweep_presets(path, presets)
+
+    experiments: list[Experiment] = []
+    seen: dict[TrainConfig | PQNConfig, str] = {}
+    ids: set[str] = set()
+    for index, group in enumerate(groups):
+        label = group.get("label")
+        where = f"{path}: group {index + 1}" + (f" ({label})" if label else "")
+        _check_group(where, group, fixed)
+        for values, parts in _points(where, group):
+            for preset, (file, base) in preset_cfgs.items():
+                try:
+                    cfg = _resolve(base, {**fixed, **values, **fixed_last}).replace(seeds=count)
+                except ConfigError as error:
+                    raise SweepError(f"{where}: {error}") from None
+                controller = getattr(cfg, "controller", "shared")
+                eid = _experiment_id(preset, cfg, controller, parts)
+                if cfg in seen:
+                    raise SweepError(
+                        f"{where}: duplicate experiment {eid}: same resolved config as "
+                        f"{seen[cfg]}; remove one"
+                    )
+                if eid in ids:
+                    raise SweepError(f"{where}: two experiments share the id {eid}; add an axis")
+                seen[cfg] = eid
+                ids.add(eid)
+                experiments.append(
+                    Experiment(eid, preset, _shown(file), label or controller, index, cfg)
+                )
+    return Sweep(name, path, tuple(preset_cfgs), tuple(experiments))
+
+
+def _sweep_top(
+    path: Path, data: dict[str, Any], seeds: int | None
+) -> tuple[str, int, list[str], list[dict[str, Any]]]:
+    """(name, seeds, presets, groups) of a sweep file, checked; ``seeds`` overrides the file's."""
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise SweepError(
@@ -220,6 +259,11 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
     groups = data.get("group")
     if not isinstance(groups, list) or not groups or not all(isinstance(g, dict) for g in groups):
         raise SweepError(f"{path}: needs at least one [[group]] table of axes")
+    return name, count, presets, groups
+
+
+def _sweep_overrides(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+    """The file's ``[overrides]`` as config values (a ``map`` becomes rows and cols)."""
     overrides = data.get("overrides", {})
     if not isinstance(overrides, dict):
         raise SweepError(f"{path}: overrides must be a table of config keys")
@@ -231,8 +275,13 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
     fixed = dict(overrides)
     if "map" in fixed:
         fixed.update(_map_values(f"{path}: overrides", fixed.pop("map")))
-    fixed_last = {} if episodes is None else {"episodes": episodes}
+    return fixed
 
+
+def _sweep_presets(
+    path: Path, presets: list[str]
+) -> OrderedDict[str, tuple[Path, TrainConfig | PQNConfig]]:
+    """Short preset name -> (its file, its config), in the file's order."""
     preset_cfgs: OrderedDict[str, tuple[Path, TrainConfig | PQNConfig]] = OrderedDict()
     for preset in presets:
         file = resolve_preset(preset, path)
@@ -243,49 +292,31 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
             preset_cfgs[short] = (file, load_preset(file))
         except ConfigError as error:
             raise SweepError(f"{path}: preset {preset!r}: {error}") from None
+    return preset_cfgs
 
-    experiments: list[Experiment] = []
-    seen: dict[TrainConfig | PQNConfig, str] = {}
-    ids: set[str] = set()
-    for index, group in enumerate(groups):
-        label = group.get("label")
-        where = f"{path}: group {index + 1}" + (f" ({label})" if label else "")
-        if label is not None and (not isinstance(label, str) or not label.strip()):
-            raise SweepError(f"{where}: label must be a non-empty string, got {label!r}")
-        bad = sorted(set(group) - KEYS - PQN_KEYS - _AXIS_EXTRA - {"label"})
-        if bad:
-            raise SweepError(f"{where}: unknown key(s) {', '.join(bad)}")
-        misplaced = sorted(set(group) & _NOT_AXES)
-        if misplaced:
-            raise SweepError(
-                f"{where}: {', '.join(misplaced)} cannot be an axis (use map; seeds is top-level)"
-            )
-        if "map" not in group and not {"rows", "cols"} & set(fixed):
-            raise SweepError(f'{where}: needs a map axis, e.g. map = ["5x5"]')
-        for values, parts in _points(where, group):
-            for preset, (file, base) in preset_cfgs.items():
-                try:
-                    cfg = _resolve(base, {**fixed, **values, **fixed_last}).replace(seeds=count)
-                except ConfigError as error:
-                    raise SweepError(f"{where}: {error}") from None
-                controller = getattr(cfg, "controller", "shared")
-                eid = "-".join(
-                    [preset, f"{cfg.rows}x{cfg.cols}", f"{cfg.num_uavs}uav", controller] + parts
-                )
-                eid = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in eid)
-                if cfg in seen:
-                    raise SweepError(
-                        f"{where}: duplicate experiment {eid}: same resolved config as "
-                        f"{seen[cfg]}; remove one"
-                    )
-                if eid in ids:
-                    raise SweepError(f"{where}: two experiments share the id {eid}; add an axis")
-                seen[cfg] = eid
-                ids.add(eid)
-                experiments.append(
-                    Experiment(eid, preset, _shown(file), label or controller, index, cfg)
-                )
-    return Sweep(name, path, tuple(preset_cfgs), tuple(experiments))
+
+def _check_group(where: str, group: dict[str, Any], fixed: dict[str, Any]) -> None:
+    label = group.get("label")
+    if label is not None and (not isinstance(label, str) or not label.strip()):
+        raise SweepError(f"{where}: label must be a non-empty string, got {label!r}")
+    bad = sorted(set(group) - KEYS - PQN_KEYS - _AXIS_EXTRA - {"label"})
+    if bad:
+        raise SweepError(f"{where}: unknown key(s) {', '.join(bad)}")
+    misplaced = sorted(set(group) & _NOT_AXES)
+    if misplaced:
+        raise SweepError(
+            f"{where}: {', '.join(misplaced)} cannot be an axis (use map; seeds is top-level)"
+        )
+    if "map" not in group and not {"rows", "cols"} & set(fixed):
+        raise SweepError(f'{where}: needs a map axis, e.g. map = ["5x5"]')
+
+
+def _experiment_id(
+    preset: str, cfg: TrainConfig | PQNConfig, controller: str, parts: list[str]
+) -> str:
+    """``preset-RxC-Kuav-controller[-axis parts]``, safe as a folder name."""
+    eid = "-".join([preset, f"{cfg.rows}x{cfg.cols}", f"{cfg.num_uavs}uav", controller] + parts)
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in eid)
 
 
 def load_preset(file: Path) -> TrainConfig | PQNConfig:
@@ -460,20 +491,15 @@ def run_sweep(
         f"jaxswarm-sweep {sweep.name}: {len(chosen)} experiment(s) selected, {skipped} already "
         f"done, {len(todo)} to run -> {out}"
     )
-    bar = None
-    if progress and todo:
-        bar = tqdm(
-            total=sum(work_bound(e.cfg) for e in todo),
-            file=sys.stderr,
-            bar_format="sweep {percentage:3.0f}%|{bar}| {desc} [{elapsed}<{remaining}]",
-        )
+    bar = _sweep_bar(todo) if progress and todo else None
     cache = RunnerCache()
     say = log if bar is None else (lambda line: bar.write(line, file=sys.stdout))
     for number, experiment in enumerate(todo, 1):
         c = experiment.cfg
-        pqn = isinstance(c, PQNConfig)
         unit, total = (
-            ("evaluations", c.num_evals) if pqn else ("seed-episodes", c.seeds * c.episodes)
+            ("evaluations", c.num_evals)
+            if isinstance(c, PQNConfig)
+            else ("seed-episodes", c.seeds * c.episodes)
         )
         doing = f"{number - 1}/{len(todo)} done; {experiment.id}: {unit}"
 
@@ -494,21 +520,8 @@ def run_sweep(
             say,
             seed_block=seed_block,
         )
-        if pqn:
-            row = summary["rows"][0]
-            median = "unfinished" if row["greedy_median"] is None else f"{row['greedy_median']:.0f}"
-            result = (
-                f"{c.total_agent_steps:,} agent-steps, greedy median makespan {median} (bound "
-                f"{row['bound']}), {row['finished_share']:.0%} finished"
-            )
-        else:
-            best = summary["best_makespan"]
-            result = (
-                f"{c.episodes} episodes, solutions/seed {summary['solutions_per_seed_mean']:.2f}, "
-                f"best makespan {'-' if best is None else best}"
-            )
         line = (
-            f"[{number}/{len(todo)}] {experiment.id}: {c.seeds} seeds x {result}, "
+            f"[{number}/{len(todo)}] {experiment.id}: {c.seeds} seeds x {_result(c, summary)}, "
             f"{meta['wall_s']:.1f} s (compile {meta['compile_s']:.1f} s)"
         )
         if bar is not None:
@@ -519,6 +532,31 @@ def run_sweep(
         bar.close()
     write_sweep_table(sweep, out)
     return {"ran": len(todo), "skipped": skipped, "compilations": cache.compilations}
+
+
+def _sweep_bar(todo: list[Experiment]) -> tqdm:
+    """A progress bar on stderr over the work bounds of the experiments ``todo``."""
+    return tqdm(
+        total=sum(work_bound(e.cfg) for e in todo),
+        file=sys.stderr,
+        bar_format="sweep {percentage:3.0f}%|{bar}| {desc} [{elapsed}<{remaining}]",
+    )
+
+
+def _result(c: TrainConfig | PQNConfig, summary: dict[str, Any]) -> str:
+    """An experiment's headline for the sweep log: greedy makespan (pqn) or solutions (paper)."""
+    if isinstance(c, PQNConfig):
+        row = summary["rows"][0]
+        median = "unfinished" if row["greedy_median"] is None else f"{row['greedy_median']:.0f}"
+        return (
+            f"{c.total_agent_steps:,} agent-steps, greedy median makespan {median} (bound "
+            f"{row['bound']}), {row['finished_share']:.0%} finished"
+        )
+    best = summary["best_makespan"]
+    return (
+        f"{c.episodes} episodes, solutions/seed {summary['solutions_per_seed_mean']:.2f}, "
+        f"best makespan {'-' if best is None else best}"
+    )
 
 
 def run_experiment(
