@@ -117,7 +117,7 @@ def judge(makespan: np.ndarray, finished: np.ndarray, base: Baselines) -> dict:
         "finished_share": float(np.mean(np.isfinite(spans))),
         "coverage_mean": None,
         "bound": base.bound,
-        "ratio_to_bound": median / base.bound if base.bound > 0 else math.nan,
+        "ratio_to_bound": _ratio_to_bound(median, base.bound),
         "classic": base.classic,
         "classic_method": base.classic_method,
         "frontier": base.frontier,
@@ -127,6 +127,13 @@ def judge(makespan: np.ndarray, finished: np.ndarray, base: Baselines) -> dict:
         # its direction: P(greedy < walk) + P(tie) / 2
         **_against_walk(spans, base),
     }
+
+
+def _ratio_to_bound(median: float, bound: int) -> float:
+    """``median / bound``; 1 where both are 0 (a task covered at reset flown in 0 steps)."""
+    if bound > 0:
+        return median / bound
+    return 1.0 if median == 0 else math.nan
 
 
 def _against_walk(spans: np.ndarray, base: Baselines) -> dict:

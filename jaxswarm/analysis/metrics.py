@@ -33,6 +33,16 @@ def forward_fill_curves(curve: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return np.where(t < steps[..., None], curve, last)
 
 
+def gap_percent(makespan: float | None, reference: float) -> float | None:
+    """``100 (makespan / reference - 1)``; 0 where both are 0 (a task covered at reset), None
+    without a makespan or against a reference of 0 steps."""
+    if makespan is None:
+        return None
+    if reference > 0:
+        return 100.0 * (makespan / reference - 1.0)
+    return 0.0 if makespan == 0 else None
+
+
 def summarise(
     metrics: dict[str, np.ndarray],
     *,
@@ -66,7 +76,7 @@ def summarise(
         "best_makespan": best,
         "median_makespan": float(np.median(solved_steps)) if solved_steps.size else None,
         "makespan_lower_bound": bound,
-        "best_gap_percent": (100.0 * (best / bound - 1.0)) if best and bound else None,
+        "best_gap_percent": gap_percent(best, bound),
         "pa_mean": float(np.mean(pa)),
         "pa_ci95": list(mean_ci(pa)[1:]),
         "agent_steps": played,

@@ -41,7 +41,7 @@ from jaxswarm.runtime.pqn_training import (
     run_pqn,
     write_pqn_run,
 )
-from jaxswarm.runtime.tasks import FieldOptions, field_grid
+from jaxswarm.runtime.tasks import FieldOptions, field_grid, require_cells_to_cover
 from jaxswarm.runtime.training import ResumeError
 
 # flags of jaxswarm-train that mean nothing to this learner: refused with one line
@@ -109,6 +109,8 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     cfg = resolve_pqn_config(args)
     fld = field_options(args, None)
     field_task = None if fld is None else field_task_of(cfg, fld, args.uavs)
+    if field_task is not None:  # flying it after training would be moot: say so before
+        require_cells_to_cover(field_task["grid"], str(fld.path))
     names, _ = pqn.eval_tasks(cfg)
     what = (
         f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s)"

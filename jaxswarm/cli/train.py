@@ -33,7 +33,7 @@ from jaxswarm.cli.common import (
 )
 from jaxswarm.cli.pqn import learner_of, pqn_main
 from jaxswarm.config import TrainConfig, config_from_dict, load_config
-from jaxswarm.geo.field import parse_map
+from jaxswarm.geo.field import parse_map, square_grid
 from jaxswarm.runtime import compile_cache, guards
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.runs import (
@@ -43,7 +43,7 @@ from jaxswarm.runtime.runs import (
     write_run,
     write_summary,
 )
-from jaxswarm.runtime.tasks import build_task, field_grid
+from jaxswarm.runtime.tasks import build_task, field_grid, require_cells_to_cover
 from jaxswarm.runtime.training import (
     ResumeError,
     cpu_layout_note,
@@ -146,6 +146,8 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         if not Path(args.resume).is_dir():
             raise UserError(f"--resume {args.resume}: no such run folder")
         args.out = args.resume
+    if args.map is not None and args.field is None:  # a field's check follows its rasterising
+        require_cells_to_cover(square_grid(*parse_map(args.map)), f"--map {args.map}")
     if learner_of(args.config) == "pqn":
         return _train_pqn(args)
     if args.agent_steps is not None:

@@ -7,7 +7,8 @@ coded): see ``step``. The API mirrors gymnax: ``reset(key, params)`` and
 ``step(key, state, actions, params)``, with frozen dataclasses for state and parameters.
 
 ``step`` does not auto-reset: the training loop owns episode boundaries (it needs the terminal
-state for its metrics). Stepping a finished episode is well defined but meaningless.
+state for its metrics). Stepping a finished episode is well defined but meaningless. A task whose
+only visitable cells are its start cells is ``covered`` at reset: done at step 0, makespan 0.
 """
 
 from __future__ import annotations
@@ -198,13 +199,12 @@ def step(
         valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
         total_actions=state.total_actions + acted.astype(jnp.int32),
     )
-    covered = num_unvisited(visited, params) == 0
-    done = covered | (state.step_count >= params.max_steps)
+    done = covered(state, params) | (state.step_count >= params.max_steps)
     info = {
         "new_cell": new_cell,
         "revisit": revisit,
         "invalid": ~allowed & acted,
-        "covered": covered,
+        "covered": covered(state, params),
         "coverage": coverage(state, params),
     }
     return get_obs(state, params), state, rewards, done, info
@@ -223,6 +223,12 @@ class Move(struct.PyTreeNode):
 def num_unvisited(visited: jax.Array, params: EnvParams) -> jax.Array:
     """``U``: visitable cells not yet visited (int32 scalar)."""
     return jnp.sum(params.visitable & ~visited, dtype=jnp.int32)
+
+
+def covered(state: EnvState, params: EnvParams) -> jax.Array:
+    """() bool: every visitable cell visited; true at reset when only the start cells are
+    visitable (the episode is done at step 0: rollouts start from ``covered(reset state)``)."""
+    return num_unvisited(state.visited, params) == 0
 
 
 def judge_move(

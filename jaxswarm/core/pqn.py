@@ -411,7 +411,7 @@ def greedy_episode(
         history = jnp.full((length + 1,) + first.positions.shape, -1, first.positions.dtype)
         zero = jnp.zeros((), jnp.int32)
         watch = (history.at[0].set(first.positions), zero, jnp.zeros((), bool), zero)
-    carry = (first, jnp.zeros((), bool), watch)
+    carry = (first, env.covered(first, task.env), watch)  # covered at reset: 0 steps
     (last, _, watch), path = jax.lax.scan(body, carry, jnp.arange(length))
     return GreedyEpisode(
         positions=jnp.concatenate([first.positions[None], path]),

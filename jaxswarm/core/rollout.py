@@ -63,7 +63,7 @@ def play(
         )
         return (state, done | now_done, memo_next), None
 
-    carry = (first, jnp.zeros((), bool), memo)
+    carry = (first, env.covered(first, params), memo)  # covered at reset: 0 steps
     (last, _, _), _ = jax.lax.scan(body, carry, xs, length=length)
     return Outcome(
         solved=env.num_unvisited(last.visited, params) == 0,

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from flax import serialization
 
-from jaxswarm.analysis.metrics import summarise
+from jaxswarm.analysis.metrics import gap_percent, summarise
 from jaxswarm.classic import planner
 from jaxswarm.config import RESOLVED_HEADER, TrainConfig, load_config
 from jaxswarm.runtime.files import atomic_write, atomic_write_bytes, atomic_write_text
@@ -78,7 +78,7 @@ def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
         "classic_method": plan.method,
         "makespan_lower_bound_tight": plan.lower_bound,
         "classic_gap_percent": plan.gap_percent,
-        "best_gap_to_classic_percent": (100.0 * (best / plan.makespan - 1.0)) if best else None,
+        "best_gap_to_classic_percent": gap_percent(best, plan.makespan),
     }
 
 

@@ -176,6 +176,8 @@ def _map_values(where: str, value: Any) -> dict[str, Any]:
         rows, cols = parse_map(value)
     except ValueError as error:
         raise SweepError(f"{where}: map: {error}") from None
+    if rows * cols == 1:
+        raise SweepError(f"{where}: map {value}: the only cell is the start: nothing to cover")
     return {"rows": rows, "cols": cols}
 
 

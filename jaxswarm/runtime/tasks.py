@@ -44,9 +44,42 @@ class FieldOptions:
     num_uavs_given: bool = False  # False: one UAV per drone spec of a multi-drone file
 
 
+class NothingToCover(ValueError):
+    """A task covered at reset (its only visitable cell is the start): nothing to learn."""
+
+
+def require_cells_to_cover(grid: field.Grid, what: str) -> None:
+    """Raise ``NothingToCover`` (one line naming ``what`` and the fix) when the start is the only
+    visitable cell of ``grid``: every episode would be over at step 0, so training is moot.
+    Planning and flying such a grid are well defined (makespan 0 = the bound 0)."""
+    if grid.num_visitable > 1:
+        return
+    if grid.source == "square":
+        fix = "give a map of at least 2 cells, e.g. --map 1x2"
+        where = f"{what}: the only cell is the start {grid.start}"
+    else:
+        size = f"{grid.cell_size_m[0]:.2f} x {grid.cell_size_m[1]:.2f} m"
+        dropped = (
+            f", {grid.dropped_cells} cells not 4-connected to it were dropped"
+            if grid.dropped_cells
+            else ""
+        )
+        where = (
+            f"field {Path(what).name}: the only visitable cell of its {grid.rows}x{grid.cols} grid "
+            f"of {size} cells is the start {grid.start}{dropped}"
+        )
+        fix = (
+            "join the field's parts to the start's (or use smaller cells, --cell-size)"
+            if grid.dropped_cells
+            else "use smaller cells (--cell-size) or a larger field"
+        )
+    raise NothingToCover(f"{where}: nothing to cover, so nothing to train; {fix}")
+
+
 def square_task(cfg: TrainConfig) -> Task:
     """The paper's map of the config: all cells visitable, every UAV starts at (0, 0)."""
     grid = field.square_grid(cfg.rows, cfg.cols)
+    require_cells_to_cover(grid, f"{cfg.rows}x{cfg.cols} map")
     params = env.make_params(grid.visitable, grid.start, cfg.num_uavs, cfg.step_budget)
     note = (
         f"--max-steps {cfg.max_steps}"
@@ -73,6 +106,7 @@ def build_task(
     if fld is None:
         return cfg, square_task(cfg)
     grid, drones = field_grid(fld) if prepared is None else prepared
+    require_cells_to_cover(grid, str(fld.path))
     if not fld.num_uavs_given and len(drones) > 1:
         cfg = cfg.replace(num_uavs=len(drones))
     if len(drones) not in (1, cfg.num_uavs):
