@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import struct
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from test_sweep import fake_experiment, fake_run
 from jaxswarm.analysis import plots
 from jaxswarm.cli import plot as plot_cli
 from jaxswarm.config import TrainConfig
+from tests.conftest import REPO as ROOT
 
 
 def png_size(path: Path) -> tuple[int, int]:
@@ -66,3 +68,23 @@ def test_plot_cli_rejects_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert "neither a run folder" in capsys.readouterr().err
     assert plot_cli.main([str(tmp_path / "missing")]) == 2
     assert "is not a folder" in capsys.readouterr().err
+
+
+def test_learning_curve_keeps_the_random_walk_off_the_axis(tmp_path, monkeypatch):
+    """The committed 5x5 / 1 UAV pqn run: walk 202 steps, budget 96, bound = classic = frontier
+    = 24. The y axis ends near the budget, the walk is an annotation, the coinciding lines are
+    named with their values."""
+    run = tmp_path / "run"
+    shutil.copytree(ROOT / "results/learned_coverage/sweep/pqn-5x5-1uav-shared", run)
+    saved = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: saved.append(fig) or path)
+    plots.plot_learning_curve(run, tmp_path / "curve.png")
+    (ax,) = [a for a in saved[0].axes if a.get_visible()]
+    low, high = ax.get_ylim()
+    assert low == 0 and 96 <= high < 110  # the budget on the axis, the walk's 202 above it
+    texts = [t.get_text() for t in ax.texts]
+    assert texts == ["random walk (median): 202 steps"]
+    labels = ax.get_legend_handles_labels()[1]
+    for label in ("lower bound (24)", "classic planner (24)", "nearest frontier (24)", "budget"):
+        assert label in labels, labels
+    assert not any(label.startswith("random walk") for label in labels)

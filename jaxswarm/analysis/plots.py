@@ -366,9 +366,11 @@ def read_learning_curve(run_dir: Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
-    """Greedy makespan (median over seeds, interquartile band; unfinished episodes at the top
-    edge) against agent-steps per seed, per eval task, with the lower bound, the classic planner,
-    the nearest-frontier heuristic and the random walk as lines."""
+    """Greedy makespan (median over seeds, interquartile band; unfinished episodes at the budget)
+    against agent-steps per seed, per eval task, with the lower bound, the classic planner and the
+    nearest-frontier heuristic as lines (their values in the legend: they often coincide). The
+    y axis spans the greedy curve and those lines; a random walk above it is an arrow at the top
+    edge with its makespan, not a line that would squash the rest into the bottom."""
     run_dir = Path(run_dir)
     curves = read_learning_curve(run_dir)
     rows = {r["task"]: r for r in json.loads((run_dir / "summary.json").read_text())["rows"]}
@@ -382,34 +384,52 @@ def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
             c, r = curves[name], rows.get(name, {})
             if r:
                 baselines_of_run(run_dir, r)
-            top = r.get("budget") or np.nanmax(
+            budget = r.get("budget") or np.nanmax(
                 np.where(np.isfinite(c["makespan"]), c["makespan"], 0)
             )
-            shown = np.minimum(c["makespan"], top)  # unfinished at the budget
+            shown = np.minimum(c["makespan"], budget)  # unfinished at the budget
             q1, med, q3 = np.percentile(shown, [25, 50, 75], axis=0)
             x = c["agent_steps"]
             ax.fill_between(x, q1, q3, color="tab:blue", alpha=0.25, linewidth=0)
-            ax.plot(x, med, color="tab:blue", label="greedy (median, IQR)")
-            for key, style, label in (
-                ("bound", dict(color="black", linestyle="--"), "lower bound"),
-                ("classic", dict(color="tab:green", linestyle=":"), "classic planner"),
-                ("frontier", dict(color="tab:purple", linestyle=":"), "nearest frontier"),
-                ("walk_median", dict(color="grey", linestyle="-."), "random walk (median)"),
-            ):
+            ax.plot(x, med, color="tab:blue", marker=".", label="greedy (median, IQR)")
+            top = float(np.max(q3))
+            lines = (  # drawn widest first, so that coinciding lines all stay visible
+                ("bound", dict(color="black", linestyle="-", linewidth=3.0, alpha=0.35)),
+                ("classic", dict(color="tab:green", linestyle="--", linewidth=1.6)),
+                ("frontier", dict(color="tab:purple", linestyle=(0, (1, 2)), linewidth=1.6)),
+            )
+            names_of = {"bound": "lower bound", "classic": "classic planner"}
+            names_of["frontier"] = "nearest frontier"
+            for key, style in lines:
                 if r.get(key) is not None and math.isfinite(r[key]):
-                    ax.axhline(r[key], label=label, linewidth=1.2, **style)
-            ax.axhline(top, color="tab:red", linewidth=0.8, alpha=0.5, label="budget (unfinished)")
+                    ax.axhline(r[key], label=f"{names_of[key]} ({r[key]:g})", **style)
+                    top = max(top, float(r[key]))
+            if top >= budget:  # unfinished episodes are drawn at the budget: show where it is
+                ax.axhline(budget, color="tab:red", linewidth=0.8, alpha=0.5, label="budget")
+            ax.set_ylim(0, top * 1.08)
+            walk = r.get("walk_median")
+            if walk is not None and math.isfinite(walk) and walk <= top * 1.08:
+                ax.axhline(walk, color="grey", linestyle="-.", label=f"random walk ({walk:g})")
+            elif walk is not None:
+                text = "did not finish" if not math.isfinite(walk) else f"{walk:g} steps"
+                ax.annotate(
+                    f"random walk (median): {text}",
+                    xy=(0.99, 1.0),
+                    xytext=(0.99, 0.86),
+                    xycoords="axes fraction",
+                    ha="right",
+                    va="center",
+                    color="dimgrey",
+                    fontsize=9,
+                    arrowprops=dict(arrowstyle="->", color="dimgrey"),
+                )
             finished = np.mean(np.isfinite(c["makespan"][:, -1]))
             ax.set_title(f"{name}: {finished:.0%} of seeds finish at the end", fontsize=10)
             ax.set_xlabel("agent-steps per seed")
             ax.set_ylabel("makespan (steps)")
-            walk = r.get("walk_median")
-            ceiling = max(top, walk) if walk is not None and math.isfinite(walk) else top
-            ax.set_ylim(0, ceiling * 1.05)
+            ax.legend(loc="center right", fontsize=8)
         for ax in axes[len(names) :]:
             ax.set_visible(False)
-        handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside lower center", ncols=6)
         fig.suptitle(f"Greedy makespan while training ({_seeds_of(curves)} seeds)")
         return _save(fig, path)
 
