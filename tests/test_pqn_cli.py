@@ -16,6 +16,7 @@ from jaxswarm.cli import fly as fly_cli
 from jaxswarm.cli import pqn as pqn_cli
 from jaxswarm.cli import train as train_cli
 from jaxswarm.cli.plot import plot_main
+from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime.pqn_training import finite_or_none
 from tests.conftest import REPO
 
@@ -238,7 +239,7 @@ def test_pqn_run_checkpoints_and_resumes_from_the_cli(tmp_path, capsys):
     # the banner says what runs: whole evaluation blocks of updates, and their agent-steps
     banner = capsys.readouterr().out.splitlines()[0]
     assert f"~{first['agent_steps_per_seed']:,} agent-steps per seed" in banner, banner
-    assert (out / "pqn-checkpoint.msgpack").is_file()
+    assert ckpt.latest_checkpoint(out) is not None  # the runner's checkpoints, as for the paper
     assert train_cli.train_main([*flags, "--resume", str(out)]) == 0
     again = json.loads((out / "summary.json").read_text())
     assert again["rows"] == first["rows"]  # the finished run's checkpoint: the same evaluation
@@ -246,7 +247,7 @@ def test_pqn_run_checkpoints_and_resumes_from_the_cli(tmp_path, capsys):
     capsys.readouterr()
     assert train_cli.train_main(changed) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "another config" in err, err
+    assert len(err.splitlines()) == 1 and "other settings (learning_rate" in err, err
     assert train_cli.train_main([*flags, "--resume", str(tmp_path / "nothing")]) == 2
     assert "no such run folder" in capsys.readouterr().err
 
