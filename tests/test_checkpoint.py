@@ -19,8 +19,8 @@ import pytest
 
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.train import make_stages, square_task
-from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
+from jaxswarm.store import checkpoint as ckpt
 from tests.conftest import assert_trees_equal, subprocess_env
 
 
@@ -110,7 +110,7 @@ def test_five_save_load_five_equals_ten_straight(controller, uavs, tmp_path):
 SCRIPT = """
 import sys, time
 import jax, numpy as np
-from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.store import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.train import make_stages, square_task
@@ -123,12 +123,12 @@ keys = dist.global_keys(cfg.seed, cfg.seeds)
 latest = ckpt.latest_checkpoint(run_dir)
 resume = None
 if latest is not None:
-    resume, meta = ckpt.load_loop(latest, init, keys, seed_chunk=2)
+    resume, meta = dist.load_loop(latest, init, keys, seed_chunk=2)
     assert meta["config"] == cfg.to_dict()
     print("resumed", latest.name, flush=True)
 
 def on_chunk(loop):
-    ckpt.save_loop(run_dir, loop, {"config": cfg.to_dict()}, seed_chunk=2)
+    dist.save_loop(run_dir, loop, {"config": cfg.to_dict()}, seed_chunk=2)
     time.sleep(slow)
 
 runner = dist.SeedRunner(paper_stages(cfg, square_task(cfg)), group=2)
@@ -144,7 +144,7 @@ PQN_SCRIPT = """
 import sys, time
 from pathlib import Path
 import jax, numpy as np
-from jaxswarm.runtime import checkpoint as ckpt
+from jaxswarm.store import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.pqn_training import run_pqn
 from jaxswarm.runtime.training import Checkpointing

@@ -31,9 +31,9 @@ from jaxswarm.cli import plan as plan_cli
 from jaxswarm.cli import train as cli
 from jaxswarm.config import CONFIGS_DIR, PAPER_AGENT_STEP_BUDGET, TrainConfig, flatten_sections
 from jaxswarm.geo import drone
-from jaxswarm.runtime import checkpoint as ckpt
-from jaxswarm.runtime.runs import config_to_toml
 from jaxswarm.runtime.tasks import FieldOptions, build_task, field_grid
+from jaxswarm.store import checkpoint as ckpt
+from jaxswarm.store.runs import config_to_toml
 from tests.conftest import REPO
 from tests.conftest import subprocess_env as _subprocess_env
 

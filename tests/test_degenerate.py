@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from jaxswarm.analysis.coverage import Baselines, judge
 from jaxswarm.analysis.metrics import gap_percent
 from jaxswarm.cli import export as export_cli
 from jaxswarm.cli import fly as fly_cli
@@ -29,10 +28,12 @@ from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.cli import train as train_cli
 from jaxswarm.core import env, pqn
 from jaxswarm.core.rollout import make_random_walk
+from jaxswarm.evaluate.coverage import Baselines, judge
 from jaxswarm.pqn_config import pqn_config_from_dict
-from jaxswarm.runtime.pqn_training import LEARNER_KEY, PARAMS
-from jaxswarm.runtime.runs import classic_comparison, config_to_toml
+from jaxswarm.runtime.summary import classic_comparison
 from jaxswarm.runtime.tasks import FieldOptions, Task, field_grid
+from jaxswarm.store.pqn_runs import LEARNER_KEY, PARAMS
+from jaxswarm.store.runs import config_to_toml
 
 LAT, LON = 58.84, 23.8
 M_LAT = 1 / 111_320  # degrees of latitude per metre

@@ -13,8 +13,8 @@ from jaxswarm.core import env
 from jaxswarm.core.nets import init_params
 from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import make_train, square_task
+from jaxswarm.evaluate.greedy import greedy_outcomes
 from jaxswarm.runtime.tasks import build_task
-from jaxswarm.runtime.training import greedy_outcomes
 
 
 def always(action: int, cfg: TrainConfig) -> dict:

@@ -23,7 +23,7 @@ from jaxswarm.core import fit_kernel, train
 from jaxswarm.core.paper import fit, make_optimizer
 from jaxswarm.kernels import build
 from jaxswarm.runtime.devices import map_blocks
-from jaxswarm.runtime.runs import config_to_toml
+from jaxswarm.store.runs import config_to_toml
 from tests.conftest import assert_trees_equal, assert_weights_agree, tree_leaves
 from tests.test_learner import random_memory, random_params
 

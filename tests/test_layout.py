@@ -31,7 +31,7 @@ MAY_IMPORT = {
     "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.env"),
     "jaxswarm.analysis.metrics": ("jaxswarm.classic.bounds",),
     "jaxswarm.analysis.stats": (),
-    "jaxswarm.analysis.coverage": (
+    "jaxswarm.evaluate.coverage": (
         "jaxswarm.analysis.stats",
         "jaxswarm.classic",
         "jaxswarm.core",
@@ -47,7 +47,7 @@ MAY_IMPORT = {
         "jaxswarm.pqn_config",
         "jaxswarm.analysis.metrics",
         "jaxswarm.analysis.stats",
-        "jaxswarm.analysis.coverage",
+        "jaxswarm.evaluate.coverage",
         "jaxswarm.__init__",
     ),
     "jaxswarm.analysis": (

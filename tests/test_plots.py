@@ -13,6 +13,8 @@ from test_sweep import fake_experiment, fake_run
 from jaxswarm.analysis import plots
 from jaxswarm.cli import plot as plot_cli
 from jaxswarm.config import TrainConfig
+from jaxswarm.evaluate.learned import baselines_of_run
+from jaxswarm.evaluate.walk import random_walk
 from tests.conftest import REPO as ROOT
 
 
@@ -51,7 +53,7 @@ def test_sweep_figures_and_partial_sweep(tmp_path):
         path = figures / f"{name}.png"
         assert path.stat().st_size > 5_000 and png_size(path) == expected(kind)
     assert not [p for p in figures.iterdir() if p.is_dir()]  # --sweep-only: no run figures
-    written = plots.plot_sweep(out, figures, experiments=True)
+    written = plots.plot_sweep(out, figures, walk=random_walk, experiments=True)
     assert len(written) == 2 + 3 * len(plots.RUN_FIGURES)
     assert (figures / "paper-3x3-2uav-per-uav" / "heatmap.png").stat().st_size > 5_000
 
@@ -78,7 +80,7 @@ def test_learning_curve_keeps_the_random_walk_off_the_axis(tmp_path, monkeypatch
     shutil.copytree(ROOT / "results/learned_coverage/sweep/pqn-5x5-1uav-shared", run)
     saved = []
     monkeypatch.setattr(plots, "_save", lambda fig, path: saved.append(fig) or path)
-    plots.plot_learning_curve(run, tmp_path / "curve.png")
+    plots.plot_learning_curve(run, tmp_path / "curve.png", baselines_of_run)
     (ax,) = [a for a in saved[0].axes if a.get_visible()]
     low, high = ax.get_ylim()
     assert low == 0 and 96 <= high < 110  # the budget on the axis, the walk's 202 above it

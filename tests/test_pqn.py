@@ -12,7 +12,7 @@ from jaxswarm.config import ConfigError
 from jaxswarm.core import env, pqn
 from jaxswarm.core.pqn import HParams, lambda_returns
 from jaxswarm.pqn_config import PQNConfig, load_pqn_config, pqn_config_from_dict
-from jaxswarm.runtime.runs import config_to_toml
+from jaxswarm.store.runs import config_to_toml
 
 # tiny but complete: non-square map, 2 UAVs from one cell, 4 updates, 2 evaluations
 TINY = PQNConfig(

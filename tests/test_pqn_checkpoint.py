@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from jaxswarm.core import pqn
-from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime.pqn_training import eval_progress, run_pqn
 from jaxswarm.runtime.training import Checkpointing, ResumeError
+from jaxswarm.store import checkpoint as ckpt
 from tests.test_pqn import TINY
 
 CFG = TINY.replace(total_agent_steps=8 * 4 * 2 * 6, eval_every=2, seeds=2)  # 3 evaluation blocks

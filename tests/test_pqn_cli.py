@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxswarm.analysis import coverage
 from jaxswarm.cli import fly as fly_cli
 from jaxswarm.cli import pqn as pqn_cli
 from jaxswarm.cli import train as train_cli
 from jaxswarm.cli.plot import plot_main
-from jaxswarm.runtime import checkpoint as ckpt
-from jaxswarm.runtime.pqn_training import finite_or_none
+from jaxswarm.evaluate import coverage
+from jaxswarm.store import checkpoint as ckpt
+from jaxswarm.store.pqn_runs import finite_or_none
 from tests.conftest import REPO
 
 NL_FIELD = REPO / "tests" / "data" / "nl_field_188.wkt"
@@ -253,7 +253,7 @@ def test_pqn_run_checkpoints_and_resumes_from_the_cli(tmp_path, capsys):
 
 
 def test_paper_preset_column_shows_greedy_where_table3_has_it(tmp_path):
-    from jaxswarm.analysis.learned import paper_preset_column
+    from jaxswarm.evaluate.learned import paper_preset_column
 
     table = tmp_path / "table3.csv"
     head = "preset,map,controller,uavs,seeds,median_makespan,greedy_finished,greedy_makespan_median"
@@ -330,8 +330,8 @@ def test_l1b_tests_each_paper_network_and_shows_the_weaker_result_with_holm():
 
 
 def test_the_paper_spans_and_the_final_spans_are_read_from_the_run_folders(tmp_path):
-    from jaxswarm.analysis.learned import final_spans, paper_preset_spans
-    from jaxswarm.runtime.runs import EXPERIMENT_FILE
+    from jaxswarm.evaluate.learned import final_spans, paper_preset_spans
+    from jaxswarm.store.runs import EXPERIMENT_FILE
 
     sweep = tmp_path / "sweep"
     for preset, controller in (("paper", "global"), ("paper", "per-uav"), ("improved", "global")):

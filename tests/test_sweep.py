@@ -25,12 +25,13 @@ from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.cli import plot as plot_cli
 from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.config import TrainConfig
-from jaxswarm.runtime import checkpoint as ckpt
-from jaxswarm.runtime import runs
+from jaxswarm.evaluate.walk import random_walk
 from jaxswarm.runtime import sweep as sw
 from jaxswarm.runtime.devices import cpu_cores, cpu_model, vector_isa
-from jaxswarm.runtime.runs import write_run
 from jaxswarm.runtime.tasks import square_task
+from jaxswarm.store import checkpoint as ckpt
+from jaxswarm.store import runs
+from jaxswarm.store.runs import write_run
 from tests.conftest import REPO as ROOT
 from tests.conftest import subprocess_env
 from tests.reference_env import RefEnv
@@ -516,7 +517,7 @@ def test_table3_with_partial_results(tmp_path):
         solve = 0.9 if ctrl == "global" else 0.2
         fake_experiment(out, "paper", cfg, seed=i, solve=solve, greedy=greedy)
     fake_experiment(out, "improved", base.replace(rows=5, cols=5, num_uavs=1), seed=9)
-    md_path, csv_path = table3.write_table3(out)
+    md_path, csv_path = table3.write_table3(out, walk=random_walk)
     md = md_path.read_text()
     # the greedy column: finished/seeds, median coverage, median makespan (unfinished: longest)
     assert "| 2/6, 65%, not finished (L) |" in md and "| 2/6, 65%, not finished |" in md
@@ -576,7 +577,10 @@ def test_table3_with_partial_results(tmp_path):
     assert float(growth["best_slope_low"]) <= expected <= float(growth["best_slope_high"])
     # an empty folder still gives a table, saying so
     (tmp_path / "empty").mkdir()
-    assert "No finished experiments" in table3.write_table3(tmp_path / "empty")[0].read_text()
+    assert (
+        "No finished experiments"
+        in table3.write_table3(tmp_path / "empty", walk=random_walk)[0].read_text()
+    )
     assert sweep_cli.main(["--table", str(tmp_path / "missing")]) == 2
     # --table-out writes the same three files elsewhere, leaving the sweep folder as it was
     dest = tmp_path / "published"
@@ -694,7 +698,7 @@ def test_pqn_sweep_runs_resumes_and_writes_the_coverage_table(tmp_path):
     assert sweep_cli.main(["--coverage", str(out)]) == 0
     assert (out / "coverage.csv").read_text() == before
     # Table 3 skips the pqn experiments instead of failing on them
-    assert "No finished experiments" in table3.write_table3(out)[0].read_text()
+    assert "No finished experiments" in table3.write_table3(out, walk=random_walk)[0].read_text()
     dest = tmp_path / "dest"
     assert sweep_cli.main(["--coverage", str(out), "--table-out", str(dest)]) == 0
     assert (dest / "coverage.csv").read_text() == (out / "coverage.csv").read_text()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -20,12 +21,11 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
-from jaxswarm.analysis.learned import baselines_of_run
 from jaxswarm.analysis.metrics import forward_fill_curves, mean_ci
-from jaxswarm.analysis.table3 import paper_table3, random_walk, seconds_per_step
+from jaxswarm.analysis.table3 import Walk, paper_table3, seconds_per_step
 from jaxswarm.classic.bounds import makespan_lower_bound
-from jaxswarm.runtime.files import atomic_write
-from jaxswarm.runtime.runs import RunData, finished_experiments, load_run
+from jaxswarm.store.files import atomic_write
+from jaxswarm.store.runs import RunData, finished_experiments, load_run
 
 DPI = 110
 SIZES = {  # inches (width, height); the PNG is SIZE x DPI pixels
@@ -365,12 +365,16 @@ def read_learning_curve(run_dir: Path) -> dict[str, dict[str, np.ndarray]]:
     return curves
 
 
-def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
+def plot_learning_curve(
+    run_dir: str | Path, path: Path, baselines: Callable[[Path, dict], None] | None = None
+) -> Path:
     """Greedy makespan (median over seeds, interquartile band; unfinished episodes at the budget)
     against agent-steps per seed, per eval task, with the lower bound, the classic planner and the
     nearest-frontier heuristic as lines (their values in the legend: they often coincide). The
     y axis spans the greedy curve and those lines; a random walk above it is an arrow at the top
-    edge with its makespan, not a line that would squash the rest into the bottom."""
+    edge with its makespan, not a line that would squash the rest into the bottom.
+    ``baselines(run_dir, row)`` (``evaluate.learned.baselines_of_run``) brings a summary row of
+    an older run up to today's baselines; None plots the rows as written."""
     run_dir = Path(run_dir)
     curves = read_learning_curve(run_dir)
     rows = {r["task"]: r for r in json.loads((run_dir / "summary.json").read_text())["rows"]}
@@ -382,8 +386,8 @@ def plot_learning_curve(run_dir: str | Path, path: Path) -> Path:
         axes = np.atleast_1d(fig.subplots(grid_rows, cols, squeeze=False)).ravel()
         for ax, name in zip(axes, names, strict=False):
             c, r = curves[name], rows.get(name, {})
-            if r:
-                baselines_of_run(run_dir, r)
+            if r and baselines is not None:
+                baselines(run_dir, r)
             budget = r.get("budget") or np.nanmax(
                 np.where(np.isfinite(c["makespan"]), c["makespan"], 0)
             )
@@ -514,8 +518,9 @@ def plot_time_vs_cells(runs: list[RunData], path: Path) -> Path:
         return _save(fig, path)
 
 
-def plot_solutions(runs: list[RunData], path: Path) -> Path:
-    """Solutions per seed (mean, 95% CI) per map for each line, with the paper's counts."""
+def plot_solutions(runs: list[RunData], path: Path, walk: Walk) -> Path:
+    """Solutions per seed (mean, 95% CI) per map for each line, with the paper's counts and
+    ``walk``'s chance baseline."""
     by = _sweep_lines(runs)
     presets = _presets_order(by)
     paper = paper_table3()
@@ -546,7 +551,7 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
                     rx, ry = zip(*ref, strict=True)
                     ax.plot(rx, ry, ls=":", mfc="none", color=style["color"],
                             marker=style["marker"], ms=8)  # fmt: skip
-            _plot_random_walk(ax, [r for line in by[preset].values() for r in line])
+            _plot_random_walk(ax, [r for line in by[preset].values() for r in line], walk)
             ax.plot([], [], "k:", marker="o", mfc="none", label="paper (one run; hollow)")
             episodes = sorted({r.cfg.episodes for line in by[preset].values() for r in line})
             ax.set_title(f"preset {preset} ({', '.join(map(str, episodes))} episodes)")
@@ -566,23 +571,25 @@ def plot_solutions(runs: list[RunData], path: Path) -> Path:
         return _save(fig, path)
 
 
-def _plot_random_walk(ax, runs: list[RunData]) -> None:
-    """The chance baseline (``runtime.sweep.random_walk``) per UAV count, as dashed grey lines."""
+def _plot_random_walk(ax, runs: list[RunData], walk: Walk) -> None:
+    """The chance baseline (``walk``: ``evaluate.walk.random_walk``) per UAV count, as dashed grey
+    lines."""
     shapes = {}
     for r in runs:
         shapes.setdefault(r.cfg.num_uavs, {}).setdefault(r.cfg.rows * r.cfg.cols, r.cfg)
     greys = {1: "0.15", 2: "0.45", 3: "0.7"}
     for k, by_cells in sorted(shapes.items()):
         cells = np.array(sorted(by_cells))
-        share = [100 * random_walk(by_cells[c])[0].mean() / by_cells[c].episodes for c in cells]
+        share = [100 * walk(by_cells[c])[0].mean() / by_cells[c].episodes for c in cells]
         ax.plot(cells, share, ls="--", lw=1.3, color=greys.get(k, "0.5"),
                 label=f"random walk, {k} UAV{'s' if k > 1 else ''}")  # fmt: skip
 
 
 def plot_sweep(
-    sweep_dir: str | Path, out: str | Path | None = None, *, experiments: bool = True
+    sweep_dir: str | Path, out: str | Path | None = None, *, walk: Walk, experiments: bool = True
 ) -> list[Path]:
-    """Sweep-level figures and (``experiments``) the run figures of every finished experiment."""
+    """Sweep-level figures (with ``walk``'s chance baseline) and (``experiments``) the run figures
+    of every finished experiment."""
     sweep_dir = Path(sweep_dir)
     out = Path(out) if out is not None else sweep_dir / "figures"
     folders = finished_experiments(sweep_dir)
@@ -591,7 +598,7 @@ def plot_sweep(
     runs = [load_run(f) for f in folders]
     written = [
         plot_time_vs_cells(runs, out / "time_vs_cells.png"),
-        plot_solutions(runs, out / "solutions.png"),
+        plot_solutions(runs, out / "solutions.png", walk),
     ]
     if experiments:
         for run in runs:

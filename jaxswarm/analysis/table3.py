@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import csv
-import functools
 import io
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import jax
 import numpy as np
 
 from jaxswarm.analysis.metrics import (
@@ -31,11 +30,9 @@ from jaxswarm.analysis.stats import (
 )
 from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.env import square_params
-from jaxswarm.core.rollout import make_random_walk
 from jaxswarm.geo import drone
-from jaxswarm.runtime.files import atomic_write_text
-from jaxswarm.runtime.runs import RunData, finished_experiments, load_run
+from jaxswarm.store.files import atomic_write_text
+from jaxswarm.store.runs import RunData, finished_experiments, load_run
 
 PAPER_EPISODES = 30
 PRESET_ORDER = ("paper", "original-code", "improved")
@@ -145,28 +142,14 @@ def _table_runs(out: Path) -> tuple[list[str], dict[tuple[str, int, int, int, st
     return known + [p for p in presets if p not in known], runs
 
 
-@functools.lru_cache(maxsize=64)
-def _walk_found(rows: int, cols: int, k: int, budget: int, seeds: int, episodes: int, seed: int):
-    walk = jax.jit(jax.vmap(make_random_walk(square_params(rows, cols, k, budget), episodes)))
-    m = jax.device_get(walk(jax.random.split(jax.random.key(seed), seeds)))
-    solved = m.steps[m.solved]
-    return m.solved.sum(axis=1), solved
+# the chance baseline of an experiment: ``(solutions per seed (seeds,), makespans of every solved
+# episode)`` for its config; ``evaluate.walk.random_walk`` computes it (jitted), the callers pass it
+Walk = Callable[[TrainConfig], tuple[np.ndarray, np.ndarray]]
 
 
-def random_walk(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The chance baseline of an experiment (``jaxswarm.core.rollout``): uniform random moves on
-    its square map, UAVs, step budget, seeds and episodes, nothing learning.
-
-    Returns ``(solutions per seed (seeds,), makespans of every solved episode)``. Deterministic
-    (the seeds' keys are the run's) and cached per shape, so a table computes each once.
-    """
-    return _walk_found(
-        cfg.rows, cfg.cols, cfg.num_uavs, cfg.step_budget, cfg.seeds, cfg.episodes, cfg.seed
-    )
-
-
-def table3_rows(out: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """One dict per (preset, paper row): the paper's numbers beside ours, and the context."""
+def table3_rows(out: Path, walk: Walk) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """One dict per (preset, paper row): the paper's numbers beside ours (and ``walk``'s chance
+    baseline), and the context."""
     out = Path(out)
     if not out.is_dir():
         raise TableError(f"sweep folder {out} does not exist")
@@ -220,7 +203,7 @@ def table3_rows(out: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                         greedy_makespan_median=g["makespan_median"],
                         greedy_note=g["note"],
                     )
-                walk_found, walk_solved = random_walk(run.cfg)
+                walk_found, walk_solved = walk(run.cfg)
                 walk_mean, walk_low, walk_high = mean_ci(walk_found)
                 vs_walk = mann_whitney(found, walk_found)
                 row.update(
@@ -350,13 +333,16 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     atomic_write_text(path, buffer.getvalue())
 
 
-def write_table3(out: str | Path, dest: str | Path | None = None) -> tuple[Path, Path]:
-    """``table3.md``, ``table3.csv`` and ``table3_tests.csv`` of the sweep folder ``out``.
+def write_table3(
+    out: str | Path, dest: str | Path | None = None, *, walk: Walk
+) -> tuple[Path, Path]:
+    """``table3.md``, ``table3.csv`` and ``table3_tests.csv`` of the sweep folder ``out``, with
+    ``walk``'s chance baseline (``evaluate.walk.random_walk``).
 
     They are written to ``dest`` (created if missing), by default ``out`` itself.
     """
     out = Path(out)
-    rows, ctx = table3_rows(out)
+    rows, ctx = table3_rows(out, walk)
     tests = _tests_global_vs_per_uav(ctx["presets"], ctx["runs"])
     growth = _growth(ctx["presets"], ctx["runs"])
     md = _table3_markdown(rows, tests, growth, ctx)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxswarm.core.env import MOVES
+from jaxswarm.core.actions import MOVES
 
 
 class BaselineInputError(ValueError):

@@ -51,7 +51,7 @@ from jaxswarm.classic.bounds import (
     flood,
     lower_bound,
 )
-from jaxswarm.core.env import DOWN, LEFT, MOVES, RIGHT, UP
+from jaxswarm.core.actions import DOWN, LEFT, MOVES, RIGHT, UP
 
 _OPPOSITE = (RIGHT, DOWN, LEFT, UP)
 _NAMES = "LURD"

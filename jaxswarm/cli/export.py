@@ -10,8 +10,8 @@ import numpy as np
 
 from jaxswarm.cli.common import Parser, UserError, exit_with, export_run, guarded, non_negative_int
 from jaxswarm.geo import drone
-from jaxswarm.runtime.runs import write_summary
 from jaxswarm.runtime.tasks import field_grid, field_options
+from jaxswarm.store.runs import write_summary
 
 
 def _load_run_task(run_dir: Path):

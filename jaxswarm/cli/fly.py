@@ -25,8 +25,8 @@ from jaxswarm.cli.common import (
 from jaxswarm.cli.pqn import field_task_of, fly_field
 from jaxswarm.config import ConfigError
 from jaxswarm.pqn_config import load_pqn_config
-from jaxswarm.runtime.files import atomic_write_text
-from jaxswarm.runtime.pqn_training import LAST_PARAMS, PARAMS, finite_or_none, load_pqn_params
+from jaxswarm.store.files import atomic_write_text
+from jaxswarm.store.pqn_runs import LAST_PARAMS, PARAMS, finite_or_none, load_pqn_params
 
 
 @guarded

@@ -7,7 +7,9 @@ from pathlib import Path
 
 from jaxswarm.analysis.plots import LEARNING_CURVE, plot_learning_curve, plot_run, plot_sweep
 from jaxswarm.cli.common import Parser, UserError, guarded
-from jaxswarm.runtime.runs import finished_experiments
+from jaxswarm.evaluate.learned import baselines_of_run
+from jaxswarm.evaluate.walk import random_walk
+from jaxswarm.store.runs import finished_experiments
 
 
 def plot_parser():
@@ -32,18 +34,18 @@ def plot_main(argv: Sequence[str] | None = None) -> int:
         raise UserError(f"{folder} is not a folder")
     if (folder / LEARNING_CURVE).is_file():
         figures = Path(args.out) if args.out else folder / "figures"
-        written = [plot_learning_curve(folder, figures / "learning_curve.png")]
+        written = [plot_learning_curve(folder, figures / "learning_curve.png", baselines_of_run)]
     elif (folder / "metrics.csv").is_file():
         written = plot_run(folder, args.out)
     elif any((f / LEARNING_CURVE).is_file() for f in finished_experiments(folder)):
         figures = Path(args.out) if args.out else folder / "figures"
         written = [  # a pqn sweep: each experiment's learning curve
-            plot_learning_curve(f, figures / f"{f.name}.png")
+            plot_learning_curve(f, figures / f"{f.name}.png", baselines_of_run)
             for f in finished_experiments(folder)
             if (f / LEARNING_CURVE).is_file()
         ]
     elif finished_experiments(folder) or (folder / "plan.json").is_file():
-        written = plot_sweep(folder, args.out, experiments=not args.sweep_only)
+        written = plot_sweep(folder, args.out, walk=random_walk, experiments=not args.sweep_only)
     else:
         raise UserError(f"{folder} is neither a run folder (metrics.csv) nor a sweep folder")
     print(

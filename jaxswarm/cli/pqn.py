@@ -18,7 +18,6 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from jaxswarm.analysis.coverage import baselines, format_table, judge, judge_run
 from jaxswarm.cli.common import (
     UserError,
     checkpointing_of,
@@ -29,22 +28,15 @@ from jaxswarm.cli.common import (
 from jaxswarm.config import ConfigError, flatten_sections, read_toml
 from jaxswarm.core import env, pqn
 from jaxswarm.core.tasks import counting_bound
+from jaxswarm.evaluate.coverage import baselines, format_table, judge, judge_run
 from jaxswarm.geo import drone
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime.pqn_training import (
-    LEARNER_KEY,
-    best_flight,
-    eval_progress,
-    finite_or_none,
-    fly,
-    pqn_summary,
-    run_pqn,
-    write_pqn_run,
-)
+from jaxswarm.runtime.pqn_training import best_flight, eval_progress, fly, pqn_summary, run_pqn
 from jaxswarm.runtime.tasks import FieldOptions, field_grid, require_cells_to_cover
 from jaxswarm.runtime.training import ResumeError
+from jaxswarm.store.pqn_runs import LEARNER_KEY, finite_or_none, write_pqn_run
 
 # flags of jaxswarm-train that mean nothing to this learner: refused with one line (it counts
 # --agent-steps, plays one evaluation block per call and vmaps all of a device's seeds at once)

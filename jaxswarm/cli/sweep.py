@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
-from jaxswarm.analysis.learned import write_coverage_table
 from jaxswarm.analysis.table3 import write_table3
 from jaxswarm.cli.common import (
     Parser,
@@ -16,6 +16,8 @@ from jaxswarm.cli.common import (
     positive_int,
     seed_block_arg,
 )
+from jaxswarm.evaluate.learned import write_coverage_table
+from jaxswarm.evaluate.walk import random_walk
 from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime import compile_cache
 from jaxswarm.runtime.devices import claim_cpu_cores, cpu_cores
@@ -71,6 +73,12 @@ def sweep_parser() -> argparse.ArgumentParser:
         "DIR1,DIR2,...: one row per map and UAV count, from the first folder that has it",
     )
     p.add_argument(
+        "--paper-table3",
+        metavar="DIR",
+        help="with --coverage: the Table 3 folder (table3.csv and sweep/, e.g. "
+        "results/paper_table3) for the paper preset's column (default: none)",
+    )
+    p.add_argument(
         "--table-out",
         metavar="DIR",
         help="with --table or --coverage: write the tables here (default SWEEP_DIR)",
@@ -85,7 +93,11 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
     compile_cache.enable()  # a resumed sweep loads its compiled programs
     if args.table is not None and args.coverage is not None:
         raise UserError("give one of --table SWEEP_DIR and --coverage SWEEP_DIR")
-    for flag, write in (("table", write_table3), ("coverage", write_coverage_table)):
+    if args.paper_table3 is not None and args.coverage is None:
+        raise UserError("--paper-table3 DIR goes with --coverage SWEEP_DIR")
+    table3 = functools.partial(write_table3, walk=random_walk)
+    coverage = functools.partial(write_coverage_table, paper_table3=args.paper_table3)
+    for flag, write in (("table", table3), ("coverage", coverage)):
         folder = getattr(args, flag)
         if folder is not None:
             if args.sweep is not None:
@@ -129,7 +141,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
     )
     if any(isinstance(e.cfg, PQNConfig) for e in sweep.experiments):
         write_coverage_table(out)
-    md, _ = write_table3(out)
+    md, _ = write_table3(out, walk=random_walk)
     print(
         f"done: {counts['ran']} run ({counts['compilations']} compilation(s)), "
         f"{counts['skipped']} skipped; {out / 'sweep.csv'}, {md}"

@@ -36,19 +36,19 @@ from jaxswarm.config import TrainConfig, config_from_dict, load_config
 from jaxswarm.geo.field import parse_map, square_grid
 from jaxswarm.runtime import compile_cache, guards
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime.runs import (
-    best_paths,
-    default_run_folder,
-    summarise_run,
-    write_run,
-    write_summary,
-)
+from jaxswarm.runtime.summary import summarise_run
 from jaxswarm.runtime.tasks import build_task, field_grid, require_cells_to_cover
 from jaxswarm.runtime.training import (
     ResumeError,
     cpu_layout_note,
     default_cpu_devices,
     run_training,
+)
+from jaxswarm.store.runs import (
+    best_paths,
+    default_run_folder,
+    write_run,
+    write_summary,
 )
 
 DEFAULT_RUN = {"rows": 5, "cols": 5, "num_uavs": 2, "seeds": 8, "episodes": 30}

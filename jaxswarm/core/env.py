@@ -19,16 +19,15 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxswarm.core.actions import DOWN, LEFT, MOVES, RIGHT, UP  # noqa: F401 (re-exported)
+
 # Reward constants of the published code (Config.py); the paper's Table 1 rounds them.
 NEW_CELL_REWARD = 358.736076826821
 REVISIT_REWARD = -31.1376955791041
 INVALID_REWARD = -225.171111437135
 
-# Action coding of the published code.
-LEFT, UP, RIGHT, DOWN = 0, 1, 2, 3
+# Action coding of the published code (core.actions: NumPy only, for the host tools).
 NUM_ACTIONS = 4
-# (NUM_ACTIONS, 2) row/col displacement of each action.
-MOVES = np.array([[0, -1], [-1, 0], [0, 1], [1, 0]], dtype=np.int32)
 
 
 @struct.dataclass

@@ -46,8 +46,8 @@ from jaxswarm.core.fit_kernel import bits_free_of_vmap
 from jaxswarm.kernels.build import CACHE_ENV as CACHE_ENV  # the variable naming the folder
 from jaxswarm.kernels.build import cache_root
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime.files import atomic_write_text
 from jaxswarm.runtime.learners import paper_stages
+from jaxswarm.store.files import atomic_write_text
 
 CACHE_NAME = "seed_blocks.json"
 MAX_BLOCK = 16

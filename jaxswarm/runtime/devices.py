@@ -53,6 +53,9 @@ from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, SingleDeviceSharding
 from jax.sharding import PartitionSpec as P
 
+from jaxswarm.store import checkpoint as ckpt
+from jaxswarm.store.checkpoint import is_key
+
 SEED_AXIS = "seeds"
 
 
@@ -61,11 +64,6 @@ class DistributedError(ValueError):
 
 
 # ------------------------------------------------------------------------ pytree helpers ---
-
-
-def is_key(x: Any) -> bool:
-    """True for a typed PRNG key array (``jax.random.key``)."""
-    return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
 def concat_seeds(trees: list[Any]) -> Any:
@@ -576,3 +574,72 @@ def run_seeds(
             if over:
                 break
     return loop
+
+
+# ------------------------------------------------------------- the loop in checkpoints ---
+
+
+def save_loop(
+    run_dir: str | Path,
+    loop: Any,
+    meta: dict,
+    *,
+    seed_chunk: int | None,
+    process: tuple[int, int] = (0, 1),
+    keep: int = 2,
+) -> Path:
+    """Checkpoint a ``distributed.LoopState`` (finished groups and the group being played) with
+    ``meta`` (config, recipe, ...) into ``run_dir/checkpoints``; keeps the newest ``keep``."""
+    current = loop.current_state()
+    state = {"finished": loop.finished, "current": current}
+    state = {name: part for name, part in state.items() if part is not None}
+    counts = {name: int(jax.tree.leaves(part)[0].shape[0]) for name, part in state.items()}
+    loop_meta = {
+        "group": loop.group,
+        "executed": loop.executed,
+        "chunks": loop.chunks,
+        "seed_chunk": seed_chunk,
+        "n_finished": counts.get("finished", 0),
+        "n_current": counts.get("current", 0),
+    }
+    path = ckpt.save_checkpoint(
+        ckpt.checkpoint_path(run_dir, loop.chunks, process), state, {**meta, "loop": loop_meta}
+    )
+    ckpt.prune_checkpoints(run_dir, keep, process)
+    return path
+
+
+def load_loop(path: str | Path, init: Any, keys: jax.Array, *, seed_chunk: int | None):
+    """``(LoopState, meta)`` from a ``save_loop`` checkpoint, for ``run_seeds(resume=...)``.
+
+    ``init`` and ``keys`` (this process's seeds) give the template; ``seed_chunk`` must be the
+    one the checkpoint was written with.
+    """
+    meta = ckpt.read_meta(path)
+    info = meta.get("loop")
+    if info is None:
+        raise ckpt.CheckpointError(f"{path} holds no training loop state")
+    if info["seed_chunk"] != seed_chunk:
+        raise ckpt.CheckpointError(
+            f"{path} was written with --seed-chunk {info['seed_chunk']}: resume with the same"
+        )
+    if info["n_finished"] + info["n_current"] > keys.shape[0]:
+        raise ckpt.CheckpointError(
+            f"{path} holds {info['n_finished'] + info['n_current']} seeds, this run {keys.shape[0]}"
+        )
+    template = {}
+    n_done = info["n_finished"]
+    if n_done:
+        template["finished"] = jax.eval_shape(jax.vmap(init), keys[:n_done])
+    if info["n_current"]:
+        part = keys[n_done : n_done + info["n_current"]]
+        template["current"] = jax.eval_shape(jax.vmap(init), part)
+    state, meta = ckpt.load_checkpoint(path, template)
+    loop = LoopState(
+        group=info["group"],
+        finished=state.get("finished"),
+        current=state.get("current"),
+        executed=info["executed"],
+        chunks=info["chunks"],
+    )
+    return loop, meta

@@ -29,7 +29,6 @@ import jax
 from tqdm import tqdm
 
 from jaxswarm import __version__
-from jaxswarm.analysis.coverage import judge_run
 from jaxswarm.config import (
     CONFIGS_DIR,
     KEYS,
@@ -39,22 +38,18 @@ from jaxswarm.config import (
     load_config,
     read_toml,
 )
+from jaxswarm.evaluate.coverage import judge_run
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import KEYS as PQN_KEYS
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime.devices import cpu_signature
-from jaxswarm.runtime.files import atomic_write_text
-from jaxswarm.runtime.pqn_training import (
-    LAST_PARAMS,
-    LEARNER_KEY,
-    PARAMS,
-    pqn_summary,
-    run_pqn,
-    write_pqn_run,
-)
-from jaxswarm.runtime.runs import EXPERIMENT_FILE, summarise_run, write_run
+from jaxswarm.runtime.pqn_training import pqn_summary, run_pqn
+from jaxswarm.runtime.summary import summarise_run
 from jaxswarm.runtime.tasks import square_task
 from jaxswarm.runtime.training import Checkpointing, RunnerCache, run_training
+from jaxswarm.store.files import atomic_write_text
+from jaxswarm.store.pqn_runs import LAST_PARAMS, LEARNER_KEY, PARAMS, write_pqn_run
+from jaxswarm.store.runs import EXPERIMENT_FILE, write_run
 
 HASH_OF = "sha256 of the canonical JSON of {config, seeds, version}"
 

@@ -27,13 +27,12 @@ from jax.experimental import multihost_utils
 
 from jaxswarm.config import TrainConfig
 from jaxswarm.core.fit_kernel import FALLBACK, resolve_forward
-from jaxswarm.core.rollout import make_greedy_episode
 from jaxswarm.core.train import TrainState
 from jaxswarm.runtime import calibrate, guards
-from jaxswarm.runtime import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.learners import paper_stages
 from jaxswarm.runtime.tasks import Task
+from jaxswarm.store import checkpoint as ckpt
 
 DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates and checkpoints
 MAX_DEFAULT_CPU_DEVICES = 8  # each device compiles its own executable: bound that cost
@@ -204,7 +203,7 @@ def run_learner(
     def save(loop: dist.LoopState) -> None:
         nonlocal last_save
         run_s = run_before + time.perf_counter() - t0
-        ckpt.save_loop(
+        dist.save_loop(
             checkpointing.folder,
             loop,
             {**meta, "run_s": run_s},
@@ -387,7 +386,7 @@ def _resume(
         shutil.rmtree(folder, ignore_errors=True)  # a scratch folder: never mixed in
         return None, 0.0
     try:
-        loop, _ = ckpt.load_loop(latest, init, keys, seed_chunk=seed_chunk)
+        loop, _ = dist.load_loop(latest, init, keys, seed_chunk=seed_chunk)
     except ckpt.CheckpointError as error:
         if required:
             raise ResumeError(f"--resume {folder}: {error}") from None
@@ -437,28 +436,3 @@ def cpu_layout_note(devices: int, cfg: TrainConfig, chosen: bool) -> str:
         f"layout: {devices} CPU devices, one per core (up to about {math.ceil(estimate)} s of "
         "work on one; --devices 1 to opt out)"
     )
-
-
-def greedy_outcomes(cfg: TrainConfig, task: Task, net: dict) -> dict[str, Any]:
-    """Every seed's final network flown once with no exploration and no learning.
-
-    ``net`` is ``TrainState.net`` with a leading seed axis. The environment and a greedy policy
-    are deterministic, so one episode per network is all there is (``core.rollout``). Returns
-    per-seed lists ``finished``, ``makespan`` (steps played) and ``coverage`` (share of the
-    visitable cells), and ``lockstep``/``untrained``: whether the greedy UAVs of this config
-    get one input for all (one global network, no own-position channel, a shared start) or
-    fly a network re-created after the last episode (the published code's global network).
-    """
-    params = task.env_params
-    play = jax.jit(jax.vmap(make_greedy_episode(cfg, params)))
-    outcome = jax.tree.map(np.asarray, play(net))
-    cells = int(np.asarray(params.visitable).sum())
-    shared_start = len({tuple(c) for c in np.asarray(params.start).tolist()}) == 1
-    one_input = cfg.controller == "global" and not cfg.ego_channel and cfg.num_uavs > 1
-    return {
-        "finished": outcome.solved.astype(bool).tolist(),
-        "makespan": outcome.steps.astype(int).tolist(),
-        "coverage": (outcome.visited / cells).round(6).tolist(),
-        "lockstep": bool(one_input and shared_start),
-        "untrained": bool(cfg.controller == "global" and cfg.reset_global_net_each_episode),
-    }

@@ -22,25 +22,26 @@ from typing import Any
 
 import numpy as np
 
-from jaxswarm.analysis.coverage import (
+from jaxswarm.analysis.metrics import makespan_text
+from jaxswarm.classic.bounds import lower_bound
+from jaxswarm.core import pqn
+from jaxswarm.evaluate.coverage import (
     TABLE_COLUMNS,
     coverage_markdown,
     coverage_rows,
     finish_makespans,
     frontier_makespan,
 )
-from jaxswarm.analysis.metrics import makespan_text
-from jaxswarm.classic.bounds import lower_bound
-from jaxswarm.core import pqn
 from jaxswarm.pqn_config import load_pqn_config
-from jaxswarm.runtime.files import atomic_write_text
-from jaxswarm.runtime.runs import EXPERIMENT_FILE, finished_experiments
+from jaxswarm.store.files import atomic_write_text
+from jaxswarm.store.runs import EXPERIMENT_FILE, finished_experiments
 
-PAPER_TABLE3 = Path("results") / "paper_table3" / "table3.csv"
-PAPER_SWEEP = Path("results") / "paper_table3" / "sweep"
+# inside a Table 3 folder (``--paper-table3``, e.g. results/paper_table3): the table and its sweep
+PAPER_TABLE3 = "table3.csv"
+PAPER_SWEEP = "sweep"
 
 
-def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], str]:
+def paper_preset_column(table3: Path) -> dict[tuple[str, int], str]:
     """(map, uavs) -> the paper preset's greedy makespan and finishing seeds, and its median
     solved training makespan (global network)."""
     if not table3.is_file():
@@ -61,7 +62,7 @@ def paper_preset_column(table3: Path = PAPER_TABLE3) -> dict[tuple[str, int], st
     return column
 
 
-def paper_preset_spans(sweep: Path = PAPER_SWEEP) -> dict[tuple[str, int], dict[str, np.ndarray]]:
+def paper_preset_spans(sweep: Path) -> dict[tuple[str, int], dict[str, np.ndarray]]:
     """(map, uavs) -> {controller: per-seed greedy makespans, +inf where the seed's final network
     did not finish} of the paper preset's Table 3 experiments that recorded greedy outcomes."""
     spans: dict[tuple[str, int], dict[str, np.ndarray]] = {}
@@ -138,12 +139,14 @@ def pqn_experiments(sweep_dir: Path) -> list[dict[str, Any]]:
 def write_coverage_table(
     sweep_dirs: str | Path | Sequence[str | Path],
     dest: str | Path | None = None,
-    table3: Path = PAPER_TABLE3,
-    paper_sweep: Path = PAPER_SWEEP,
+    *,
+    paper_table3: str | Path | None = None,
 ) -> tuple[Path, Path]:
     """``coverage.md`` and ``coverage.csv`` of one or more pqn sweep folders into ``dest``
     (default: the first folder). With several, each (map, UAVs) row comes from the first folder
-    that has it (its ``source`` column names it), and Holm runs over the rows shown."""
+    that has it (its ``source`` column names it), and Holm runs over the rows shown.
+    ``paper_table3``: a Table 3 folder (``table3.csv`` and ``sweep/``) for the paper preset's
+    column; None leaves it empty."""
     several = not isinstance(sweep_dirs, str | Path)
     folders = [Path(d) for d in sweep_dirs] if several else [Path(sweep_dirs)]
     if not folders:
@@ -160,7 +163,11 @@ def write_coverage_table(
             if key not in seen:
                 seen.add(key)
                 experiments.append({**experiment, "source": folder.name})
-    rows = coverage_rows(experiments, paper_preset_column(table3), paper_preset_spans(paper_sweep))
+    paper_column, paper_spans = {}, {}
+    if paper_table3 is not None:
+        paper_column = paper_preset_column(Path(paper_table3) / PAPER_TABLE3)
+        paper_spans = paper_preset_spans(Path(paper_table3) / PAPER_SWEEP)
+    rows = coverage_rows(experiments, paper_column, paper_spans)
     names = ", ".join(folder.name for folder in folders)
     md = atomic_write_text(
         dest / "coverage.md", coverage_markdown(rows, f"Learned coverage, greedy ({names})")

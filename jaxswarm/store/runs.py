@@ -17,14 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from flax import serialization
 
-from jaxswarm.analysis.metrics import gap_percent, summarise
-from jaxswarm.classic import planner
 from jaxswarm.config import RESOLVED_HEADER, TrainConfig, load_config
-from jaxswarm.runtime.files import atomic_write, atomic_write_bytes, atomic_write_text
-from jaxswarm.runtime.tasks import Task
-from jaxswarm.runtime.training import greedy_outcomes
+from jaxswarm.store.files import atomic_write, atomic_write_bytes, atomic_write_text
 
 EXPERIMENT_FILE = "experiment.json"  # a sweep experiment's identity (its config hash)
 RUN_FILES = ("config.toml", "metrics.csv", "summary.json", "paths.npz")
@@ -42,44 +37,6 @@ def default_run_folder(cfg: TrainConfig) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = f"{stamp}-{cfg.rows}x{cfg.cols}-{cfg.num_uavs}uav-{cfg.controller}"
     return Path("results") / "runs" / name
-
-
-def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
-    """``summary.json``'s content: statistics across seeds plus how the run was made."""
-
-    m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
-    num_starts = len({tuple(cell) for cell in np.asarray(task.env_params.start).tolist()})
-    summary = summarise(
-        m,
-        num_cells=int(np.asarray(task.env_params.visitable).sum()),
-        num_uavs=cfg.num_uavs,
-        num_starts=num_starts,
-        run_s=run_s,
-        executed_steps=executed,
-    )
-    summary.update(
-        compile_s=compile_s,
-        task=task.description,
-        step_budget=cfg.step_budget,
-        step_budget_from=task.budget_note,
-    )
-    summary.update(classic_comparison(task, cfg.num_uavs, summary["best_makespan"]))
-    summary["greedy"] = greedy_outcomes(cfg, task, state.net)
-    return summary
-
-
-def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
-    """The classic planner's makespan and the tightest lower bound, beside the learner's best."""
-    plan = planner.plan_classic(
-        np.asarray(task.env_params.visitable), np.asarray(task.env_params.start), num_uavs
-    )
-    return {
-        "classic_makespan": plan.makespan,
-        "classic_method": plan.method,
-        "makespan_lower_bound_tight": plan.lower_bound,
-        "classic_gap_percent": plan.gap_percent,
-        "best_gap_to_classic_percent": gap_percent(best, plan.makespan),
-    }
 
 
 def config_to_toml(cfg: Any, first: dict[str, str] | None = None) -> str:
@@ -101,7 +58,7 @@ def config_to_toml(cfg: Any, first: dict[str, str] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_run(out: Path, cfg: TrainConfig, task: Task, state, summary: dict) -> list[Path]:
+def write_run(out: Path, cfg: TrainConfig, task: Any, state, summary: dict) -> list[Path]:
     """The run folder: config, per seed x episode metrics, summary, best paths, parameters."""
     out.mkdir(parents=True, exist_ok=True)
     m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
@@ -129,6 +86,9 @@ def write_run(out: Path, cfg: TrainConfig, task: Task, state, summary: dict) -> 
             )
 
     written.append(atomic_write(out / "paths.npz", paths))
+    # flax only here: reading a run folder (analysis) needs no JAX, writing one serialises nets
+    from flax import serialization
+
     written.append(atomic_write_bytes(out / "params.msgpack", serialization.to_bytes(state.net)))
     return written
 

@@ -1,0 +1,1 @@
+"""Baselines and judging (jitted): random walk, nearest-frontier heuristic, greedy flights."""

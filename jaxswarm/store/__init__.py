@@ -1,0 +1,1 @@
+"""Run folders (write and read), checkpoints and atomic files: below the runner and analysis."""
