@@ -8,56 +8,57 @@ that breaks a rule fails here with its name and the offending import.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
+from tests.conftest import subprocess_env
+
 PACKAGE = Path(__file__).resolve().parent.parent / "jaxswarm"
 HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse", "csv", "os"}
 
-# module prefix -> jaxswarm modules it may import (prefix match); None: anything in jaxswarm
+# module prefix -> jaxswarm modules it may import (prefix match); None: anything in jaxswarm.
+# The layers run one way: core (pure JAX) <- store (run folders) <- analysis (NumPy, SciPy,
+# matplotlib) and evaluate (jitted baselines, judging) <- runtime (the one runner) <- cli.
 MAY_IMPORT = {
-    "jaxswarm.config": (),
+    "jaxswarm.config": ("jaxswarm.core",),  # TOML reading on the host; the dataclasses in core
     "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.core"),
-    "jaxswarm.core": (
-        "jaxswarm.core",
-        "jaxswarm.config",
-        "jaxswarm.pqn_config",
-        "jaxswarm.kernels",
-    ),
+    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.kernels"),
     # the C++ FFI kernels and their build on first use: below the core, importing nothing
     "jaxswarm.kernels": (),
     "jaxswarm.geo": ("jaxswarm.geo",),
-    "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.env"),
-    "jaxswarm.analysis.metrics": ("jaxswarm.classic.bounds",),
-    "jaxswarm.analysis.stats": (),
-    "jaxswarm.evaluate.coverage": (
-        "jaxswarm.analysis.stats",
+    "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.actions"),
+    "jaxswarm.store": ("jaxswarm.store", "jaxswarm.core", "jaxswarm.config", "jaxswarm.pqn_config"),
+    "jaxswarm.analysis": (
+        "jaxswarm.analysis",
+        "jaxswarm.store",
+        "jaxswarm.classic",
+        "jaxswarm.geo",
+        "jaxswarm.config",
+    ),
+    "jaxswarm.evaluate": (
+        "jaxswarm.evaluate",
+        "jaxswarm.analysis",
+        "jaxswarm.store",
         "jaxswarm.classic",
         "jaxswarm.core",
+        "jaxswarm.config",
         "jaxswarm.pqn_config",
     ),
     "jaxswarm.runtime": (
         "jaxswarm.runtime",
+        "jaxswarm.evaluate",
+        "jaxswarm.analysis",
+        "jaxswarm.store",
         "jaxswarm.kernels",
         "jaxswarm.core",
         "jaxswarm.geo",
         "jaxswarm.classic",
         "jaxswarm.config",
         "jaxswarm.pqn_config",
-        "jaxswarm.analysis.metrics",
-        "jaxswarm.analysis.stats",
-        "jaxswarm.evaluate.coverage",
         "jaxswarm.__init__",
-    ),
-    "jaxswarm.analysis": (
-        "jaxswarm.analysis",
-        "jaxswarm.runtime",
-        "jaxswarm.core",
-        "jaxswarm.geo",
-        "jaxswarm.classic",
-        "jaxswarm.config",
-        "jaxswarm.pqn_config",
     ),
     "jaxswarm.bench": (
         "jaxswarm.bench",
@@ -65,11 +66,15 @@ MAY_IMPORT = {
         "jaxswarm.config",
         "jaxswarm.pqn_config",
         "jaxswarm.runtime",
+        "jaxswarm.store",
+        "jaxswarm.evaluate",
         "jaxswarm.integrations",
     ),
     "jaxswarm.integrations": ("jaxswarm.core",),
     "jaxswarm.cli": None,
 }
+# what analysis and the run-folder reader may never load, even through another module
+NOT_IN_ANALYSIS = ("jax", "jaxlib", "flax", "optax", "jaxswarm.runtime", "jaxswarm.evaluate")
 
 
 def _modules() -> list[tuple[str, Path]]:
@@ -138,3 +143,20 @@ def test_rules_cover_every_subpackage():
     assert packages - {"data"} <= covered
     # and the rules are not vacuous: the core really does import the environment
     assert "jaxswarm.core" in {n.rsplit(".", 1)[0] for n in _imports(PACKAGE / "core/train.py")}
+
+
+def test_analysis_and_the_run_folder_reader_load_no_jax():
+    """analysis/ is NumPy, SciPy and matplotlib; reading a run folder needs no JAX either: a
+    fresh interpreter imports them all and then holds none of ``NOT_IN_ANALYSIS``."""
+    modules = [m for m, _ in _modules() if m.startswith("jaxswarm.analysis")]
+    modules += ["jaxswarm.store.runs", "jaxswarm.classic.planner", "jaxswarm.geo.field"]
+    code = (
+        f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+        f"print(sorted(n for n in sys.modules if n.split('.')[0] in {NOT_IN_ANALYSIS!r} "
+        f"or n.startswith({NOT_IN_ANALYSIS!r}[4:])))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=subprocess_env()
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", f"analysis loads {out.stdout.strip()}"
