@@ -1,284 +1,62 @@
-"""Typed, frozen configuration of the PQN learner family; TOML loading (host only).
+"""TOML loading of the PQN learner's config (host only); ``PQNConfig`` lives in the core.
 
-Static fields (sizes, switches) shape the compiled program; the numeric hyperparameters are
-copied into ``jaxswarm.core.pqn.HParams`` leaves, so a sweep can vmap over them.
+``PQNConfig`` (``jaxswarm.core.pqn_config``, pure) is re-exported here. A run folder's
+``config.toml`` written before a switch was removed may still hold it: at the value every kept
+result ran with (``REMOVED_KEYS``) it is read as that behaviour, at any other value it is an
+error naming the key.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
-from typing import Any, Literal, get_args, get_origin, get_type_hints
+from typing import Any
 
 from jaxswarm.config import CONFIGS_DIR, ConfigError, flatten_sections, read_toml
 from jaxswarm.core.env import NEW_CELL_REWARD
-from jaxswarm.core.tasks import TaskSpec, uav_weights_problem
-from jaxswarm.core.views import ViewSpec
+from jaxswarm.core.pqn_config import PQNConfig
 
-_AT_LEAST_ONE = (
-    *("rows", "cols", "num_uavs", "max_uavs", "min_rows", "min_cols", "max_block_size"),
-    *("view_radius", "pooled_size", "width", "depth", "num_envs", "rollout_length", "epochs"),
-    *("minibatches", "total_agent_steps", "eval_every", "seeds"),
-)
-_NON_NEGATIVE = (
-    *("seed", "max_blocks", "start_row", "start_col", "step_cost", "invalid_penalty"),
-    "completion_bonus",
-    "guide_prior",
-    "corner_cuts",
-)
-
-
-@dataclass(frozen=True)
-class PQNConfig:
-    """One PQN run (of ``seeds`` seeds). Units: steps; one agent-step is one UAV's action."""
-
-    # task: one fixed map, or maps sampled on a rows x cols canvas
-    task: Literal["fixed", "sampled"] = "fixed"
-    rows: int = 5  # fixed: map rows; sampled: canvas rows
-    cols: int = 5
-    num_uavs: int = 1  # fixed: UAVs flying
-    start_row: int = 0  # fixed: start cell of every UAV
-    start_col: int = 0
-    max_uavs: int = 3  # width of the UAV-index one-hot; sampled: 1..max_uavs UAVs fly
-    min_rows: int = 2  # sampled
-    min_cols: int = 2
-    max_hole_fraction: float = 0.15
-    max_blocks: int = 2
-    max_block_size: int = 3
-    # relative weights of 1..max_uavs UAVs flying (sampled; [] = uniform), e.g. [2, 1, 1]
-    uav_weights: tuple[float, ...] = ()
-    corner_cuts: int = 0  # sampled: slanted corner cuts tried, each present with probability 1/2
-    budget_factor: float = 4.0  # step budget = ceil(budget_factor * ceil((N - 1) / k))
-    # observation
-    view: Literal["full", "crop+pooled"] = "full"
-    view_radius: int = 4
-    pooled_size: int = 5
-    pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
-    # "frontier": 4 more inputs, the moves that shorten the path to the nearest unvisited cell
-    guide: Literal["none", "frontier"] = "none"
-    # > 0 (with guide = "frontier"): Q = MLP + guide_prior x the guide's flags, a fixed action
-    # prior toward the nearest-frontier heuristic that learning corrects (core.qnets.QMLP)
-    guide_prior: float = 0.0
-    # which moves the prior raises: "flagged", every move the guide flags (the MLP breaks ties
-    # among them); "heuristic", only the heuristic's own move, the first flagged one in
-    # env.MOVES order (pqn.frontier_episode's), so the untrained network is that heuristic;
-    # "heuristic-alone", "heuristic" on one-UAV tasks and "flagged" in a team (the UAV sees
-    # another on its view)
-    guide_prior_moves: Literal["flagged", "heuristic", "heuristic-alone"] = "flagged"
-    # network
-    width: int = 256
-    depth: int = 2
-    # run
-    num_envs: int = 128
-    rollout_length: int = 32  # env steps per env per update
-    epochs: int = 2
-    minibatches: int = 16
-    total_agent_steps: int = 1_000_000
-    eval_every: int = 50  # updates between greedy evaluations
-    # the network a run keeps (params.msgpack, its summary, its flights): the last one, or the
-    # one whose greedy evaluation on the eval tasks scored best (pqn.selection_score; model
-    # selection on those tasks, so its numbers there are the selected ones)
-    keep: Literal["last", "best"] = "last"
-    seed: int = 0
-    seeds: int = 4
-    # learner
-    optimizer: Literal["radam", "adam"] = "radam"
-    learning_rate: float = 5e-4
-    lr_decay: bool = False  # linear decay of the learning rate to 0 over the run's gradient steps
-    max_grad_norm: float = 10.0
-    gamma: float = 0.99
-    lam: float = 0.65
-    # "peng": Peng's Q(lambda), the returns follow the behaviour's moves, exploratory ones too;
-    # "watkins": Watkins's, the trace is cut (lambda 0) after a move the greedy policy would not
-    # make (with mixer = "sum", a move of any UAV of the team)
-    traces: Literal["peng", "watkins"] = "peng"
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.05
-    epsilon_decay_fraction: float = 0.5  # of the run's env steps
-    mask_invalid: bool = True  # mask invalid moves when acting and in the targets' max
-    # "simultaneous": every UAV chooses on the start-of-step state; "sequential": UAV i also sees
-    # the cells UAVs 0..i-1 chose this step, as visited and occupied (pqn.decide_in_turn)
-    decisions: Literal["simultaneous", "sequential"] = "simultaneous"
-    # "sum": value decomposition (VDN, Sunehag et al. 2018): one TD stream per env, the team's
-    # reward (the slots' rewards summed) against the team's value, the sum over active UAVs of
-    # each one's Q(own view, own move); every UAV still acts greedily on its own Q
-    mixer: Literal["none", "sum"] = "none"
-    # reward: "shaped" (+new_cell_reward / -step_cost) or "paper" (Table 1 x paper_scale)
-    reward: Literal["shaped", "paper"] = "shaped"
-    credit: Literal["every", "once", "team", "mixed"] = (
-        "once"  # a new cell entered by several UAVs: paid to all / one; team: a shared reward
-    )
-    team_share: float = 0.5  # credit "mixed": (1 - team_share) x "once" + team_share x "team"
-    new_cell_reward: float = 1.0
-    step_cost: float = 0.1
-    invalid_penalty: float = 0.0
-    completion_bonus: float = 0.0
-    paper_scale: float = 1.0 / NEW_CELL_REWARD  # a paper new cell (at large U) is worth ~1
-
-    def __post_init__(self) -> None:
-        if isinstance(self.uav_weights, list):  # as TOML and --set read it
-            object.__setattr__(self, "uav_weights", tuple(self.uav_weights))
-        hints = get_type_hints(PQNConfig)
-        for f in fields(self):
-            _check_type(f.name, getattr(self, f.name), hints[f.name])
-        for name in _AT_LEAST_ONE:
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
-        for name in _NON_NEGATIVE:
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name} must be non-negative, got {getattr(self, name)}")
-        if self.num_envs > 1024:
-            raise ConfigError(f"num_envs must be at most 1024, got {self.num_envs}")
-        if self.num_uavs > self.max_uavs:
-            raise ConfigError(f"num_uavs ({self.num_uavs}) exceeds max_uavs ({self.max_uavs})")
-        if self.start_row >= self.rows or self.start_col >= self.cols:
-            raise ConfigError(f"start cell ({self.start_row}, {self.start_col}) is off the map")
-        if self.min_rows > self.rows or self.min_cols > self.cols:
-            raise ConfigError("min_rows/min_cols must not exceed rows/cols")
-        if self.pooled_size % 2 == 0:
-            raise ConfigError(f"pooled_size must be odd, got {self.pooled_size}")
-        if self.pooled != "mean" and self.view != "crop+pooled":
-            raise ConfigError(
-                f"pooled = {self.pooled!r} needs view = 'crop+pooled' (full has no pool)"
-            )
-        if self.guide_prior > 0 and self.guide != "frontier":
-            raise ConfigError(
-                f"guide_prior = {self.guide_prior} needs guide = 'frontier' (the flags it adds)"
-            )
-        if self.guide_prior_moves != "flagged" and self.guide_prior == 0:
-            raise ConfigError(
-                f"guide_prior_moves = {self.guide_prior_moves!r} needs guide_prior > 0 "
-                "(the prior it places)"
-            )
-        for name in ("gamma", "lam", "epsilon_start", "epsilon_end", "epsilon_decay_fraction"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if not 0.0 <= self.max_hole_fraction < 1.0:
-            raise ConfigError(f"max_hole_fraction must be in [0, 1), got {self.max_hole_fraction}")
-        for name in ("learning_rate", "max_grad_norm", "new_cell_reward", "paper_scale"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.budget_factor < 1.0:
-            raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
-        if self.task == "fixed" and (self.uav_weights or self.corner_cuts):
-            raise ConfigError(
-                "uav_weights and corner_cuts shape the map sampler: they need task = 'sampled' "
-                "(a fixed map has its own UAVs and cells)"
-            )
-        problem = uav_weights_problem(self.uav_weights, self.max_uavs)
-        if problem:
-            raise ConfigError(problem)
-        if self.credit in ("team", "mixed") and self.reward != "shaped":
-            raise ConfigError(
-                f'credit = "{self.credit}" shares the shaped reward: needs reward = "shaped"'
-            )
-        if not 0.0 <= self.team_share <= 1.0:
-            raise ConfigError(f"team_share must be in [0, 1], got {self.team_share}")
-        if self.mixer == "sum" and (self.num_envs * self.rollout_length) % self.minibatches:
-            raise ConfigError(
-                f"minibatches ({self.minibatches}) must divide num_envs * rollout_length "
-                f"({self.num_envs * self.rollout_length}): mixer = 'sum' batches env steps"
-            )
-        if self.batch_size % self.minibatches:
-            raise ConfigError(
-                f"minibatches ({self.minibatches}) must divide num_envs * rollout_length * UAV "
-                f"slots ({self.batch_size})"
-            )
-
-    # ------------------------------------------------------------------ derived (static)
-    @property
-    def slots(self) -> int:
-        """UAV slots per env: the fixed map's UAVs, or max_uavs when sampling."""
-        return self.num_uavs if self.task == "fixed" else self.max_uavs
-
-    @property
-    def batch_size(self) -> int:
-        """Transitions per update: envs x rollout steps x UAV slots."""
-        return self.num_envs * self.rollout_length * self.slots
-
-    @property
-    def mean_uavs(self) -> float:
-        """UAVs per task: the fixed map's, or the mean of the sampler's 1..max_uavs."""
-        if self.task == "fixed":
-            return float(self.num_uavs)
-        if not self.uav_weights:
-            return (1 + self.max_uavs) / 2
-        return sum(k * w for k, w in enumerate(self.uav_weights, 1)) / sum(self.uav_weights)
-
-    @property
-    def num_updates(self) -> int:
-        """Updates to spend ``total_agent_steps`` (counted with the mean number of UAVs)."""
-        per_update = self.num_envs * self.rollout_length * self.mean_uavs
-        return max(1, round(self.total_agent_steps / per_update))
-
-    @property
-    def updates_per_eval(self) -> int:
-        return min(self.eval_every, self.num_updates)
-
-    @property
-    def num_evals(self) -> int:
-        """Greedy evaluations; the run is ``num_evals * updates_per_eval`` updates."""
-        return math.ceil(self.num_updates / self.updates_per_eval)
-
-    @property
-    def task_spec(self) -> TaskSpec:
-        return TaskSpec(
-            mode=self.task,
-            rows=self.rows,
-            cols=self.cols,
-            max_uavs=self.slots,
-            num_uavs=self.num_uavs if self.task == "fixed" else 1,
-            start=(self.start_row, self.start_col),
-            min_rows=self.min_rows,
-            min_cols=self.min_cols,
-            max_hole_fraction=self.max_hole_fraction,
-            max_blocks=self.max_blocks,
-            max_block_size=self.max_block_size,
-            uav_weights=tuple(float(w) for w in self.uav_weights),
-            corner_cuts=self.corner_cuts,
-            budget_factor=self.budget_factor,
-        )
-
-    @property
-    def view_spec(self) -> ViewSpec:
-        return ViewSpec(
-            self.view,
-            self.view_radius,
-            self.pooled_size,
-            self.max_uavs,
-            pooled=self.pooled,
-            guide=self.guide,
-        )
-
-    def replace(self, **changes: Any) -> PQNConfig:
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def _check_type(name: str, value: Any, kind: Any) -> None:
-    if get_origin(kind) is tuple:
-        item = get_args(kind)[0]
-        if not isinstance(value, tuple):
-            raise ConfigError(f"{name} must be a list of {item.__name__}, got {value!r}")
-        for element in value:
-            _check_type(f"{name} entries", element, item)
-        return
-    if get_origin(kind) is Literal:
-        if value not in get_args(kind):
-            choices = " | ".join(map(str, get_args(kind)))
-            raise ConfigError(f"{name} must be one of {choices}, got {value!r}")
-        return
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        return
-    if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
-        raise ConfigError(f"{name} must be {kind.__name__}, got {value!r}")
-
+__all__ = ["KEYS", "REMOVED_KEYS", "PQNConfig", "load_pqn_config", "pqn_config_from_dict"]
 
 KEYS = frozenset(f.name for f in fields(PQNConfig))
+
+# Switches no kept result set to another value, with the one value the learner still has.
+REMOVED_KEYS: dict[str, Any] = {
+    "optimizer": "radam",
+    "traces": "peng",
+    "mask_invalid": True,
+    "reward": "shaped",
+    "credit": "once",
+    "team_share": 0.5,
+    "invalid_penalty": 0.0,
+    "completion_bonus": 0.0,
+    "paper_scale": 1.0 / NEW_CELL_REWARD,
+    "uav_weights": [],
+    "corner_cuts": 0,
+    # the prior's moves are "heuristic-alone"'s; "flagged" is the same learner without a prior
+    "guide_prior_moves": "heuristic-alone",
+}
+
+
+def _drop_removed(flat: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """``flat`` without the removed keys that hold their one remaining value, and whether it
+    held ``guide_prior_moves = "flagged"`` (the same learner only without a guide prior)."""
+    kept = {}
+    flagged = False
+    for key, value in flat.items():
+        if key not in REMOVED_KEYS:
+            kept[key] = value
+            continue
+        if key == "guide_prior_moves" and value == "flagged":
+            flagged = True
+            continue
+        if (list(value) if isinstance(value, tuple) else value) != REMOVED_KEYS[key]:
+            raise ConfigError(
+                f"{key} = {value!r}: that switch was removed (the learner has only "
+                f"{key} = {REMOVED_KEYS[key]!r}); an older jaxswarm runs this config"
+            )
+    return kept, flagged
 
 
 def pqn_config_from_dict(values: dict[str, Any], base: PQNConfig | None = None) -> PQNConfig:
@@ -287,16 +65,25 @@ def pqn_config_from_dict(values: dict[str, Any], base: PQNConfig | None = None) 
     algorithm = flat.pop("algorithm", "pqn")  # which learner family reads the file
     if algorithm != "pqn":
         raise ConfigError(f"algorithm {algorithm!r}: this is not a config of the pqn learner")
+    flat, flagged = _drop_removed(flat)
     unknown = sorted(set(flat) - KEYS)
     if unknown:
         raise ConfigError(f"unknown pqn config key(s): {', '.join(unknown)}")
-    return dataclasses.replace(base or PQNConfig(), **flat)
+    cfg = dataclasses.replace(base or PQNConfig(), **flat)
+    if flagged and cfg.guide_prior > 0:
+        raise ConfigError(
+            'guide_prior_moves = "flagged" with guide_prior > 0: that switch was removed (the '
+            'prior has only the moves of "heuristic-alone"); an older jaxswarm runs this config'
+        )
+    return cfg
 
 
 def load_pqn_config(path: str | Path = CONFIGS_DIR / "pqn.toml", **overrides: Any) -> PQNConfig:
     """Read a PQN TOML preset (default ``configs/pqn.toml``), then apply ``overrides``."""
     path = Path(path)
     try:
-        return pqn_config_from_dict(read_toml(path, "pqn config")).replace(**overrides)
+        return pqn_config_from_dict(
+            {**flatten_sections(read_toml(path, "pqn config")), **overrides}
+        )
     except ConfigError as error:
         raise ConfigError(f"{path}: {error}") from None

@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm.config import TrainConfig
 from jaxswarm.core import env, fit_kernel
 from jaxswarm.core import replay as rb
+from jaxswarm.core.config import TrainConfig
 from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
 from jaxswarm.core.nets import QNetwork, apply_collapsed
 

@@ -41,6 +41,7 @@ import optax
 from flax import struct
 
 from jaxswarm.core import env, swarm, views
+from jaxswarm.core.pqn_config import PQNConfig
 from jaxswarm.core.qnets import QMLP
 from jaxswarm.core.swarm import RewardParams
 from jaxswarm.core.tasks import (
@@ -51,7 +52,6 @@ from jaxswarm.core.tasks import (
     table2_tasks,
     task_from_params,
 )
-from jaxswarm.pqn_config import PQNConfig
 
 EVAL_SEED = 20_250_101  # sampled eval tasks: one fixed set for every seed and run
 NUM_SAMPLED_EVAL_TASKS = 16
@@ -84,14 +84,9 @@ class HParams:
             epsilon_start=f(cfg.epsilon_start),
             epsilon_end=f(cfg.epsilon_end),
             epsilon_decay_fraction=f(cfg.epsilon_decay_fraction),
-            reward=RewardParams(
-                new_cell=f(cfg.new_cell_reward),
-                step_cost=f(cfg.step_cost),
-                invalid_penalty=f(cfg.invalid_penalty),
-                completion_bonus=f(cfg.completion_bonus),
-                paper_scale=f(cfg.paper_scale),
-                team_share=f(cfg.team_share),
-            ),
+            # no completion bonus; its (zero) leaf stays: it shapes XLA's fusion, and with it
+            # the last bits of the pinned runs (tests/test_pqn_golden.py)
+            reward=RewardParams(f(cfg.new_cell_reward), f(cfg.step_cost), completion_bonus=f(0.0)),
         )
 
 
@@ -192,8 +187,8 @@ def lambda_returns(
         G_t = r_t + gamma (1 - d_t) [(1 - lambda_t) max Q(s_{t+1}) + lambda_t G_{t+1}],
     with G_T := max Q(s_T), so G_{T-1} = r_{T-1} + gamma (1 - d_{T-1}) max Q(s_T). (purejaxql's
     scan bootstraps the second-to-last target from Q(s_T) instead of Q(s_{T-1}), its issue #12.)
-    ``lam`` is a scalar (Peng's Q(lambda)) or ``(T,)`` per step (Watkins's: 0 where the move
-    of step t + 1 was exploratory, ``watkins_lambdas``).
+    ``lam`` is a scalar (Peng's Q(lambda): the returns follow the behaviour's moves,
+    exploratory ones too) or ``(T,)`` per step.
     """
     chex.assert_rank([rewards, dones, next_q_max], 1)
     chex.assert_equal_shape([rewards, dones, next_q_max])
@@ -207,22 +202,6 @@ def lambda_returns(
     xs = (rewards, dones.astype(rewards.dtype), next_q_max, lams)
     _, returns = jax.lax.scan(backwards, next_q_max[-1], xs, reverse=True)
     return returns
-
-
-def watkins_lambdas(greedy: jax.Array, lam) -> jax.Array:
-    """Watkins's cut: per-step lambdas ``(T, ...)`` from ``greedy`` ``(T, ...)`` (step t's move
-    was a greedy one): ``lambda_t = lam`` where step t + 1's move was greedy, 0 where it
-    explored, so a return never follows a move the greedy policy would not make. The last step's
-    lambda is ``lam`` (unused: G_{T-1} bootstraps from max Q(s_T) alone)."""
-    follows = jnp.concatenate([greedy[1:], jnp.ones_like(greedy[:1])])
-    return lam * follows.astype(jnp.float32)
-
-
-def greedy_moves(q: jax.Array, allowed: jax.Array, action: jax.Array) -> jax.Array:
-    """``(...,)`` bool: whether ``action`` ``(...,)`` is a greedy move under ``q`` ``(..., 4)``
-    among ``allowed`` moves (a tie with the best counts as greedy)."""
-    taken = jnp.take_along_axis(q, action[..., None], axis=-1)[..., 0]
-    return taken >= masked_max(q, allowed)
 
 
 def team_returns(
@@ -423,9 +402,8 @@ def greedy_episode(
 
 
 def network_of(cfg: PQNConfig) -> QMLP:
-    """The run's Q-network (its parameters do not depend on ``guide_prior`` or
-    ``guide_prior_moves``)."""
-    return QMLP(cfg.width, cfg.depth, cfg.guide_prior, cfg.view_spec, cfg.guide_prior_moves)
+    """The run's Q-network (its parameters do not depend on ``guide_prior``)."""
+    return QMLP(cfg.width, cfg.depth, cfg.guide_prior, cfg.view_spec, "heuristic-alone")
 
 
 def frontier_episode(task: Task, length: int) -> GreedyEpisode:
@@ -497,8 +475,8 @@ def make_stages(
 
         return jax.vmap(one)(states, tasks, allowed, keys)
 
-    allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, cfg.mask_invalid))
-    step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None, None))
+    allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, True))
+    step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None))
     sample_envs = jax.vmap(sample_task, in_axes=(0, None))
 
     def optimizer(hp: HParams) -> optax.GradientTransformation:
@@ -506,8 +484,7 @@ def make_stages(
         if cfg.lr_decay:
             grad_steps = cfg.num_evals * cfg.updates_per_eval * cfg.epochs * cfg.minibatches
             lr = optax.linear_schedule(hp.learning_rate, 0.0, grad_steps)
-        adaptive = optax.radam(lr) if cfg.optimizer == "radam" else optax.adam(lr)
-        return optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), adaptive)
+        return optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), optax.radam(lr))
 
     def init(key: jax.Array, hparams: HParams | None = None) -> Runner:
         hp = HParams.from_config(cfg) if hparams is None else hparams
@@ -566,7 +543,7 @@ def make_stages(
                     obs = observe_envs(env_state, task)  # (E, K, D)
                     q = network.apply(params, obs)  # (E, K, 4)
                     actions = epsilon_greedy(step_key, q, allowed, epsilon)
-                out = step_envs(env_state, actions, task, hp.reward, cfg.reward, cfg.credit)
+                out = step_envs(env_state, actions, task, hp.reward, "once")
                 ep_return = ep_return + out.reward.sum(-1)
                 stats = (
                     out.done.sum(dtype=jnp.int32),
@@ -601,11 +578,7 @@ def make_stages(
             allowed_next = jnp.concatenate([traj.allowed[1:], last_allowed[None]])
             next_max = masked_max(q_next, allowed_next)  # (T, E, K)
             lam = jnp.broadcast_to(hp.lam, traj.reward.shape)  # Peng's: every step's the same
-            if cfg.traces == "watkins":  # (T, E, K): each slot's stream cut where it explored
-                greedy = greedy_moves(traj.q, traj.allowed, traj.action) | ~traj.active
-                lam = watkins_lambdas(greedy, hp.lam)
-            if team_value:  # (T, E): the team's reward against the team's value, whose trace
-                # is cut where any UAV of the team explored
+            if team_value:  # (T, E): the team's reward against the team's value
                 per_env = jax.vmap(team_returns, in_axes=(1, 1, 1, 1, None, 1), out_axes=1)
                 lam = lam.min(-1)
                 return per_env(traj.reward, traj.done, next_max, traj.active, hp.gamma, lam)
@@ -693,9 +666,7 @@ def make_stages(
                 return network.apply(params, obs)
 
             play = jax.vmap(
-                lambda t: greedy_episode(
-                    q_fn, view_spec, cfg.mask_invalid, t, eval_length, sequential
-                )
+                lambda t: greedy_episode(q_fn, view_spec, True, t, eval_length, sequential)
             )
             ep = play(eval_set)
             return ep.steps, ep.finished, ep.coverage
@@ -767,9 +738,7 @@ def greedy_plan(
             return network.apply(params, obs)
 
         sequential = cfg.decisions == "sequential"
-        return greedy_episode(
-            q_fn, cfg.view_spec, cfg.mask_invalid, task, length, sequential, rescue
-        )
+        return greedy_episode(q_fn, cfg.view_spec, True, task, length, sequential, rescue)
 
     ep = run(params, task)
     k, steps = env_params.num_uavs, int(ep.steps)

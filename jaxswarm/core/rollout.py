@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm.config import TrainConfig
 from jaxswarm.core import env
+from jaxswarm.core.config import TrainConfig
 from jaxswarm.core.paper import (
     allowed_actions,
     next_drone_map,

@@ -32,9 +32,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm.config import TrainConfig
 from jaxswarm.core import env, fit_kernel
 from jaxswarm.core import replay as rb
+from jaxswarm.core.config import TrainConfig
 from jaxswarm.core.nets import init_params
 from jaxswarm.core.paper import (
     PaperHParams,
