@@ -17,14 +17,10 @@ HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse"
 
 # module prefix -> jaxswarm modules it may import (prefix match); None: anything in jaxswarm
 MAY_IMPORT = {
-    "jaxswarm.config": (),
+    "jaxswarm.config": ("jaxswarm.core.config",),
     "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.core"),
-    "jaxswarm.core": (
-        "jaxswarm.core",
-        "jaxswarm.config",
-        "jaxswarm.pqn_config",
-        "jaxswarm.kernels",
-    ),
+    # the configs' dataclasses live in the core; their TOML loading (config, pqn_config) above it
+    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.kernels"),
     # the C++ FFI kernels and their build on first use: below the core, importing nothing
     "jaxswarm.kernels": (),
     "jaxswarm.geo": ("jaxswarm.geo",),

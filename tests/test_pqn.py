@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tomllib
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -28,9 +30,11 @@ TINY = PQNConfig(
     depth=1,
     total_agent_steps=8 * 4 * 2 * 4,
     eval_every=2,
+    decisions="simultaneous",
+    mixer="none",
 )
-# the other side of every switch: sampled maps, crop+pooled views with max pooling and the
-# frontier guide, paper rewards, no masking
+# the other side of every switch: sampled maps, crop+pooled views with max pooling, the
+# frontier guide and its prior, a decaying learning rate
 TINY_SAMPLED = TINY.replace(
     task="sampled",
     rows=4,
@@ -40,10 +44,6 @@ TINY_SAMPLED = TINY.replace(
     pooled="mean+max",
     guide="frontier",
     guide_prior=0.5,
-    reward="paper",
-    credit="every",
-    mask_invalid=False,
-    optimizer="adam",
     lr_decay=True,
 )
 
@@ -98,7 +98,7 @@ class LambdaReturns(chex.TestCase):
 
     @chex.variants(with_jit=True, without_jit=True)
     def test_per_step_lambdas_by_hand_cut_the_trace(self):
-        # Watkins: lambda_1 = 0 (step 2 explored), so G_1 bootstraps from max Q(s_2) alone
+        # lambda_1 = 0, so G_1 bootstraps from max Q(s_2) alone
         rewards = jnp.array([1.0, 2.0, 3.0, 4.0])
         dones = jnp.zeros(4, bool)
         next_q = jnp.array([10.0, 20.0, 30.0, 40.0])
@@ -112,21 +112,6 @@ class LambdaReturns(chex.TestCase):
         assert (g0, g1, g2, g3) == (6.5, 12.0, 16.5, 24.0)
         same = self.variant(lambda_returns)(rewards, dones, next_q, 0.5, jnp.full(4, 0.5))
         np.testing.assert_array_equal(same, lambda_returns(rewards, dones, next_q, 0.5, 0.5))
-
-    @chex.variants(with_jit=True, without_jit=True)
-    def test_greedy_moves_and_watkins_lambdas_by_hand(self):
-        q = jnp.array([[1.0, 3.0, 3.0, 9.0], [0.0, 2.0, 1.0, 5.0], [4.0, 4.0, 0.0, 0.0]])
-        allowed = jnp.array([[True, True, True, False], [True, True, True, True], [True] * 4])
-        action = jnp.array([2, 1, 0])  # a tied best (9 is masked), an explored move, a tie
-        greedy = self.variant(pqn.greedy_moves)(q, allowed, action)
-        np.testing.assert_array_equal(greedy, [True, False, True])
-        lams = self.variant(pqn.watkins_lambdas)(greedy, 0.65)
-        # step t's lambda follows step t + 1's move; the last one is unused and stays lambda
-        np.testing.assert_allclose(lams, [0.0, 0.65, 0.65])
-        team = jnp.array([[True, True], [True, False], [True, True]])  # (T, K)
-        np.testing.assert_allclose(
-            pqn.watkins_lambdas(team, 0.5), 0.5 * np.array([[1, 0], [1, 1], [1, 1]])
-        )
 
 
 def test_masked_max_and_greedy_ties_are_deterministic():
@@ -150,10 +135,11 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"gamma": 1.5}, "gamma"),
         ({"lam": -0.1}, "lam"),
         ({"learning_rate": 0.0}, "learning_rate"),
-        ({"reward": "dense"}, "reward"),
         ({"view": "crop"}, "view"),
-        ({"mask_invalid": 1}, "mask_invalid"),
         ({"width": 2.5}, "width"),
+        ({"lr_decay": 1}, "lr_decay"),
+        ({"decisions": "in turn"}, "decisions"),
+        ({"keep": "first"}, "keep"),
         ({"num_uavs": 4}, "num_uavs"),
         ({"minibatches": 3}, "minibatches"),
         ({"pooled_size": 4}, "pooled_size"),
@@ -162,22 +148,10 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"guide": "nearest"}, "guide"),
         ({"guide_prior": 1.0}, "guide_prior"),  # no guide to read the prior from
         ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
-        ({"guide": "frontier", "guide_prior_moves": "heuristic"}, "guide_prior_moves"),  # no prior
-        ({"guide": "frontier", "guide_prior_moves": "heuristic-alone"}, "guide_prior_moves"),
-        ({"traces": "tree-backup"}, "traces"),
-        ({"guide": "frontier", "guide_prior": 1.0, "guide_prior_moves": "first"}, "guide_prior"),
         ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
         ({"mixer": "vdn"}, "mixer"),
         ({"num_uavs": 3, "minibatches": 3, "mixer": "sum"}, "minibatches"),  # 4096 env steps
-        ({"task": "sampled", "uav_weights": (1.0, 1.0)}, "uav_weights"),  # one per 1..3 UAVs
-        ({"task": "sampled", "uav_weights": [1.0, -1.0, 1.0]}, "uav_weights"),
-        ({"task": "sampled", "uav_weights": [0, 0, 0]}, "uav_weights"),
-        ({"task": "sampled", "uav_weights": ["a", 1, 1]}, "uav_weights"),
-        ({"task": "sampled", "uav_weights": 2.0}, "uav_weights"),
-        ({"task": "sampled", "corner_cuts": -1}, "corner_cuts"),
-        ({"uav_weights": [1, 1, 1]}, "task = 'sampled'"),  # a fixed map samples nothing
-        ({"corner_cuts": 2}, "task = 'sampled'"),
     ],
 )
 def test_bad_values_give_one_line_errors(change, key):
@@ -187,24 +161,57 @@ def test_bad_values_give_one_line_errors(change, key):
     assert key in message and "\n" not in message
 
 
-def test_uav_weights_read_as_toml_lists_and_set_the_agent_step_count(tmp_path):
-    cfg = PQNConfig(task="sampled", rows=6, cols=6, uav_weights=[2, 1, 1], corner_cuts=2)
-    assert cfg.uav_weights == (2, 1, 1)  # a TOML list, kept as a tuple (frozen, hashable)
-    assert cfg.mean_uavs == pytest.approx((2 * 1 + 2 + 3) / 4)
-    assert PQNConfig(task="sampled").mean_uavs == 2.0  # uniform over 1..3
-    assert cfg.task_spec.uav_weights == (2.0, 1.0, 1.0) and cfg.task_spec.corner_cuts == 2
-    path = tmp_path / "config.toml"
-    path.write_text(config_to_toml(cfg, {"algorithm": "pqn"}))
-    assert "uav_weights = [2, 1, 1]" in path.read_text()
-    assert load_pqn_config(path) == cfg
-    assert "uav_weights = []" in config_to_toml(PQNConfig())
+@pytest.mark.parametrize(
+    "values",
+    [
+        {"credit": "once", "reward": "shaped", "team_share": 0.5, "mask_invalid": True},
+        {"optimizer": "radam", "traces": "peng", "uav_weights": [], "corner_cuts": 0},
+        {"invalid_penalty": 0.0, "completion_bonus": 0.0, "paper_scale": 1 / env.NEW_CELL_REWARD},
+        {"guide_prior_moves": "flagged"},  # without a prior: no move is raised
+        {"guide_prior_moves": "heuristic-alone", "guide": "frontier", "guide_prior": 1.0},
+    ],
+)
+def test_removed_switches_at_the_kept_value_read_as_that_learner(values):
+    assert pqn_config_from_dict(values) == pqn_config_from_dict(
+        {k: v for k, v in values.items() if k in ("guide", "guide_prior")}
+    )
+
+
+@pytest.mark.parametrize(
+    "values, key",
+    [
+        ({"credit": "team"}, "credit"),
+        ({"reward": "paper"}, "reward"),
+        ({"traces": "watkins"}, "traces"),
+        ({"uav_weights": [2, 1, 1]}, "uav_weights"),
+        ({"mask_invalid": False}, "mask_invalid"),
+        ({"guide_prior_moves": "heuristic"}, "guide_prior_moves"),
+        ({"guide_prior_moves": "flagged", "guide": "frontier", "guide_prior": 1.0}, "flagged"),
+    ],
+)
+def test_removed_switches_at_another_value_are_an_error_naming_them(values, key):
+    with pytest.raises(ConfigError, match=f"{key}.*removed") as info:
+        pqn_config_from_dict(values)
+    assert "\n" not in str(info.value)
+
+
+def test_every_kept_run_folders_config_loads():
+    """Every pqn run folder's config.toml under results/ (written with switches removed since)
+    loads, and reads back as itself through config_to_toml."""
+    from jaxswarm.config import CONFIGS_DIR
+
+    runs = sorted((CONFIGS_DIR.parent / "results").rglob("config.toml"))
+    pqn_runs = [p for p in runs if 'algorithm = "pqn"' in p.read_text()]
+    assert len(pqn_runs) >= 21  # results/learned_coverage/sweep and sweep_vdn
+    for path in pqn_runs:
+        cfg = load_pqn_config(path)
+        assert pqn_config_from_dict(tomllib.loads(config_to_toml(cfg, {}))) == cfg, path
 
 
 def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
     cfg = load_pqn_config()
-    assert cfg.reward == "shaped" and cfg.mask_invalid and cfg.num_envs == 128
-    # the preset decides in turn; a config without the key (older run folders) at once
-    assert cfg.decisions == "sequential" and PQNConfig().decisions == "simultaneous"
+    assert cfg == PQNConfig()  # the defaults are the preset
+    assert cfg.decisions == "sequential" and cfg.mixer == "sum" and cfg.num_envs == 128
     assert cfg.replace(num_uavs=3).slots == 3
     with pytest.raises(ConfigError, match="unknown pqn config key"):
         pqn_config_from_dict({"learner": {"gama": 0.9}})
@@ -215,14 +222,22 @@ def test_preset_loads_and_unknown_keys_are_refused(tmp_path):
 
 
 def test_the_fields_preset_is_the_measured_l2_configuration():
-    # configs/pqn-fields.toml is what results/learned_coverage/dev/l2-alone-4seeds trained with
+    # configs/pqn-fields.toml: the L2 configuration of results/learned_coverage/README.md
     from jaxswarm.cli.common import config_path
-    from jaxswarm.config import CONFIGS_DIR
 
     cfg = load_pqn_config(config_path("pqn-fields"))
-    run = CONFIGS_DIR.parent / "results/learned_coverage/dev/l2-alone-4seeds/config.toml"
-    assert cfg == load_pqn_config(run)
-    assert cfg.guide_prior_moves == "heuristic-alone" and cfg.task == "sampled"
+    assert cfg == PQNConfig(
+        task="sampled",
+        rows=16,
+        cols=16,
+        view="crop+pooled",
+        pooled="mean+max",
+        guide="frontier",
+        guide_prior=1.0,
+        total_agent_steps=6_000_000,
+        keep="best",
+        lr_decay=True,
+    )
 
 
 # --------------------------------------------------------------------------- training
@@ -268,23 +283,7 @@ def test_same_seed_identical_other_seed_or_hparams_differ(tiny_runs):
     assert not leaves_equal(lane(params, 0), lane(params, 3))  # another learning rate (a leaf)
 
 
-@pytest.mark.parametrize("base", [TINY, TINY.replace(mixer="sum")], ids=["per-uav", "sum"])
-def test_watkins_traces_train_and_without_exploration_are_pengs(base):
-    """traces = "watkins" cuts the returns after exploratory moves: with epsilon > 0 it trains
-    other parameters than Peng's; with epsilon 0 every move is greedy, nothing is cut, and the
-    two runs are bit for bit the same."""
-    runs = {}
-    for eps in (0.0, 0.5):
-        for traces in ("peng", "watkins"):
-            cfg = base.replace(traces=traces, epsilon_start=eps, epsilon_end=eps)
-            state, _ = jax.jit(pqn.make_train(cfg))(jax.random.key(0))
-            chex.assert_tree_all_finite(state.params)
-            runs[eps, traces] = state.params
-    assert leaves_equal(runs[0.0, "peng"], runs[0.0, "watkins"])
-    assert not leaves_equal(runs[0.5, "peng"], runs[0.5, "watkins"])
-
-
-def test_sampled_tasks_crop_pooled_views_paper_rewards_unmasked_moves_train():
+def test_sampled_tasks_crop_pooled_views_and_a_guide_prior_train():
     state, metrics = jax.jit(pqn.make_train(TINY_SAMPLED))(jax.random.key(0))
     chex.assert_tree_all_finite(state.params)
     names, tasks = pqn.eval_tasks(TINY_SAMPLED)
@@ -573,12 +572,14 @@ def test_a_strong_guide_prior_makes_the_untrained_network_a_nearest_frontier_pol
 
 @pytest.mark.parametrize("uavs", [1, 2])
 def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs):
-    """guide_prior_moves = "heuristic": the prior raises only the first flagged move, so with a
+    """``QMLP.prior_moves = "heuristic"``: the prior raises only the first flagged move, so with a
     prior far above the untrained MLP's spread the network's greedy flight is the
     nearest-frontier heuristic's (``pqn.frontier_episode``) step for step, tie-breaks included;
     with "flagged" the MLP breaks the ties, and the same network flies another path;
-    "heuristic-alone" flies the heuristic's path with 1 UAV and the flagged prior's with 2."""
+    "heuristic-alone" (the config's network, ``pqn.network_of``) flies the heuristic's path with
+    1 UAV and the flagged prior's with 2."""
     from jaxswarm.core import views
+    from jaxswarm.core.qnets import QMLP
     from jaxswarm.core.tasks import TaskSpec, task_from_params
 
     mask = np.ones((6, 7), bool)  # non-square, a hole and a notch
@@ -590,12 +591,14 @@ def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs
     heuristic = pqn.frontier_episode(task, 80)
     assert bool(heuristic.finished)
     paths = {}
+    cfg = PQNConfig(
+        rows=6, cols=7, num_uavs=uavs, max_uavs=2, guide="frontier", guide_prior=1e3,
+        decisions="sequential", width=16, depth=1,
+    )  # fmt: skip
+    spec = cfg.view_spec
+    assert pqn.network_of(cfg) == QMLP(16, 1, 1e3, spec, "heuristic-alone")
     for moves in ("heuristic", "flagged", "heuristic-alone"):
-        cfg = PQNConfig(
-            rows=6, cols=7, num_uavs=uavs, max_uavs=2, guide="frontier", guide_prior=1e3,
-            guide_prior_moves=moves, decisions="sequential", width=16, depth=1,
-        )  # fmt: skip
-        spec, network = cfg.view_spec, pqn.network_of(cfg)
+        network = QMLP(16, 1, 1e3, spec, moves)
         params = network.init(jax.random.key(1), jnp.zeros((1, views.obs_size(spec, 6, 7))))
         ep = jax.jit(
             lambda t, p=params, n=network, spec=spec: pqn.greedy_episode(

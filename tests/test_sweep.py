@@ -742,3 +742,19 @@ def test_the_committed_sweeps_pin_the_xla_fit_and_still_own_their_rows(sweep, ou
     experiments = [dataclasses.replace(e, cfg=e.cfg.replace(seeds=32)) for e in s.experiments]
     assert {e.cfg.forward for e in experiments} == {"folded"}
     assert [sw.experiment_status(ROOT / out, e) for e in experiments] == ["done"] * len(experiments)
+
+
+@pytest.mark.parametrize(
+    "sweep, out",
+    [
+        ("pqn_table2.toml", "results/learned_coverage/sweep"),
+        ("pqn_table2_vdn.toml", "results/learned_coverage/sweep_vdn"),
+    ],
+)
+def test_the_committed_pqn_sweeps_still_own_their_rows(sweep, out):
+    """Their folders' config.toml hold switches removed since, at the value the learner kept
+    (``pqn_config.REMOVED_KEYS``): every committed folder is still this file's result."""
+    s = sw.load_sweep(ROOT / "sweeps" / sweep)
+    folders = {p.name for p in (ROOT / out).iterdir() if (p / "config.toml").is_file()}
+    status = {e.id: sw.experiment_status(ROOT / out, e) for e in s.experiments}
+    assert folders and {i for i, v in status.items() if v == "done"} == folders

@@ -174,7 +174,7 @@ def test_team_step_by_hand_with_a_parked_uav():
     task = task_from_params(
         env.make_params(mask, (0, 0), 2, max_steps=9), TaskSpec(rows=2, cols=3, num_uavs=1)
     )
-    rewards = RewardParams(new_cell=1.0, step_cost=0.1, invalid_penalty=0.5)
+    rewards = RewardParams(new_cell=1.0, step_cost=0.1)
     state = swarm.reset(task)
     # right -> (0, 1) new; down -> (1, 0) new; the parked slot's "right" is ignored
     out = swarm.step(state, jnp.array([2, 3, 2]), task, rewards)
@@ -184,7 +184,7 @@ def test_team_step_by_hand_with_a_parked_uav():
     # slot 0 down into the hole: invalid; slot 1 up onto a visited cell: revisit
     out = swarm.step(out.state, jnp.array([3, 1, 3]), task, rewards)
     np.testing.assert_array_equal(out.state.positions, [[0, 1], [0, 0], [0, 0]])
-    np.testing.assert_allclose(out.reward, [-0.6, -0.1, 0.0])
+    np.testing.assert_allclose(out.reward, [-0.1, -0.1, 0.0])
     np.testing.assert_array_equal(out.invalid, [True, False, False])
     np.testing.assert_array_equal(out.state.total_actions, [2, 2, 0])
     # slot 0 down onto the last cell: covered, done (slot 1 tries the hole once more)
@@ -192,19 +192,7 @@ def test_team_step_by_hand_with_a_parked_uav():
     state = out.state.replace(visited=visited, positions=jnp.array([[0, 2], [1, 0], [0, 0]]))
     out = swarm.step(state, jnp.array([3, 2, 0]), task, rewards.replace(completion_bonus=2.0))
     assert bool(out.covered) and bool(out.done)
-    np.testing.assert_allclose(out.reward, [1.0 + 2.0, -0.6 + 2.0, 0.0])
-
-
-def test_paper_reward_mode_is_the_env_reward_rescaled():
-    params = env.square_params(3, 4, 1, max_steps=10)
-    task = task_from_params(params, TaskSpec(rows=3, cols=4, max_uavs=1, num_uavs=1))
-    state = swarm.reset(task)
-    out = swarm.step(state, jnp.array([2]), task, RewardParams(), "paper")
-    _, _, env_reward, _, _ = env.step(
-        jax.random.key(0), env.reset(None, params)[1], jnp.array([2]), params
-    )
-    np.testing.assert_allclose(out.reward, np.asarray(env_reward) / env.NEW_CELL_REWARD, 1e-6)
-    assert 1.0 < float(out.reward[0]) < 2.0  # new cell: 1 + max(rows, cols) / U
+    np.testing.assert_allclose(out.reward, [1.0 + 2.0, -0.1 + 2.0, 0.0])
 
 
 def test_a_new_cell_entered_together_pays_every_uav_or_only_the_first():
@@ -218,57 +206,8 @@ def test_a_new_cell_entered_together_pays_every_uav_or_only_the_first():
     assert leaves_equal(every.state, once.state)
 
 
-def test_team_and_mixed_credit_by_hand():
-    """The same step: slots 0 and 1 both onto (0, 1), slot 2 onto (1, 0), so the team finds 2
-    cells with 3 UAVs: "team" pays each 1 x 2 / 3 - 0.1; "mixed" at 0.25 is 0.75 x "once" +
-    0.25 x "team"; at 0 and 1 it is "once" and "team" exactly."""
-    task = task_from_params(env.square_params(2, 3, 3), TaskSpec(rows=2, cols=3, max_uavs=3))
-    state, actions = swarm.reset(task), jnp.array([2, 2, 3])
-    team = swarm.step(state, actions, task, RewardParams(), credit="team")
-    np.testing.assert_allclose(team.reward, [2 / 3 - 0.1] * 3, rtol=1e-6)
-    mixed = swarm.step(state, actions, task, RewardParams(team_share=0.25), credit="mixed")
-    share = 0.25 * (2 / 3 - 0.1)
-    np.testing.assert_allclose(mixed.reward, [0.75 + share, -0.075 + share, 0.75 + share], 1e-6)
-    for weight, same_as in ((0.0, "once"), (1.0, "team")):
-        ends = swarm.step(state, actions, task, RewardParams(team_share=weight), credit="mixed")
-        alone = swarm.step(state, actions, task, RewardParams(), credit=same_as)
-        np.testing.assert_allclose(ends.reward, alone.reward, rtol=1e-6)
-    # a parked slot earns nothing and does not dilute the share
-    parked = task.replace(active=jnp.array([True, True, False]))
-    out = swarm.step(state, actions, parked, RewardParams(), credit="team")
-    np.testing.assert_allclose(out.reward, [1 / 2 - 0.1, 1 / 2 - 0.1, 0.0], rtol=1e-6)
-
-
 def leaves_equal(a, b) -> bool:
     return all(
         np.array_equal(np.asarray(x), np.asarray(y))
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
     )
-
-
-def test_paper_rewards_use_the_maps_extent_not_the_canvas():
-    """A 5x5 map padded to a 7x8 canvas: Eq. 2 divides max(5, 5), not max(7, 8), and the
-    revisit term 5 * 5; the rewards are those of env.step on the 5x5 map itself."""
-    from jaxswarm.core import swarm
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
-
-    small = env.square_params(5, 5, 2, 40)
-    padded = task_from_params(small, TaskSpec(rows=7, cols=8, max_uavs=2))
-    assert tuple(int(x) for x in swarm.map_extent(padded.env.visitable)) == (5, 5)
-    holes = np.zeros((6, 7), bool)
-    holes[1, 2] = holes[4, 5] = holes[3, 3] = True
-    assert tuple(int(x) for x in swarm.map_extent(jnp.asarray(holes))) == (4, 4)
-    rewards = swarm.RewardParams(
-        new_cell=1.0, step_cost=0.1, invalid_penalty=0.0, completion_bonus=0.0, paper_scale=1.0
-    )
-    _, start = env.reset(None, small)
-    start = start.replace(revisits=jnp.array([2, 0], jnp.int32))
-    canvas = swarm.reset(padded).replace(revisits=start.revisits)
-    actions = jnp.array([env.RIGHT, env.UP], jnp.int32)  # a new cell; a move off the grid
-    out = swarm.step(canvas, actions, padded, rewards, "paper", "every")
-    _, _, expected, _, _ = env.step(None, start, actions, small)
-    np.testing.assert_allclose(out.reward, expected, rtol=1e-6)
-    np.testing.assert_allclose(out.reward[0], env.NEW_CELL_REWARD * (1 + 5 / 24), rtol=1e-6)
-    seen = canvas.replace(visited=canvas.visited.at[0, 1].set(True))  # now a revisit, the 3rd
-    again = swarm.step(seen, actions, padded, rewards, "paper", "every")
-    np.testing.assert_allclose(again.reward[0], env.REVISIT_REWARD - 3 / 25, rtol=1e-6)

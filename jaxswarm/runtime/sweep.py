@@ -41,7 +41,7 @@ from jaxswarm.config import (
 )
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import KEYS as PQN_KEYS
-from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
+from jaxswarm.pqn_config import REMOVED_KEYS, PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime.devices import cpu_signature
 from jaxswarm.runtime.files import atomic_write_text
 from jaxswarm.runtime.pqn_training import (
@@ -358,17 +358,12 @@ ADDED_KEYS: dict[str, Any] = {
     "forward": "folded",  # TrainConfig, before "plain" existed
     "holes_as_visited": False,  # TrainConfig, issue 14
     "stop_at_coverage": False,  # TrainConfig, issue 14
-    "team_share": 0.5,  # PQNConfig, with credit = "mixed" (unused by the other credits)
     "decisions": "simultaneous",  # PQNConfig, before the UAVs could decide in turn
     "pooled": "mean",  # PQNConfig, before the pooled map could add max(unvisited)
     "guide": "none",  # PQNConfig, before the frontier guide
     "guide_prior": 0.0,  # PQNConfig, before the guide could be an action prior
-    "guide_prior_moves": "flagged",  # PQNConfig, before the prior could be the heuristic's move
     "mixer": "none",  # PQNConfig, before value decomposition
     "keep": "last",  # PQNConfig, before a run could keep its best-evaluated network
-    "uav_weights": (),  # PQNConfig, before the sampler could weight the number of UAVs
-    "corner_cuts": 0,  # PQNConfig, before the sampler could cut the maps' corners
-    "traces": "peng",  # PQNConfig, before the returns could cut at exploratory moves
 }
 
 
@@ -378,8 +373,10 @@ def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
     holds (or ``experiment.json``'s ``requested`` value of it, such as forward "auto" where
     config.toml says what ran) has the same value now, every key it lacks is None now
     (``config_to_toml`` leaves out None values) or is in ``ADDED_KEYS`` at its value there, and
-    it was made by the same jaxswarm version. Such a run is what this config would compute, so a
-    new config field does not invalidate the finished experiments of a sweep."""
+    it was made by the same jaxswarm version. A key removed since (``pqn_config.REMOVED_KEYS``)
+    counts as absent where it holds the one value the learner kept. Such a run is what this
+    config would compute, so a new or removed config field does not invalidate the finished
+    experiments of a sweep."""
     try:
         meta = json.loads((folder / EXPERIMENT_FILE).read_text())
         stored = tomllib.loads((folder / "config.toml").read_text())
@@ -389,6 +386,12 @@ def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
         return False
     stored.pop(LEARNER_KEY, None)
     stored.update(meta.get("requested", {}))  # what was asked where the run resolved it
+    if isinstance(experiment.cfg, PQNConfig):  # a removed switch at the value the learner kept
+        for key, value in REMOVED_KEYS.items():
+            if key in stored and stored[key] == value:
+                del stored[key]
+        if stored.get("guide_prior_moves") == "flagged" and not stored.get("guide_prior"):
+            del stored["guide_prior_moves"]  # no prior: the moves it would raise do not matter
     now = experiment.cfg.to_dict()
     if set(stored) - set(now):
         return False  # a key that no longer exists
