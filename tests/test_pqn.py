@@ -196,11 +196,15 @@ def test_removed_switches_at_another_value_are_an_error_naming_them(values, key)
 
 
 def test_every_kept_run_folders_config_loads():
-    """Every pqn run folder's config.toml under results/ (written with switches removed since)
-    loads, and reads back as itself through config_to_toml."""
+    """Every kept pqn run folder's config.toml under results/ (written with switches removed
+    since) loads, and reads back as itself through config_to_toml. The development runs of
+    results/learned_coverage/dev are not kept results (some used the removed switches)."""
     from jaxswarm.config import CONFIGS_DIR
 
-    runs = sorted((CONFIGS_DIR.parent / "results").rglob("config.toml"))
+    results = CONFIGS_DIR.parent / "results"
+    runs = sorted(
+        p for p in results.rglob("config.toml") if "dev" not in p.relative_to(results).parts
+    )
     pqn_runs = [p for p in runs if 'algorithm = "pqn"' in p.read_text()]
     assert len(pqn_runs) >= 21  # results/learned_coverage/sweep and sweep_vdn
     for path in pqn_runs:
