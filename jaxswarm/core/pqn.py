@@ -30,6 +30,7 @@ seeds with ``jax.jit(jax.vmap(train))(keys)``, and sweeps by vmapping ``hparams`
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 
@@ -444,6 +445,300 @@ def eval_tasks(cfg: PQNConfig) -> tuple[list[str], Task]:
 # --------------------------------------------------------------------------- the learner
 
 
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a run's stages share, fixed by its config before tracing (constants of the jitted
+    program): the network, the views, the eval tasks and the sizes."""
+
+    cfg: PQNConfig
+    network: QMLP
+    task_spec: TaskSpec
+    view_spec: views.ViewSpec
+    obs_size: int
+    total_env_steps: int  # steps of all envs over the whole run (the epsilon schedule's)
+    eval_set: Task  # leaves (n, ...)
+    eval_length: int  # steps of the longest eval episode
+    eval_bounds: jax.Array | None  # (n,) int32 counting bounds, with keep = "best"
+
+    @classmethod
+    def of(cls, cfg: PQNConfig) -> Setup:
+        task_spec, view_spec = cfg.task_spec, cfg.view_spec
+        _, eval_set = eval_tasks(cfg)
+        keep_best = cfg.keep == "best"
+        return cls(
+            cfg=cfg,
+            network=network_of(cfg),
+            task_spec=task_spec,
+            view_spec=view_spec,
+            obs_size=views.obs_size(view_spec, task_spec.rows, task_spec.cols),
+            total_env_steps=(
+                cfg.num_evals * cfg.updates_per_eval * cfg.num_envs * cfg.rollout_length
+            ),
+            eval_set=eval_set,
+            eval_length=int(np.max(np.asarray(eval_set.env.max_steps))),
+            eval_bounds=jax.vmap(counting_bound)(eval_set) if keep_best else None,
+        )
+
+    @property
+    def sequential(self) -> bool:
+        return self.cfg.decisions == "sequential"
+
+    @property
+    def team_value(self) -> bool:
+        return self.cfg.mixer == "sum"
+
+
+def optimizer(cfg: PQNConfig, hp: HParams) -> optax.GradientTransformation:
+    """RAdam after clipping the global norm; with ``lr_decay`` the rate falls linearly to 0
+    over the run's gradient steps."""
+    lr = hp.learning_rate
+    if cfg.lr_decay:
+        grad_steps = cfg.num_evals * cfg.updates_per_eval * cfg.epochs * cfg.minibatches
+        lr = optax.linear_schedule(hp.learning_rate, 0.0, grad_steps)
+    return optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), optax.radam(lr))
+
+
+def init_runner(setup: Setup, key: jax.Array, hp: HParams) -> Runner:
+    """A fresh network and optimizer, ``num_envs`` sampled tasks at their start."""
+    cfg, num_envs = setup.cfg, setup.cfg.num_envs
+    k_net, k_tasks, k_run = jax.random.split(key, 3)
+    params = setup.network.init(k_net, jnp.zeros((setup.obs_size,), jnp.float32))
+    tasks = _sample_envs(jax.random.split(k_tasks, num_envs), setup.task_spec)
+    zero = jnp.zeros((), jnp.int32)
+    carry = dict(
+        train=TrainState(
+            params=params,
+            opt_state=optimizer(cfg, hp).init(params),
+            updates=zero,
+            env_steps=zero,
+            agent_steps=zero,
+        ),
+        env_state=jax.vmap(swarm.reset)(tasks),
+        task=tasks,
+        ep_return=jnp.zeros((num_envs,), jnp.float32),
+        key=k_run,
+    )
+    if cfg.keep != "best":
+        return Runner(**carry)
+    # scores worse than any evaluation's, so the first one is kept
+    none_yet = KeptNet(
+        params, jnp.int32(len(setup.eval_bounds) + 1), jnp.float32(jnp.inf), zero - 1
+    )
+    return BestRunner(**carry, best=none_yet)
+
+
+_sample_envs = jax.vmap(sample_task, in_axes=(0, None))
+_allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, True))
+_step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None))
+
+
+def epsilon_at(setup: Setup, hp: HParams, env_steps: jax.Array) -> jax.Array:
+    """The exploration rate after ``env_steps``: linear from start to end over the decay."""
+    decay_steps = jnp.maximum(hp.epsilon_decay_fraction * setup.total_env_steps, 1.0)
+    frac = jnp.minimum(env_steps / decay_steps, 1.0)
+    return hp.epsilon_start + frac * (hp.epsilon_end - hp.epsilon_start)
+
+
+def in_turn_envs(setup: Setup, params, states, tasks, allowed, pick: Pick, keys):
+    """``decide_in_turn`` in every env (leaves (E, ...)): observations, Q-values, actions."""
+
+    def one(state, task, allowed, key):
+        q_fn = lambda obs: setup.network.apply(params, obs)  # noqa: E731
+        return decide_in_turn(q_fn, setup.view_spec, state, task, allowed, pick, key)
+
+    return jax.vmap(one)(states, tasks, allowed, keys)
+
+
+def act(setup: Setup, params, env_state, task, epsilon, step_key):
+    """Every env's epsilon-greedy step choice: observations (E, K, D), Q (E, K, 4), actions
+    (E, K) and the allowed moves (E, K, 4)."""
+    allowed = _allowed_envs(env_state, task)  # (E, K, 4)
+    if setup.sequential:
+
+        def explore(key, q, allowed):
+            return epsilon_greedy(key, q, allowed, epsilon)
+
+        keys = jax.random.split(step_key, setup.cfg.num_envs)
+        obs, q, actions = in_turn_envs(setup, params, env_state, task, allowed, explore, keys)
+        return obs, q, actions, allowed
+    obs = jax.vmap(lambda s, t: observe_team(setup.view_spec, s, t))(env_state, task)
+    q = setup.network.apply(params, obs)  # (E, K, 4)
+    return obs, q, epsilon_greedy(step_key, q, allowed, epsilon), allowed
+
+
+def env_step(setup: Setup, hp: HParams, params, epsilon, next_tasks: Task, carry, step_key):
+    """One step of every env (a ``lax.scan`` body): the transition and the episode counts
+    (finished, solved, their return and length sums); a finished env starts its next task."""
+    env_state, task, ep_return = carry
+    obs, q, actions, allowed = act(setup, params, env_state, task, epsilon, step_key)
+    out = _step_envs(env_state, actions, task, hp.reward, "once")
+    ep_return = ep_return + out.reward.sum(-1)
+    stats = (
+        out.done.sum(dtype=jnp.int32),
+        (out.done & out.covered).sum(dtype=jnp.int32),
+        jnp.where(out.done, ep_return, 0.0).sum(),
+        jnp.where(out.done, out.state.step_count, 0).sum(dtype=jnp.int32),
+    )
+    transition = Transition(obs, actions, out.reward, out.done, task.active, q, allowed)
+    # auto-reset: a finished env starts its next task
+    task = tree_where(out.done, next_tasks, task)
+    env_state = tree_where(out.done, jax.vmap(swarm.reset)(task), out.state)
+    ep_return = jnp.where(out.done, 0.0, ep_return)
+    return (env_state, task, ep_return), (transition, stats)
+
+
+def rollout(setup: Setup, hp: HParams, runner: Runner, key: jax.Array):
+    """1. ``rollout_length`` steps of every env: the runner after them, the transitions
+    (leaves (T, E, ...)), Q and allowed moves of the last state, the episode counts and the
+    epsilon the rollout acted with."""
+    num_envs = setup.cfg.num_envs
+    k_next, k_steps = jax.random.split(key)
+    # the tasks a finished env moves on to, drawn once per rollout
+    next_tasks = _sample_envs(jax.random.split(k_next, num_envs), setup.task_spec)
+    params = runner.train.params
+    epsilon = epsilon_at(setup, hp, runner.train.env_steps)
+    body = functools.partial(env_step, setup, hp, params, epsilon, next_tasks)
+    carry = (runner.env_state, runner.task, runner.ep_return)
+    steps = jax.random.split(k_steps, setup.cfg.rollout_length)
+    (env_state, task, ep_return), (traj, stats) = jax.lax.scan(body, carry, steps)
+    last_allowed = _allowed_envs(env_state, task)
+    if setup.sequential:  # Q(s_T) of each slot after the earlier slots' greedy choices
+        keys = jax.random.split(k_next, num_envs)  # unused by the greedy pick
+        _, last_q, _ = in_turn_envs(
+            setup, params, env_state, task, last_allowed, _greedy_pick, keys
+        )
+    else:
+        obs = jax.vmap(lambda s, t: observe_team(setup.view_spec, s, t))(env_state, task)
+        last_q = setup.network.apply(params, obs)
+    runner = runner.replace(env_state=env_state, task=task, ep_return=ep_return)
+    return runner, traj, (last_q, last_allowed), stats, epsilon
+
+
+def targets(setup: Setup, hp: HParams, traj: Transition, last_q, last_allowed) -> jax.Array:
+    """2. Q(lambda) targets per UAV stream (T, E, K), or per env (T, E) with mixer "sum"."""
+    q_next = jnp.concatenate([traj.q[1:], last_q[None]])  # (T, E, K, 4)
+    allowed_next = jnp.concatenate([traj.allowed[1:], last_allowed[None]])
+    next_max = masked_max(q_next, allowed_next)  # (T, E, K)
+    lam = jnp.broadcast_to(hp.lam, traj.reward.shape)  # Peng's: every step's the same
+    if setup.team_value:  # (T, E): the team's reward against the team's value
+        per_env = jax.vmap(team_returns, in_axes=(1, 1, 1, 1, None, 1), out_axes=1)
+        lam = lam.min(-1)
+        return per_env(traj.reward, traj.done, next_max, traj.active, hp.gamma, lam)
+    dones = jnp.broadcast_to(traj.done[..., None], traj.reward.shape)
+    per_stream = jax.vmap(lambda_returns, in_axes=(1, 1, 1, None, 1), out_axes=1)
+    per_stream = jax.vmap(per_stream, in_axes=(2, 2, 2, None, 2), out_axes=2)
+    return per_stream(traj.reward, dones, next_max, hp.gamma, lam)
+
+
+def stream_loss(network: QMLP, params, batch):
+    """Half the weighted squared TD error of a minibatch of transitions, and the mean Q(s, a)."""
+    obs, action, target, weight = batch
+    q = network.apply(params, obs)
+    q_taken = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
+    err = q_taken - jax.lax.stop_gradient(target)
+    loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
+    return loss, jnp.sum(weight * q_taken) / jnp.maximum(jnp.sum(weight), 1.0)
+
+
+def team_loss(network: QMLP, params, batch):
+    """``stream_loss`` of the team (mixer "sum"): rows are env steps, Q the active slots' sum."""
+    obs, action, target, active = batch  # (B, K, D), (B, K), (B,), (B, K)
+    q = network.apply(params, obs)  # (B, K, 4)
+    q_taken = jnp.take_along_axis(q, action[..., None], axis=-1)[..., 0]
+    q_team = jnp.sum(active * q_taken, axis=-1)
+    weight = jnp.max(active, axis=-1)  # env steps with an active UAV (all of them)
+    err = q_team - jax.lax.stop_gradient(target)
+    loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
+    return loss, jnp.sum(active * q_taken) / jnp.maximum(jnp.sum(active), 1.0)
+
+
+def learn(setup: Setup, tx, train_state: TrainState, traj: Transition, returns, key):
+    """3. ``epochs`` x ``minibatches`` gradient steps on the rollout; the mean loss and Q."""
+    cfg = setup.cfg
+    # a row per transition, or (mixer "sum") per env step with its K slots together
+    rows = (-1, traj.action.shape[-1]) if setup.team_value else (-1,)
+    flat = (
+        traj.obs.reshape(*rows, setup.obs_size),
+        traj.action.reshape(rows),
+        returns.reshape(-1),
+        traj.active.reshape(rows).astype(jnp.float32),
+    )
+    objective = functools.partial(team_loss if setup.team_value else stream_loss, setup.network)
+    grad_fn = jax.value_and_grad(objective, has_aux=True)
+
+    def minibatch(ts: TrainState, batch):
+        (loss, q_mean), grads = grad_fn(ts.params, batch)
+        updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
+        params = optax.apply_updates(ts.params, updates)
+        return ts.replace(params=params, opt_state=opt_state), (loss, q_mean)
+
+    def epoch(ts: TrainState, epoch_key):
+        order = jax.random.permutation(epoch_key, flat[1].shape[0])
+        shuffled = jax.tree.map(lambda x: x[order].reshape(cfg.minibatches, -1, *x.shape[1:]), flat)
+        return jax.lax.scan(minibatch, ts, shuffled)
+
+    keys = jax.random.split(key, cfg.epochs)
+    train_state, (loss, q_mean) = jax.lax.scan(epoch, train_state, keys)
+    return train_state, loss.mean(), q_mean.mean()
+
+
+def update(setup: Setup, hp: HParams, tx, runner: Runner, _) -> tuple[Runner, UpdateMetrics]:
+    """One update (a ``lax.scan`` body): rollout, targets, learning."""
+    cfg = setup.cfg
+    k_rollout, k_learn, k_carry = jax.random.split(runner.key, 3)
+    runner, traj, (last_q, last_allowed), stats, epsilon = rollout(setup, hp, runner, k_rollout)
+    returns = targets(setup, hp, traj, last_q, last_allowed)
+    ts, loss, q_mean = learn(setup, tx, runner.train, traj, returns, k_learn)
+    ts = ts.replace(
+        updates=ts.updates + 1,
+        env_steps=ts.env_steps + cfg.num_envs * cfg.rollout_length,
+        agent_steps=ts.agent_steps + traj.active.sum(dtype=jnp.int32),
+    )
+    episodes, solved, return_sum, steps_sum = (s.sum() for s in stats)
+    metrics = UpdateMetrics(
+        agent_steps=ts.agent_steps,
+        epsilon=epsilon,
+        loss=loss,
+        q_mean=q_mean,
+        episodes=episodes,
+        solved=solved,
+        return_sum=return_sum,
+        steps_sum=steps_sum,
+    )
+    return runner.replace(train=ts, key=k_carry), metrics
+
+
+def evaluate(setup: Setup, params) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """4. Greedy episodes of ``params`` on the eval tasks: makespan, finished, coverage (n,)."""
+
+    def q_fn(obs):
+        return setup.network.apply(params, obs)
+
+    play = jax.vmap(
+        lambda t: greedy_episode(
+            q_fn, setup.view_spec, True, t, setup.eval_length, setup.sequential
+        )
+    )
+    ep = play(setup.eval_set)
+    return ep.steps, ep.finished, ep.coverage
+
+
+def block(setup: Setup, hp: HParams, tx, on_eval, runner: Runner, index):
+    """One evaluation block (a ``lax.scan`` body): ``updates_per_eval`` updates, then a greedy
+    evaluation (and with keep = "best" the better of the kept and the new network)."""
+    body = functools.partial(update, setup, hp, tx)
+    runner, train_metrics = jax.lax.scan(body, runner, None, setup.cfg.updates_per_eval)
+    makespan, finished, cov = evaluate(setup, runner.train.params)
+    ev = EvalMetrics(runner.train.agent_steps, makespan, finished, cov)
+    if setup.cfg.keep == "best":
+        unfinished, ratio = selection_score(makespan, finished, setup.eval_bounds)
+        candidate = KeptNet(runner.train.params, unfinished, ratio, index)
+        runner = runner.replace(best=keep_better(runner.best, candidate))
+    if on_eval is not None:
+        jax.debug.callback(on_eval, index, ev.agent_steps, makespan, finished)
+    return runner, (train_metrics, ev)
+
+
 def make_stages(
     cfg: PQNConfig, on_eval: Callable[..., None] | None = None
 ) -> tuple[Callable[..., Runner], Callable[..., tuple[Runner, Metrics]]]:
@@ -453,237 +748,17 @@ def make_stages(
     Both are pure; the host may cut a run into calls of a few blocks (checkpoints, resumes) and
     gets the numbers of one call over all blocks (``make_train``). ``on_eval``: see
     ``make_train``."""
-    task_spec: TaskSpec = cfg.task_spec
-    view_spec = cfg.view_spec
-    network = network_of(cfg)
-    num_envs, horizon = cfg.num_envs, cfg.rollout_length
-    obs_size = views.obs_size(view_spec, task_spec.rows, task_spec.cols)
-    total_env_steps = cfg.num_evals * cfg.updates_per_eval * num_envs * horizon
-    _, eval_set = eval_tasks(cfg)
-    eval_length = int(np.max(np.asarray(eval_set.env.max_steps)))
-    keep_best = cfg.keep == "best"
-    eval_bounds = jax.vmap(counting_bound)(eval_set) if keep_best else None
-
-    sequential = cfg.decisions == "sequential"
-    team_value = cfg.mixer == "sum"
-    observe_envs = jax.vmap(lambda s, t: observe_team(view_spec, s, t))
-
-    def in_turn_envs(params, states, tasks, allowed, pick, keys):
-        def one(state, task, allowed, key):
-            q_fn = lambda obs: network.apply(params, obs)  # noqa: E731
-            return decide_in_turn(q_fn, view_spec, state, task, allowed, pick, key)
-
-        return jax.vmap(one)(states, tasks, allowed, keys)
-
-    allowed_envs = jax.vmap(lambda s, t: allowed_team(s, t, True))
-    step_envs = jax.vmap(swarm.step, in_axes=(0, 0, 0, None, None))
-    sample_envs = jax.vmap(sample_task, in_axes=(0, None))
-
-    def optimizer(hp: HParams) -> optax.GradientTransformation:
-        lr = hp.learning_rate
-        if cfg.lr_decay:
-            grad_steps = cfg.num_evals * cfg.updates_per_eval * cfg.epochs * cfg.minibatches
-            lr = optax.linear_schedule(hp.learning_rate, 0.0, grad_steps)
-        return optax.chain(optax.clip_by_global_norm(hp.max_grad_norm), optax.radam(lr))
+    setup = Setup.of(cfg)
 
     def init(key: jax.Array, hparams: HParams | None = None) -> Runner:
-        hp = HParams.from_config(cfg) if hparams is None else hparams
-        k_net, k_tasks, k_run = jax.random.split(key, 3)
-        params = network.init(k_net, jnp.zeros((obs_size,), jnp.float32))
-        tasks = sample_envs(jax.random.split(k_tasks, num_envs), task_spec)
-        zero = jnp.zeros((), jnp.int32)
-        carry = dict(
-            train=TrainState(
-                params=params,
-                opt_state=optimizer(hp).init(params),
-                updates=zero,
-                env_steps=zero,
-                agent_steps=zero,
-            ),
-            env_state=jax.vmap(swarm.reset)(tasks),
-            task=tasks,
-            ep_return=jnp.zeros((num_envs,), jnp.float32),
-            key=k_run,
-        )
-        if not keep_best:
-            return Runner(**carry)
-        # scores worse than any evaluation's, so the first one is kept
-        none_yet = KeptNet(params, jnp.int32(len(eval_bounds) + 1), jnp.float32(jnp.inf), zero - 1)
-        return BestRunner(**carry, best=none_yet)
+        return init_runner(setup, key, HParams.from_config(cfg) if hparams is None else hparams)
 
     def run(
         runner: Runner, indices: jax.Array, hparams: HParams | None = None
     ) -> tuple[Runner, Metrics]:
         hp = HParams.from_config(cfg) if hparams is None else hparams
-        tx = optimizer(hp)
-
-        def epsilon_at(env_steps):
-            decay_steps = jnp.maximum(hp.epsilon_decay_fraction * total_env_steps, 1.0)
-            frac = jnp.minimum(env_steps / decay_steps, 1.0)
-            return hp.epsilon_start + frac * (hp.epsilon_end - hp.epsilon_start)
-
-        # ---- 1. rollout
-        def rollout(runner: Runner, key: jax.Array):
-            k_next, k_steps = jax.random.split(key)
-            # the tasks a finished env moves on to, drawn once per rollout
-            next_tasks = sample_envs(jax.random.split(k_next, num_envs), task_spec)
-            params = runner.train.params
-            epsilon = epsilon_at(runner.train.env_steps)
-
-            def explore(key, q, allowed):
-                return epsilon_greedy(key, q, allowed, epsilon)
-
-            def env_step(carry, step_key):
-                env_state, task, ep_return = carry
-                allowed = allowed_envs(env_state, task)  # (E, K, 4)
-                if sequential:
-                    keys = jax.random.split(step_key, num_envs)
-                    obs, q, actions = in_turn_envs(params, env_state, task, allowed, explore, keys)
-                else:
-                    obs = observe_envs(env_state, task)  # (E, K, D)
-                    q = network.apply(params, obs)  # (E, K, 4)
-                    actions = epsilon_greedy(step_key, q, allowed, epsilon)
-                out = step_envs(env_state, actions, task, hp.reward, "once")
-                ep_return = ep_return + out.reward.sum(-1)
-                stats = (
-                    out.done.sum(dtype=jnp.int32),
-                    (out.done & out.covered).sum(dtype=jnp.int32),
-                    jnp.where(out.done, ep_return, 0.0).sum(),
-                    jnp.where(out.done, out.state.step_count, 0).sum(dtype=jnp.int32),
-                )
-                transition = Transition(obs, actions, out.reward, out.done, task.active, q, allowed)
-                # auto-reset: a finished env starts its next task
-                task = tree_where(out.done, next_tasks, task)
-                env_state = tree_where(out.done, jax.vmap(swarm.reset)(task), out.state)
-                ep_return = jnp.where(out.done, 0.0, ep_return)
-                return (env_state, task, ep_return), (transition, stats)
-
-            carry = (runner.env_state, runner.task, runner.ep_return)
-            carry, (traj, stats) = jax.lax.scan(env_step, carry, jax.random.split(k_steps, horizon))
-            env_state, task, ep_return = carry
-            last_allowed = allowed_envs(env_state, task)
-            if sequential:  # Q(s_T) of each slot after the earlier slots' greedy choices
-                keys = jax.random.split(k_next, num_envs)  # unused by the greedy pick
-                _, last_q, _ = in_turn_envs(
-                    params, env_state, task, last_allowed, _greedy_pick, keys
-                )
-            else:
-                last_q = network.apply(params, observe_envs(env_state, task))
-            runner = runner.replace(env_state=env_state, task=task, ep_return=ep_return)
-            return runner, traj, (last_q, last_allowed), stats, epsilon
-
-        # ---- 2. Q(lambda) targets per UAV stream, or per env (mixer "sum")
-        def targets(traj: Transition, last_q, last_allowed) -> jax.Array:
-            q_next = jnp.concatenate([traj.q[1:], last_q[None]])  # (T, E, K, 4)
-            allowed_next = jnp.concatenate([traj.allowed[1:], last_allowed[None]])
-            next_max = masked_max(q_next, allowed_next)  # (T, E, K)
-            lam = jnp.broadcast_to(hp.lam, traj.reward.shape)  # Peng's: every step's the same
-            if team_value:  # (T, E): the team's reward against the team's value
-                per_env = jax.vmap(team_returns, in_axes=(1, 1, 1, 1, None, 1), out_axes=1)
-                lam = lam.min(-1)
-                return per_env(traj.reward, traj.done, next_max, traj.active, hp.gamma, lam)
-            dones = jnp.broadcast_to(traj.done[..., None], traj.reward.shape)
-            per_stream = jax.vmap(lambda_returns, in_axes=(1, 1, 1, None, 1), out_axes=1)
-            per_stream = jax.vmap(per_stream, in_axes=(2, 2, 2, None, 2), out_axes=2)
-            return per_stream(traj.reward, dones, next_max, hp.gamma, lam)
-
-        # ---- 3. epochs of minibatch updates
-        def loss_fn(params, batch):
-            obs, action, target, weight = batch
-            q = network.apply(params, obs)
-            q_taken = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
-            err = q_taken - jax.lax.stop_gradient(target)
-            loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
-            return loss, jnp.sum(weight * q_taken) / jnp.maximum(jnp.sum(weight), 1.0)
-
-        def team_loss_fn(params, batch):
-            obs, action, target, active = batch  # (B, K, D), (B, K), (B,), (B, K)
-            q = network.apply(params, obs)  # (B, K, 4)
-            q_taken = jnp.take_along_axis(q, action[..., None], axis=-1)[..., 0]
-            q_team = jnp.sum(active * q_taken, axis=-1)
-            weight = jnp.max(active, axis=-1)  # env steps with an active UAV (all of them)
-            err = q_team - jax.lax.stop_gradient(target)
-            loss = 0.5 * jnp.sum(weight * err**2) / jnp.maximum(jnp.sum(weight), 1.0)
-            return loss, jnp.sum(active * q_taken) / jnp.maximum(jnp.sum(active), 1.0)
-
-        def learn(train_state: TrainState, traj: Transition, returns, key):
-            # a row per transition, or (mixer "sum") per env step with its K slots together
-            rows = (-1, traj.action.shape[-1]) if team_value else (-1,)
-            flat = (
-                traj.obs.reshape(*rows, obs_size),
-                traj.action.reshape(rows),
-                returns.reshape(-1),
-                traj.active.reshape(rows).astype(jnp.float32),
-            )
-            objective = team_loss_fn if team_value else loss_fn
-
-            def epoch(ts: TrainState, epoch_key):
-                order = jax.random.permutation(epoch_key, flat[1].shape[0])
-                shuffled = jax.tree.map(
-                    lambda x: x[order].reshape(cfg.minibatches, -1, *x.shape[1:]), flat
-                )
-
-                def minibatch(ts: TrainState, batch):
-                    grad_fn = jax.value_and_grad(objective, has_aux=True)
-                    (loss, q_mean), grads = grad_fn(ts.params, batch)
-                    updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
-                    params = optax.apply_updates(ts.params, updates)
-                    return ts.replace(params=params, opt_state=opt_state), (loss, q_mean)
-
-                return jax.lax.scan(minibatch, ts, shuffled)
-
-            train_state, (loss, q_mean) = jax.lax.scan(
-                epoch, train_state, jax.random.split(key, cfg.epochs)
-            )
-            return train_state, loss.mean(), q_mean.mean()
-
-        def update(runner: Runner, _) -> tuple[Runner, UpdateMetrics]:
-            k_rollout, k_learn, k_carry = jax.random.split(runner.key, 3)
-            runner, traj, (last_q, last_allowed), stats, epsilon = rollout(runner, k_rollout)
-            returns = targets(traj, last_q, last_allowed)
-            ts, loss, q_mean = learn(runner.train, traj, returns, k_learn)
-            ts = ts.replace(
-                updates=ts.updates + 1,
-                env_steps=ts.env_steps + num_envs * horizon,
-                agent_steps=ts.agent_steps + traj.active.sum(dtype=jnp.int32),
-            )
-            episodes, solved, return_sum, steps_sum = (s.sum() for s in stats)
-            metrics = UpdateMetrics(
-                agent_steps=ts.agent_steps,
-                epsilon=epsilon,
-                loss=loss,
-                q_mean=q_mean,
-                episodes=episodes,
-                solved=solved,
-                return_sum=return_sum,
-                steps_sum=steps_sum,
-            )
-            return runner.replace(train=ts, key=k_carry), metrics
-
-        # ---- 4. greedy evaluation between blocks of updates
-        def evaluate(params) -> EvalMetrics:
-            def q_fn(obs):
-                return network.apply(params, obs)
-
-            play = jax.vmap(
-                lambda t: greedy_episode(q_fn, view_spec, True, t, eval_length, sequential)
-            )
-            ep = play(eval_set)
-            return ep.steps, ep.finished, ep.coverage
-
-        def block(runner: Runner, index):
-            runner, train_metrics = jax.lax.scan(update, runner, None, cfg.updates_per_eval)
-            makespan, finished, cov = evaluate(runner.train.params)
-            ev = EvalMetrics(runner.train.agent_steps, makespan, finished, cov)
-            if keep_best:
-                unfinished, ratio = selection_score(makespan, finished, eval_bounds)
-                candidate = KeptNet(runner.train.params, unfinished, ratio, index)
-                runner = runner.replace(best=keep_better(runner.best, candidate))
-            if on_eval is not None:
-                jax.debug.callback(on_eval, index, ev.agent_steps, makespan, finished)
-            return runner, (train_metrics, ev)
-
-        runner, (train_metrics, eval_metrics) = jax.lax.scan(block, runner, indices)
+        body = functools.partial(block, setup, hp, optimizer(cfg, hp), on_eval)
+        runner, (train_metrics, eval_metrics) = jax.lax.scan(body, runner, indices)
         return runner, Metrics(train=train_metrics, eval=eval_metrics)
 
     return init, run
