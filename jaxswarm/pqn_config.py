@@ -16,6 +16,8 @@ from typing import Any
 from jaxswarm.config import CONFIGS_DIR, ConfigError, flatten_sections, read_toml
 from jaxswarm.core.env import NEW_CELL_REWARD
 from jaxswarm.core.pqn_config import PQNConfig
+from jaxswarm.core.tasks import TaskSpec
+from jaxswarm.core.views import ViewSpec
 
 __all__ = ["KEYS", "REMOVED_KEYS", "PQNConfig", "load_pqn_config", "pqn_config_from_dict"]
 
@@ -34,6 +36,16 @@ REMOVED_KEYS: dict[str, Any] = {
     "paper_scale": 1.0 / NEW_CELL_REWARD,
     "uav_weights": [],
     "corner_cuts": 0,
+    "start_row": 0,
+    "start_col": 0,
+    # TaskSpec's and ViewSpec's own values, no longer copied into PQNConfig
+    **{
+        key: getattr(TaskSpec, key)
+        for key in ("min_rows", "min_cols", "max_hole_fraction", "max_blocks", "max_block_size")
+    },
+    "budget_factor": TaskSpec.budget_factor,
+    "view_radius": ViewSpec.view_radius,
+    "pooled_size": ViewSpec.pooled_size,
     # the prior's moves are "heuristic-alone"'s; "flagged" is the same learner without a prior
     "guide_prior_moves": "heuristic-alone",
 }

@@ -142,13 +142,12 @@ def test_masked_max_and_greedy_ties_are_deterministic():
         ({"keep": "first"}, "keep"),
         ({"num_uavs": 4}, "num_uavs"),
         ({"minibatches": 3}, "minibatches"),
-        ({"pooled_size": 4}, "pooled_size"),
+        ({"task": "sampled", "rows": 1}, "rows/cols"),
         ({"pooled": "max"}, "pooled"),
         ({"pooled": "mean+max"}, "pooled"),  # the full view has no pooled map
         ({"guide": "nearest"}, "guide"),
         ({"guide_prior": 1.0}, "guide_prior"),  # no guide to read the prior from
         ({"guide": "frontier", "guide_prior": -1.0}, "guide_prior"),
-        ({"start_row": 5}, "start"),
         ({"step_cost": -1.0}, "step_cost"),
         ({"mixer": "vdn"}, "mixer"),
         ({"num_uavs": 3, "minibatches": 3, "mixer": "sum"}, "minibatches"),  # 4096 env steps
@@ -166,6 +165,7 @@ def test_bad_values_give_one_line_errors(change, key):
     [
         {"credit": "once", "reward": "shaped", "team_share": 0.5, "mask_invalid": True},
         {"optimizer": "radam", "traces": "peng", "uav_weights": [], "corner_cuts": 0},
+        {"start_row": 0, "start_col": 0, "min_rows": 2, "budget_factor": 4.0, "pooled_size": 5},
         {"invalid_penalty": 0.0, "completion_bonus": 0.0, "paper_scale": 1 / env.NEW_CELL_REWARD},
         {"guide_prior_moves": "flagged"},  # without a prior: no move is raised
         {"guide_prior_moves": "heuristic-alone", "guide": "frontier", "guide_prior": 1.0},
@@ -185,6 +185,8 @@ def test_removed_switches_at_the_kept_value_read_as_that_learner(values):
         ({"traces": "watkins"}, "traces"),
         ({"uav_weights": [2, 1, 1]}, "uav_weights"),
         ({"mask_invalid": False}, "mask_invalid"),
+        ({"start_row": 2}, "start_row"),
+        ({"pooled_size": 7}, "pooled_size"),
         ({"guide_prior_moves": "heuristic"}, "guide_prior_moves"),
         ({"guide_prior_moves": "flagged", "guide": "frontier", "guide_prior": 1.0}, "flagged"),
     ],

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import chex
 import jax
 import jax.numpy as jnp
@@ -15,7 +13,6 @@ from jaxswarm.core import env, swarm
 from jaxswarm.core.swarm import RewardParams
 from jaxswarm.core.tasks import (
     TaskSpec,
-    corner_cut,
     counting_bound,
     reachable,
     sample_task,
@@ -89,53 +86,6 @@ def test_sampling_is_reproducible_differs_across_keys_and_compiles_once():
 
     for seed in range(3):
         one(jax.random.key(seed))
-
-
-def test_corner_cut_by_hand_at_each_corner_of_a_non_square_map():
-    # a 4x5 map on a 5x6 canvas, legs 2 rows x 3 cols: (dr + .5) / 2 + (dc + .5) / 3 < 1 holds
-    # for (dr, dc) = (0, 0), (0, 1), (1, 0) only
-    expected = {
-        0: {(0, 0), (0, 1), (1, 0)},
-        1: {(0, 4), (0, 3), (1, 4)},
-        2: {(3, 0), (3, 1), (2, 0)},
-        3: {(3, 4), (3, 3), (2, 4)},
-    }
-    for corner, cells in expected.items():
-        got = np.asarray(corner_cut(corner, (2.0, 3.0), (4, 5), (5, 6)))
-        assert set(zip(*np.nonzero(got), strict=True)) == cells, corner
-    # legs the whole sides: 4 + 3 + 2 + 1 cells under the diagonal, none outside the map
-    half = np.asarray(corner_cut(0, (4.0, 5.0), (4, 5), (5, 6)))
-    assert half.sum() == 10 and not half[4].any() and not half[:, 5].any()
-
-
-def test_corner_cuts_and_uav_weights_in_the_sampler():
-    spec = TaskSpec(mode="sampled", rows=8, cols=7, max_uavs=3, max_hole_fraction=0.0)
-    spec = dataclasses.replace(spec, max_blocks=0)
-    plain = sampled_batch(spec, 400, seed=1)
-    cut = sampled_batch(dataclasses.replace(spec, corner_cuts=2), 400, seed=1)
-    vis, start = np.asarray(cut.env.visitable), np.asarray(cut.env.start)
-    # the same keys draw the same sizes: the cuts only remove cells, on some maps
-    plain_vis = np.asarray(plain.env.visitable)
-    rows, cols = plain_vis.any(axis=2).sum(axis=1), plain_vis.any(axis=1).sum(axis=1)
-    removed = 0
-    for i in range(400):
-        inside = np.zeros((8, 7), bool)
-        inside[: rows[i], : cols[i]] = True
-        s = tuple(start[i, 0])
-        assert vis[i][s] and np.all(vis[i] <= inside)
-        np.testing.assert_array_equal(vis[i], reachable_mask(vis[i], s))
-        removed += vis[i].sum() < inside.sum()
-    assert 0.5 < removed / 400 < 0.95  # two cuts, each present with probability 1/2
-    np.testing.assert_array_equal(plain.active, cut.active)  # the UAV draw is unchanged
-    for weights, share in [((1.0, 0.0, 0.0), {1: 1.0}), ((0.0, 0.0, 1.0), {3: 1.0})]:
-        n = np.asarray(sampled_batch(dataclasses.replace(spec, uav_weights=weights), 64).num_uavs)
-        assert {int(k): float(np.mean(n == k)) for k in set(n.tolist())} == share
-    n = np.asarray(
-        sampled_batch(dataclasses.replace(spec, uav_weights=(2.0, 1.0, 1.0)), 4000).num_uavs
-    )
-    assert abs(np.mean(n == 1) - 0.5) < 0.03 and abs(np.mean(n == 3) - 0.25) < 0.03
-    with pytest.raises(ValueError, match="uav_weights"):
-        TaskSpec(mode="sampled", max_uavs=3, uav_weights=(1.0, 1.0))
 
 
 def test_fixed_mode_is_the_table2_map_through_the_same_code_path():

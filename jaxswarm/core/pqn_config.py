@@ -17,11 +17,11 @@ from jaxswarm.core.tasks import TaskSpec
 from jaxswarm.core.views import ViewSpec
 
 _AT_LEAST_ONE = (
-    *("rows", "cols", "num_uavs", "max_uavs", "min_rows", "min_cols", "max_block_size"),
-    *("view_radius", "pooled_size", "width", "depth", "num_envs", "rollout_length", "epochs"),
+    *("rows", "cols", "num_uavs", "max_uavs", "width", "depth", "num_envs", "rollout_length"),
+    "epochs",
     *("minibatches", "total_agent_steps", "eval_every", "seeds"),
 )
-_NON_NEGATIVE = ("seed", "max_blocks", "start_row", "start_col", "step_cost", "guide_prior")
+_NON_NEGATIVE = ("seed", "step_cost", "guide_prior")
 
 
 @dataclass(frozen=True)
@@ -32,20 +32,13 @@ class PQNConfig:
     task: Literal["fixed", "sampled"] = "fixed"
     rows: int = 5  # fixed: map rows; sampled: canvas rows
     cols: int = 5
-    num_uavs: int = 1  # fixed: UAVs flying
-    start_row: int = 0  # fixed: start cell of every UAV
-    start_col: int = 0
+    num_uavs: int = 1  # fixed: UAVs flying, every one from the top-left cell (0, 0)
     max_uavs: int = 3  # width of the UAV-index one-hot; sampled: 1..max_uavs UAVs fly
-    min_rows: int = 2  # sampled
-    min_cols: int = 2
-    max_hole_fraction: float = 0.15
-    max_blocks: int = 2
-    max_block_size: int = 3
-    budget_factor: float = 4.0  # step budget = ceil(budget_factor * ceil((N - 1) / k))
+    # the sampler's shape (smallest map, holes, no-fly blocks) and the step budget are
+    # TaskSpec's own: min 2x2 maps, budget ceil(4 * ceil((N - 1) / k)) steps
     # observation ("crop+pooled", "mean+max", "frontier" and a prior: pqn-fields, L2)
+    # crop+pooled: ViewSpec's 9x9 crop around the UAV and 5x5 pooled map of the whole canvas
     view: Literal["full", "crop+pooled"] = "full"
-    view_radius: int = 4
-    pooled_size: int = 5
     pooled: Literal["mean", "mean+max"] = "mean"  # crop+pooled: "mean+max" adds max(unvisited)
     # "frontier": 4 more inputs, the moves that shorten the path to the nearest unvisited cell
     guide: Literal["none", "frontier"] = "none"
@@ -108,12 +101,9 @@ class PQNConfig:
             raise ConfigError(f"num_envs must be at most 1024, got {self.num_envs}")
         if self.num_uavs > self.max_uavs:
             raise ConfigError(f"num_uavs ({self.num_uavs}) exceeds max_uavs ({self.max_uavs})")
-        if self.start_row >= self.rows or self.start_col >= self.cols:
-            raise ConfigError(f"start cell ({self.start_row}, {self.start_col}) is off the map")
-        if self.min_rows > self.rows or self.min_cols > self.cols:
-            raise ConfigError("min_rows/min_cols must not exceed rows/cols")
-        if self.pooled_size % 2 == 0:
-            raise ConfigError(f"pooled_size must be odd, got {self.pooled_size}")
+        smallest = (TaskSpec.min_rows, TaskSpec.min_cols)
+        if self.task == "sampled" and (self.rows, self.cols) < smallest:
+            raise ConfigError(f"sampled maps are at least {smallest[0]}x{smallest[1]}: rows/cols")
         if self.pooled != "mean" and self.view != "crop+pooled":
             raise ConfigError(
                 f"pooled = {self.pooled!r} needs view = 'crop+pooled' (full has no pool)"
@@ -125,13 +115,9 @@ class PQNConfig:
         for name in ("gamma", "lam", "epsilon_start", "epsilon_end", "epsilon_decay_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if not 0.0 <= self.max_hole_fraction < 1.0:
-            raise ConfigError(f"max_hole_fraction must be in [0, 1), got {self.max_hole_fraction}")
         for name in ("learning_rate", "max_grad_norm", "new_cell_reward"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.budget_factor < 1.0:
-            raise ConfigError(f"budget_factor must be at least 1, got {self.budget_factor}")
         if self.mixer == "sum" and (self.num_envs * self.rollout_length) % self.minibatches:
             raise ConfigError(
                 f"minibatches ({self.minibatches}) must divide num_envs * rollout_length "
@@ -184,25 +170,11 @@ class PQNConfig:
             cols=self.cols,
             max_uavs=self.slots,
             num_uavs=self.num_uavs if self.task == "fixed" else 1,
-            start=(self.start_row, self.start_col),
-            min_rows=self.min_rows,
-            min_cols=self.min_cols,
-            max_hole_fraction=self.max_hole_fraction,
-            max_blocks=self.max_blocks,
-            max_block_size=self.max_block_size,
-            budget_factor=self.budget_factor,
         )
 
     @property
     def view_spec(self) -> ViewSpec:
-        return ViewSpec(
-            self.view,
-            self.view_radius,
-            self.pooled_size,
-            self.max_uavs,
-            pooled=self.pooled,
-            guide=self.guide,
-        )
+        return ViewSpec(self.view, max_uavs=self.max_uavs, pooled=self.pooled, guide=self.guide)
 
     def replace(self, **changes: Any) -> PQNConfig:
         return dataclasses.replace(self, **changes)

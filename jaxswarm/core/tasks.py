@@ -38,12 +38,6 @@ class TaskSpec:
     max_blocks: int = 2  # "sampled": no-fly rectangles, each present with probability 1/2
     max_block_size: int = 3  # "sampled": edge of a no-fly rectangle, 1..this
     budget_factor: float = 4.0  # step budget = ceil(budget_factor * ceil((N - 1) / k))
-    # "sampled": relative weights of 1..max_uavs UAVs flying; () draws them uniformly
-    uav_weights: tuple[float, ...] = ()
-    # "sampled": corner cuts tried, each present with probability 1/2: a random corner of the map
-    # loses the cells under a straight line, its legs U(0, 1] x the map's sides (a field's
-    # slanted borders, as a polygon rasterised on its bounding rectangle has them)
-    corner_cuts: int = 0
 
     def __post_init__(self) -> None:
         if self.mode not in ("fixed", "sampled"):
@@ -59,24 +53,6 @@ class TaskSpec:
             raise ValueError("min_rows/min_cols must be in 1..rows/cols")
         if not 0.0 <= self.max_hole_fraction < 1.0 or self.budget_factor < 1.0:
             raise ValueError("max_hole_fraction must be in [0, 1) and budget_factor >= 1")
-        problem = uav_weights_problem(self.uav_weights, self.max_uavs)
-        if problem:
-            raise ValueError(problem)
-        if self.corner_cuts < 0:
-            raise ValueError(f"corner_cuts must be non-negative, got {self.corner_cuts}")
-
-
-def uav_weights_problem(weights: tuple[float, ...], max_uavs: int) -> str | None:
-    """Why ``weights`` cannot weight 1..``max_uavs`` UAVs (one line), or None: empty (uniform)
-    or ``max_uavs`` non-negative numbers, not all 0."""
-    if not weights:
-        return None
-    if len(weights) != max_uavs or min(weights) < 0 or sum(weights) <= 0:
-        return (
-            f"uav_weights must be {max_uavs} non-negative weights (one per number of UAVs, "
-            f"1..max_uavs), not all 0, or [] for uniform; got {list(weights)}"
-        )
-    return None
 
 
 @struct.dataclass
@@ -169,53 +145,13 @@ def sample_task(key: jax.Array, spec: TaskSpec) -> Task:
         block = (r >= corner[0]) & (r < corner[0] + edge[0])
         block &= (c >= corner[1]) & (c < corner[1] + edge[1])
         blocked |= block & jax.random.bernoulli(k_on, 0.5)
-    # the start is drawn among the cells inside the map and forced visitable, so it always is;
-    # with corner cuts, among the cells no cut removed (if any is left)
-    allowed = inside
-    if spec.corner_cuts:
-        cut = _corner_cuts(jax.random.fold_in(key, 1), spec, size_r, size_c)
-        blocked |= cut
-        allowed = jnp.where(jnp.any(inside & ~cut), inside & ~cut, inside)
-    flat = jax.random.categorical(k_start, jnp.where(allowed, 0.0, -jnp.inf).reshape(-1))
+    # the start is drawn among the cells inside the map and forced visitable, so it always is
+    flat = jax.random.categorical(k_start, jnp.where(inside, 0.0, -jnp.inf).reshape(-1))
     start = jnp.stack([flat // cols, flat % cols]).astype(jnp.int32)
     visitable = inside & ~blocked
     visitable = visitable.at[start[0], start[1]].set(True)
-    if spec.uav_weights:
-        logits = jnp.log(jnp.asarray(spec.uav_weights, jnp.float32))
-        num_uavs = 1 + jax.random.categorical(k_uavs, logits)
-    else:
-        num_uavs = jax.random.randint(k_uavs, (), 1, spec.max_uavs + 1)
+    num_uavs = jax.random.randint(k_uavs, (), 1, spec.max_uavs + 1)
     return _make_task(spec, visitable, start, num_uavs)
-
-
-def corner_cut(corner, legs, sizes, shape: tuple[int, int]) -> jax.Array:
-    """``shape`` bool: the cells one cut removes from a ``sizes = (size_r, size_c)`` map at the
-    canvas origin. ``corner`` 0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right; with legs
-    ``(a, b)`` (rows, cols) it removes the cells whose centres lie under the line through the
-    points a rows and b cols from that corner: ``(dr + 1/2) / a + (dc + 1/2) / b < 1``, with dr
-    and dc counted in cells from the corner."""
-    r = jnp.arange(shape[0])[:, None].astype(jnp.float32)
-    c = jnp.arange(shape[1])[None, :].astype(jnp.float32)
-    sizes = jnp.asarray(sizes, jnp.float32)
-    legs = jnp.asarray(legs, jnp.float32)
-    dr = jnp.where(corner >= 2, sizes[0] - 1.0 - r, r)
-    dc = jnp.where(corner % 2 == 1, sizes[1] - 1.0 - c, c)
-    inside = (r < sizes[0]) & (c < sizes[1])
-    return inside & ((dr + 0.5) / legs[0] + (dc + 0.5) / legs[1] < 1.0)
-
-
-def _corner_cuts(key: jax.Array, spec: TaskSpec, size_r, size_c) -> jax.Array:
-    """``(rows, cols)`` bool: the cells ``spec.corner_cuts`` random cuts remove, each present
-    with probability 1/2, at a random corner, with legs U(0, 1] x the map's sides."""
-    sizes = jnp.stack([size_r, size_c]).astype(jnp.float32)
-    cut = jnp.zeros((spec.rows, spec.cols), bool)
-    for k_cut in jax.random.split(key, spec.corner_cuts):
-        k_on, k_corner, k_legs = jax.random.split(k_cut, 3)
-        corner = jax.random.randint(k_corner, (), 0, 4)
-        legs = (1.0 - jax.random.uniform(k_legs, (2,))) * sizes
-        present = jax.random.bernoulli(k_on, 0.5)
-        cut |= corner_cut(corner, legs, sizes, (spec.rows, spec.cols)) & present
-    return cut
 
 
 def task_from_params(params: env.EnvParams, spec: TaskSpec) -> Task:
