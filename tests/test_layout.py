@@ -23,8 +23,9 @@ HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse"
 # The layers run one way: core (pure JAX) <- store (run folders) <- analysis (NumPy, SciPy,
 # matplotlib) and evaluate (jitted baselines, judging) <- runtime (the one runner) <- cli.
 MAY_IMPORT = {
-    "jaxswarm.config": ("jaxswarm.core",),  # TOML reading on the host; the dataclasses in core
+    "jaxswarm.config": ("jaxswarm.core.config",),
     "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.core"),
+    # the configs' dataclasses live in the core; their TOML loading (config, pqn_config) above it
     "jaxswarm.core": ("jaxswarm.core", "jaxswarm.kernels"),
     # the C++ FFI kernels and their build on first use: below the core, importing nothing
     "jaxswarm.kernels": (),
