@@ -338,10 +338,15 @@ def greedy_episode(
     length: int,
     sequential: bool = False,
     rescue: bool = False,
+    done_at_reset: bool = False,
 ) -> GreedyEpisode:
     """One epsilon-0 episode of ``q_fn`` ((K, D) -> (K, 4)) on ``task``, ``length`` steps at most
     (static; the task's ``max_steps`` ends it earlier). A looping policy is "not finished".
-    ``sequential``: the slots decide in turn (``decide_in_turn``).
+    ``sequential``: the slots decide in turn (``decide_in_turn``). ``done_at_reset``: a task
+    covered at reset (only start cells to visit) is done at step 0, as ``env.covered`` says; the
+    flights and baselines set it, the evaluations inside training do not (a task there always
+    has cells to cover, and the flag would change the compiled training's float bits, which
+    tests/test_pqn_golden.py pins).
 
     ``rescue``: a loop rescue, part of the policy when asked for (``jaxswarm-fly --rescue``).
     The greedy choice is a function of the visited cells and the UAVs' cells alone, so when the
@@ -391,7 +396,8 @@ def greedy_episode(
         history = jnp.full((length + 1,) + first.positions.shape, -1, first.positions.dtype)
         zero = jnp.zeros((), jnp.int32)
         watch = (history.at[0].set(first.positions), zero, jnp.zeros((), bool), zero)
-    carry = (first, env.covered(first, task.env), watch)  # covered at reset: 0 steps
+    done = env.covered(first, task.env) if done_at_reset else jnp.zeros((), bool)
+    carry = (first, done, watch)
     (last, _, watch), path = jax.lax.scan(body, carry, jnp.arange(length))
     return GreedyEpisode(
         positions=jnp.concatenate([first.positions[None], path]),
@@ -413,7 +419,9 @@ def frontier_episode(task: Task, length: int) -> GreedyEpisode:
     the nearest unvisited cell (``views.frontier_guide``), seeing the cells earlier UAVs just
     chose as visited. It cannot loop: every such move brings an unvisited cell nearer."""
     spec = views.ViewSpec(max_uavs=task.active.shape[-1], guide="frontier")
-    return greedy_episode(lambda obs: views.guide_q(spec, obs), spec, True, task, length, True)
+    return greedy_episode(
+        lambda obs: views.guide_q(spec, obs), spec, True, task, length, True, done_at_reset=True
+    )
 
 
 # --------------------------------------------------------------------------- eval tasks
@@ -813,7 +821,9 @@ def greedy_plan(
             return network.apply(params, obs)
 
         sequential = cfg.decisions == "sequential"
-        return greedy_episode(q_fn, cfg.view_spec, True, task, length, sequential, rescue)
+        return greedy_episode(
+            q_fn, cfg.view_spec, True, task, length, sequential, rescue, done_at_reset=True
+        )
 
     ep = run(params, task)
     k, steps = env_params.num_uavs, int(ep.steps)
