@@ -129,7 +129,7 @@ def rejax_throughput(cfg: PQNConfig) -> dict[str, Any] | None:
         return None
     if cfg.num_uavs != 1:
         raise ValueError("the rejax comparison is single-UAV: its PQN acts for one agent")
-    budget = math.ceil(cfg.budget_factor * (cfg.rows * cfg.cols - 1))
+    budget = math.ceil(cfg.task_spec.budget_factor * (cfg.rows * cfg.cols - 1))
     task = env.square_params(cfg.rows, cfg.cols, 1, budget)
     wrapped = CoverageEnv(task, observation="centred", reward="shaped", view=cfg.view_spec)
     params = wrapped.default_params.replace(new_cell=cfg.new_cell_reward, step_cost=cfg.step_cost)
