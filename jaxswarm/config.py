@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from dataclasses import fields
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -19,19 +20,46 @@ from jaxswarm.core.config import (
 )
 
 __all__ = [
-    "CONFIGS_DIR",
     "PAPER_AGENT_STEP_BUDGET",
+    "PRESETS_DIR",
     "ConfigError",
     "TrainConfig",
     "check_type",
     "config_from_dict",
     "flatten_sections",
     "load_config",
+    "moved_preset",
+    "preset_names",
+    "preset_path",
     "read_toml",
 ]
 
-# The presets (paper, original-code, improved) beside the package, in the source checkout.
-CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+# The presets ship as package data, so an installed wheel has them wherever it runs from; the
+# package is never imported from a zip, so the resource is a real folder.
+PRESETS_DIR = Path(str(files("jaxswarm") / "presets"))
+
+
+def preset_names() -> tuple[str, ...]:
+    """The names of the shipped presets (``jaxswarm/presets/<name>.toml``), sorted."""
+    return tuple(sorted(p.stem for p in PRESETS_DIR.glob("*.toml")))
+
+
+def preset_path(name: str) -> Path:
+    """The file of the shipped preset ``name``; an unknown name is a ``ConfigError``."""
+    names = preset_names()
+    if name not in names:  # also keeps a name like "../x" from leaving the folder
+        raise ConfigError(f"unknown preset {name!r}: the presets are {', '.join(names)}")
+    return PRESETS_DIR / f"{name}.toml"
+
+
+def moved_preset(path: str | Path) -> Path | None:
+    """The shipped preset a ``configs/<name>.toml`` path means, where no such file exists: the
+    presets lived in the checkout's ``configs/`` when the committed sweeps and their records
+    were written. None for any other path."""
+    path = Path(path)
+    if path.is_file() or path.parent.name != "configs" or path.suffix != ".toml":
+        return None
+    return PRESETS_DIR / path.name if path.stem in preset_names() else None
 
 KEYS = frozenset(f.name for f in fields(TrainConfig))
 
@@ -74,7 +102,7 @@ RUN_FILE_DEFAULTS: dict[str, Any] = {"forward": "folded"}
 
 
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
-    """Read a TOML config file (see ``configs/``). A run folder's ``config.toml``
+    """Read a TOML config file (see ``jaxswarm/presets/``). A run folder's ``config.toml``
     (``RESOLVED_HEADER``) that lacks a key of ``RUN_FILE_DEFAULTS`` gets the value it ran with,
     so ``--config`` of an old run replays it."""
     path = Path(path)

@@ -13,7 +13,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from jaxswarm.config import CONFIGS_DIR, ConfigError, flatten_sections, read_toml
+from jaxswarm.config import PRESETS_DIR, ConfigError, flatten_sections, read_toml
 from jaxswarm.core.env import NEW_CELL_REWARD
 from jaxswarm.core.pqn_config import PQNConfig
 from jaxswarm.core.tasks import TaskSpec
@@ -90,8 +90,8 @@ def pqn_config_from_dict(values: dict[str, Any], base: PQNConfig | None = None) 
     return cfg
 
 
-def load_pqn_config(path: str | Path = CONFIGS_DIR / "pqn.toml", **overrides: Any) -> PQNConfig:
-    """Read a PQN TOML preset (default ``configs/pqn.toml``), then apply ``overrides``."""
+def load_pqn_config(path: str | Path = PRESETS_DIR / "pqn.toml", **overrides: Any) -> PQNConfig:
+    """Read a PQN TOML preset (default ``jaxswarm/presets/pqn.toml``), then apply ``overrides``."""
     path = Path(path)
     try:
         return pqn_config_from_dict(

@@ -27,14 +27,15 @@ import jax.numpy as jnp
 import numpy as np
 
 try:
-    from jaxswarm.config import CONFIGS_DIR, TrainConfig, load_config
+    from jaxswarm.config import TrainConfig, load_config, preset_path
     from jaxswarm.core.train import make_train, square_task
 except ImportError:  # the layout before the reorganisation (commit 46c0786)
     from jaxswarm.train import make_train, square_task
 
     from jaxswarm.config import TrainConfig, load_config
 
-    CONFIGS_DIR = Path("configs")
+    def preset_path(name: str) -> Path:
+        return Path("configs") / f"{name}.toml"  # where the presets were then
 
 LEARNING_RATES = np.logspace(-4, -1, 8).astype(np.float32).tolist()
 SEEDS = 8
@@ -88,7 +89,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mode", choices=["vmap", "per-value"], required=True)
     args = parser.parse_args()
-    cfg = load_config(CONFIGS_DIR / "paper.toml", BASE)
+    cfg = load_config(preset_path("paper"), BASE)
     keys = jax.random.split(jax.random.key(0), SEEDS)
     jax.block_until_ready(keys)
     jax.monitoring.register_event_duration_secs_listener(listen)

@@ -29,7 +29,7 @@ from jaxswarm.cli import common
 from jaxswarm.cli import export as export_cli
 from jaxswarm.cli import plan as plan_cli
 from jaxswarm.cli import train as cli
-from jaxswarm.config import CONFIGS_DIR, PAPER_AGENT_STEP_BUDGET, TrainConfig, flatten_sections
+from jaxswarm.config import PAPER_AGENT_STEP_BUDGET, TrainConfig, flatten_sections, preset_path
 from jaxswarm.geo import drone
 from jaxswarm.runtime.tasks import FieldOptions, build_task, field_grid
 from jaxswarm.store import checkpoint as ckpt
@@ -353,7 +353,7 @@ def test_preset_resolves_to_its_switches(preset, tmp_path):
     for key, value in documented.items():
         assert written.get(key, DEFAULT_REWARDS.get(key)) == value, key
     # and the preset file sets each of them itself (a default cannot move a preset)
-    from_file = flatten_sections(tomllib.loads((CONFIGS_DIR / f"{preset}.toml").read_text()))
+    from_file = flatten_sections(tomllib.loads(preset_path(preset).read_text()))
     constants = {"gamma", "epsilon_start", "epsilon_decay", *DEFAULT_REWARDS}
     missing = set(documented) - set(from_file) - (constants if preset == "original-code" else set())
     assert not missing, missing

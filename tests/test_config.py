@@ -12,13 +12,14 @@ import pytest
 from jaxswarm.config import (
     KEYS,
     PAPER_AGENT_STEP_BUDGET,
+    PRESETS_DIR,
     ConfigError,
     TrainConfig,
     config_from_dict,
     load_config,
 )
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = PRESETS_DIR
 
 
 def test_defaults_are_the_published_code_constants():

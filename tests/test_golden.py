@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from jaxswarm.config import CONFIGS_DIR, TrainConfig, load_config
+from jaxswarm.config import TrainConfig, load_config, preset_path
 from jaxswarm.core.train import make_train, square_task
 from jaxswarm.kernels import build
 from jaxswarm.runtime.devices import cpu_model, vector_isa
@@ -141,7 +141,7 @@ def fingerprint_mismatch(net, expected) -> str | None:
 
 @pytest.mark.parametrize("preset, controller", sorted(PINS))
 def test_golden_run_is_bit_identical(preset, controller):
-    cfg = load_config(CONFIGS_DIR / f"{preset}.toml", BASE.replace(controller=controller))
+    cfg = load_config(preset_path(preset), BASE.replace(controller=controller))
     train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
     state, metrics = train(jax.random.split(jax.random.key(0), cfg.seeds))
     assert digest(metrics) == PINS[preset, controller], (
@@ -166,7 +166,7 @@ def test_golden_run_of_the_fit_kernel_is_bit_identical_on_a_pinned_cpu(preset, c
     if pins is None:
         pytest.skip(f"no fit-kernel pin for {machine} (its bits follow the build target)")
     base = BASE.replace(controller=controller, forward="kernel")
-    cfg = load_config(CONFIGS_DIR / f"{preset}.toml", base)
+    cfg = load_config(preset_path(preset), base)
     train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
     state, metrics = train(jax.random.split(jax.random.key(0), cfg.seeds))
     nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
@@ -178,7 +178,7 @@ def test_golden_run_of_the_fit_kernel_is_bit_identical_on_a_pinned_cpu(preset, c
 def test_the_fingerprint_fallback_catches_a_changed_learning_rate():
     """The check a CPU without a bit pin gets: it passes for the pinned learner, and fails for
     one with a 1% larger learning rate (see the docstring for what it cannot see)."""
-    cfg = load_config(CONFIGS_DIR / "paper.toml", BASE)
+    cfg = load_config(preset_path("paper"), BASE)
     for rate, ok in ((cfg.learning_rate, True), (cfg.learning_rate * 1.01, False)):
         run = make_train(cfg.replace(learning_rate=rate), square_task(cfg))
         train = jax.jit(jax.vmap(run), compiler_options=FAST_COMPILE)

@@ -201,9 +201,9 @@ def test_every_kept_run_folders_config_loads():
     """Every kept pqn run folder's config.toml under results/ (written with switches removed
     since) loads, and reads back as itself through config_to_toml. The development runs of
     results/learned_coverage/dev are not kept results (some used the removed switches)."""
-    from jaxswarm.config import CONFIGS_DIR
+    from tests.conftest import REPO
 
-    results = CONFIGS_DIR.parent / "results"
+    results = REPO / "results"
     runs = sorted(
         p for p in results.rglob("config.toml") if "dev" not in p.relative_to(results).parts
     )
@@ -298,7 +298,7 @@ def test_the_fields_preset_is_the_measured_l2_configuration(tmp_path):
 
 
 def test_the_fields_preset_in_full():
-    # configs/pqn-fields.toml: the L2 configuration of results/learned_coverage/README.md
+    # jaxswarm/presets/pqn-fields.toml: the L2 configuration of results/learned_coverage/README.md
     from jaxswarm.cli.common import config_path
 
     cfg = load_pqn_config(config_path("pqn-fields"))

@@ -1,6 +1,6 @@
 """Golden PQN runs: a refactor of the pqn learner or its config must not change a single bit.
 
-Tiny runs of the two presets (``configs/pqn.toml`` and ``configs/pqn-fields.toml``), shrunk by
+Tiny runs of the two presets (``jaxswarm/presets/pqn.toml`` and ``pqn-fields.toml``), shrunk by
 overrides that keep every switch the preset sets (map sampling, views, guide prior, decisions,
 mixer, keep), 2 seeds vmapped. The pins are the sha256 of every metrics leaf (field order, raw
 bytes) and of the final runner's networks (``flax.serialization.to_bytes`` of the last params,
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from jaxswarm.config import CONFIGS_DIR
+from jaxswarm.config import preset_path
 from jaxswarm.core import pqn
 from jaxswarm.pqn_config import load_pqn_config
 from jaxswarm.runtime.devices import vector_isa
@@ -47,7 +47,7 @@ def digest(tree) -> str:
 
 
 def golden_run(preset: str) -> tuple[str, str]:
-    cfg = load_pqn_config(CONFIGS_DIR / f"{preset}.toml", **SHRINK[preset])
+    cfg = load_pqn_config(preset_path(preset), **SHRINK[preset])
     init, run = pqn.make_stages(cfg)
 
     def train(key):

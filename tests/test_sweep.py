@@ -24,7 +24,7 @@ from jaxswarm.analysis import table3
 from jaxswarm.classic.bounds import makespan_lower_bound
 from jaxswarm.cli import plot as plot_cli
 from jaxswarm.cli import sweep as sweep_cli
-from jaxswarm.config import TrainConfig
+from jaxswarm.config import TrainConfig, preset_path
 from jaxswarm.evaluate.walk import random_walk
 from jaxswarm.runtime import sweep as sw
 from jaxswarm.runtime.devices import cpu_cores, cpu_model, vector_isa
@@ -473,7 +473,7 @@ def fake_experiment(out: Path, preset: str, cfg: TrainConfig, seed: int = 0, **k
     e = sw.Experiment(
         f"{preset}-{cfg.rows}x{cfg.cols}-{cfg.num_uavs}uav-{cfg.controller}",
         preset,
-        f"configs/{preset}.toml",
+        f"jaxswarm/presets/{preset}.toml",
         cfg.controller,
         0,
         cfg,
@@ -592,7 +592,7 @@ def test_table3_with_partial_results(tmp_path):
 
 def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
     """sweeps/defect_ablation.toml: each experiment is the paper preset with one difference
-    taken from configs/original-code.toml (one switch, or the six constants together), and
+    taken from jaxswarm/presets/original-code.toml (one switch, or the six constants together), and
     together they cover every difference but ``holes_as_visited`` (no effect on square maps)."""
     from jaxswarm.config import load_config
     from jaxswarm.core import env as env_module
@@ -610,8 +610,8 @@ def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
     constants = {"gamma", "epsilon_start", "epsilon_decay", *rewards}
     s = sw.load_sweep(ROOT / "sweeps" / "defect_ablation.toml")
     paper, coded = (
-        load_config(ROOT / "configs" / "paper.toml"),
-        load_config(ROOT / "configs" / "original-code.toml"),
+        load_config(preset_path("paper")),
+        load_config(preset_path("original-code")),
     )
     switched = []
     for e in s.experiments:

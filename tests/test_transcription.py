@@ -29,7 +29,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm.config import CONFIGS_DIR, load_config
+from jaxswarm.config import load_config, preset_path
 from jaxswarm.core import env
 from jaxswarm.core.paper import training_input
 from jaxswarm.core.train import make_stages, train_step
@@ -156,7 +156,7 @@ def scripted_step(ts, task, actions, cfg):
 def play(preset: str, controller: str, where: str, k: int, kind: str, steps: int):
     """``(cfg, transcription, ours)``: per step, per UAV that acted, the stored entries."""
     visitable = MAPS[where]
-    base = load_config(CONFIGS_DIR / f"{preset}.toml")
+    base = load_config(preset_path(preset))
     rows, cols = visitable.shape
     cfg = base.replace(rows=rows, cols=cols, num_uavs=k, controller=controller, max_steps=BUDGET)
     task = env.make_params(visitable, (0, 0), k, BUDGET)

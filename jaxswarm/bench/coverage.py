@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxswarm.config import CONFIGS_DIR
+from jaxswarm.config import preset_path
 from jaxswarm.core import env, pqn, views
 from jaxswarm.core.env import NUM_ACTIONS
 from jaxswarm.pqn_config import PQNConfig, load_pqn_config
@@ -45,7 +45,7 @@ def bench_config(
 ) -> PQNConfig:
     """The pqn preset (with ``changes``) on a ``rows x cols`` map with ``uavs`` UAVs, ``blocks``
     evaluation blocks of 8 updates each (the first compiles and warms up)."""
-    base = load_pqn_config(CONFIGS_DIR / "pqn.toml").replace(**changes)
+    base = load_pqn_config(preset_path("pqn")).replace(**changes)
     per_block = 8
     steps = blocks * per_block * base.num_envs * base.rollout_length * uavs
     return base.replace(

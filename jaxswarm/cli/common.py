@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from jaxswarm.analysis.render import swarm_png
-from jaxswarm.config import CONFIGS_DIR
+from jaxswarm.config import PRESETS_DIR
 from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
 from jaxswarm.geo.export import export_plans
 from jaxswarm.runtime.tasks import FieldOptions
@@ -180,12 +180,13 @@ def field_options(args: argparse.Namespace, shape: tuple[int, int] | None) -> Fi
 
 
 def config_path(text: str) -> Path:
-    """A config file path, or a preset name (one of ``PRESETS``)."""
+    """A config file path, or a preset name (one of ``PRESETS``, shipped in
+    ``jaxswarm/presets/``)."""
     path = Path(text)
     if path.is_file():
         return path
     if text in PRESETS:
-        preset = CONFIGS_DIR / f"{text}.toml"
+        preset = PRESETS_DIR / f"{text}.toml"
         if preset.is_file():
             return preset
         raise UserError(f"preset {text!r} not found at {preset}: pass the path of its .toml file")

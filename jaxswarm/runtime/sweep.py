@@ -30,12 +30,14 @@ from tqdm import tqdm
 
 from jaxswarm import __version__
 from jaxswarm.config import (
-    CONFIGS_DIR,
     KEYS,
+    PRESETS_DIR,
     ConfigError,
     TrainConfig,
     config_from_dict,
     load_config,
+    moved_preset,
+    preset_names,
     read_toml,
 )
 from jaxswarm.evaluate.coverage import judge_run
@@ -55,9 +57,12 @@ HASH_OF = "sha256 of the canonical JSON of {config, seeds, version}"
 
 
 def _shown(path: Path | str) -> str:
-    """A path as recorded in results: relative to the working folder when inside it (so a
-    committed sweep names ``configs/paper.toml``, not one machine's absolute path)."""
+    """A path as recorded in results: a shipped preset as ``jaxswarm/presets/<name>.toml``, any
+    other file relative to the working folder when inside it (so a committed sweep names no
+    machine's absolute path)."""
     path = Path(path).resolve()
+    if path.parent == PRESETS_DIR.resolve():
+        return f"jaxswarm/presets/{path.name}"
     try:
         return str(path.relative_to(Path.cwd().resolve()))
     except ValueError:
@@ -140,22 +145,30 @@ _NOT_AXES = {"rows", "cols", "seeds"}  # use map; seeds is one number for the wh
 
 
 def resolve_preset(name: str, where: Path) -> Path:
-    """A preset name (``configs/<name>.toml``) or a path to a config file."""
+    """The config file of a sweep file's preset entry (``where``: the sweep file).
+
+    A name is looked up in ``configs/`` beside the sweep file's folder, then in ``./configs``
+    (a project's own presets), then among the shipped ones (``jaxswarm/presets/``). A path (it
+    ends in ``.toml`` or has a ``/``) is relative to the sweep file's folder or the working
+    folder; a ``configs/<name>.toml`` that does not exist is the shipped preset ``name``, where
+    the presets lived when the committed sweeps were written."""
     if name.endswith(".toml") or "/" in name or os.sep in name:
         for base in (where.parent, Path.cwd()):
             path = (base / name).resolve()
             if path.is_file():
                 return path
+        moved = moved_preset(name)
+        if moved is not None:
+            return moved.resolve()
         raise SweepError(f"{where}: presets: config file {name!r} does not exist")
-    roots = [where.resolve().parent.parent / "configs", Path.cwd() / "configs"]
-    roots.append(CONFIGS_DIR)  # the source checkout
+    roots = [where.resolve().parent.parent / "configs", Path.cwd() / "configs", PRESETS_DIR]
     for root in roots:
         path = root / f"{name}.toml"
         if path.is_file():
             return path.resolve()
     raise SweepError(
-        f"{where}: presets: unknown preset {name!r} (no configs/{name}.toml); "
-        "name a file in configs/ or give a path ending in .toml"
+        f"{where}: presets: unknown preset {name!r}; name one of {', '.join(preset_names())} "
+        "(or a file in configs/ beside the sweep's folder), or give a path ending in .toml"
     )
 
 
