@@ -61,6 +61,7 @@ def moved_preset(path: str | Path) -> Path | None:
         return None
     return PRESETS_DIR / path.name if path.stem in preset_names() else None
 
+
 KEYS = frozenset(f.name for f in fields(TrainConfig))
 
 

@@ -37,6 +37,7 @@ except ImportError:  # the layout before the reorganisation (commit 46c0786)
     def preset_path(name: str) -> Path:
         return Path("configs") / f"{name}.toml"  # where the presets were then
 
+
 LEARNING_RATES = np.logspace(-4, -1, 8).astype(np.float32).tolist()
 SEEDS = 8
 # forward: the XLA fit, as the committed sweep.jsonl was made (the default before "auto")
