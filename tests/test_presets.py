@@ -71,6 +71,13 @@ def test_a_recorded_configs_path_means_the_shipped_preset(tmp_path, monkeypatch)
         sw.resolve_preset("configs/nope.toml", where)
 
 
+def test_a_sweep_records_a_shipped_preset_by_its_package_path(tmp_path, monkeypatch):
+    """Not one install's absolute path: the same record from every folder and install."""
+    monkeypatch.chdir(tmp_path)
+    s = sw.load_sweep(REPO / "sweeps" / "defect_ablation.toml")
+    assert {e.preset_file for e in s.experiments} == {"jaxswarm/presets/paper.toml"}
+
+
 def test_the_committed_records_name_shipped_presets():
     """Every ``preset_file`` a committed experiment.json records loads as a shipped preset."""
     records = [json.loads(p.read_text()) for p in (REPO / "results").rglob("experiment.json")]
