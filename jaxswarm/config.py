@@ -53,9 +53,8 @@ def preset_path(name: str) -> Path:
 
 
 def moved_preset(path: str | Path) -> Path | None:
-    """The shipped preset a ``configs/<name>.toml`` path means, where no such file exists: the
-    presets lived in the checkout's ``configs/`` when the committed sweeps and their records
-    were written. None for any other path."""
+    """The shipped preset a ``configs/<name>.toml`` path names where no such file exists (the
+    committed sweep records name the presets so); None for any other path."""
     path = Path(path)
     if path.is_file() or path.parent.name != "configs" or path.suffix != ".toml":
         return None

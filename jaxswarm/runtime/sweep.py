@@ -150,8 +150,8 @@ def resolve_preset(name: str, where: Path) -> Path:
     A name is looked up in ``configs/`` beside the sweep file's folder, then in ``./configs``
     (a project's own presets), then among the shipped ones (``jaxswarm/presets/``). A path (it
     ends in ``.toml`` or has a ``/``) is relative to the sweep file's folder or the working
-    folder; a ``configs/<name>.toml`` that does not exist is the shipped preset ``name``, where
-    the presets lived when the committed sweeps were written."""
+    folder; a ``configs/<name>.toml`` that does not exist is the shipped preset ``name`` (the
+    committed sweep records name the presets so)."""
     if name.endswith(".toml") or "/" in name or os.sep in name:
         for base in (where.parent, Path.cwd()):
             path = (base / name).resolve()
