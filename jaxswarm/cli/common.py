@@ -11,16 +11,18 @@ import tomllib
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jaxswarm.analysis.render import swarm_png
 from jaxswarm.config import CONFIGS_DIR
-from jaxswarm.geo.drone import DEFAULT_PHOTO_STOP_S
-from jaxswarm.geo.export import export_plans
+from jaxswarm.evaluate.coverage import format_table
+from jaxswarm.runtime.plans import PLANS_DIR, format_plan_stats, write_plans
 from jaxswarm.runtime.tasks import FieldOptions
 from jaxswarm.runtime.training import Checkpointing
+
+if TYPE_CHECKING:  # the flying path imports the pqn learner: only the commands that fly
+    from jaxswarm.runtime.fields import FieldFlight
 
 PAPER_PRESETS = ("paper", "original-code", "improved")  # the paper's learner: TrainConfig
 PRESETS = (*PAPER_PRESETS, "pqn", "pqn-fields")  # pqn*: the vectorised Q(lambda) learner
@@ -193,30 +195,30 @@ def config_path(text: str) -> Path:
 
 
 def export_run(out: Path, grid, paths: np.ndarray, drones: tuple, photo_stop_s=None) -> dict:
-    """Flight plans of ``paths`` into ``out/plans``; prints the per-UAV statistics."""
-    k = paths.shape[0]
-    per_uav = list(drones) if len(drones) == k else [drones[0]] * k
-    stop = DEFAULT_PHOTO_STOP_S if photo_stop_s is None else photo_stop_s
-    stats = export_plans(grid, paths, per_uav, out / "plans", photo_stop_s=stop, render=swarm_png)
+    """``runtime.plans.write_plans`` into ``out/plans``, printing the per-UAV statistics."""
+    stats = write_plans(out, grid, paths, drones, photo_stop_s)
+    print_plans(stats, out / PLANS_DIR)
+    return stats
+
+
+def print_plans(stats: dict, folder: Path) -> None:
     print(format_plan_stats(stats))
-    print(f"flight plans: {out / 'plans'}")
-    return {key: value for key, value in stats.items() if key != "files"}
+    print(f"flight plans: {folder}")
 
 
-def format_plan_stats(stats: dict) -> str:
-    lines = ["flight plan: uav  length_m  flight_time_s  cells_photographed"]
-    for uav in stats.get("uavs", []):
-        lines.append(
-            f"             {uav['uav']:>3}  {uav['path_length_m']:>8.1f}  "
-            f"{uav['flight_time_s']:>13.1f}  {uav['cells_photographed']:>18}"
-        )
-    swarm = stats.get("swarm", {})
-    if swarm:
-        lines.append(
-            f"swarm: coverage {100 * swarm.get('coverage_share', float('nan')):.1f}%, "
-            f"longest flight {swarm.get('flight_time_s', float('nan')):.1f} s"
-        )
-    return "\n".join(lines)
+def print_field_flight(flight: FieldFlight) -> None:
+    """``runtime.fields.fly_field``'s row, best flight and flight plans."""
+    row, best = flight.row, flight.best
+    print(format_table([row], flight.title))
+    rescued = f", {best['rescued']} of them by the loop rescue" if flight.rescue else ""
+    print(
+        f"best flight: seed {flight.seed}, {best['steps']} steps{rescued}, coverage "
+        f"{best['coverage']:.1%}"
+        f"{'' if best['finished'] else ' (did not finish within the battery budget)'}"
+    )
+    if flight.rescue:
+        print(f"loop rescue steps per seed: {row['rescued_steps']}")
+    print_plans(flight.plans, flight.plans_dir)
 
 
 def checkpointing_of(args: argparse.Namespace, out: Path) -> Checkpointing | None:

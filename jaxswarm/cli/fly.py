@@ -21,10 +21,11 @@ from jaxswarm.cli.common import (
     field_options,
     guarded,
     positive_int,
+    print_field_flight,
 )
-from jaxswarm.cli.pqn import field_task_of, fly_field
 from jaxswarm.config import ConfigError
 from jaxswarm.pqn_config import load_pqn_config
+from jaxswarm.runtime.fields import field_task, fly_field
 from jaxswarm.store.files import atomic_write_text
 from jaxswarm.store.pqn_runs import LAST_PARAMS, PARAMS, finite_or_none, load_pqn_params
 
@@ -70,17 +71,18 @@ def fly_main(argv: Sequence[str] | None = None) -> int:
         networks = load_pqn_params(run_dir, cfg, LAST_PARAMS if args.last else PARAMS)
     except ValueError as error:
         raise UserError(str(error)) from None
-    task = field_task_of(cfg, field_options(args, None), args.uavs)
+    task = field_task(cfg, field_options(args, None), args.uavs)
     # one folder per field, UAV count, network and rescue: no flight overwrites another's
-    name = f"fly-{Path(args.field).stem}-{task['params'].num_uavs}uav"
+    name = f"fly-{Path(args.field).stem}-{task.num_uavs}uav"
     name += ("-last" if args.last else "") + ("-rescue" if args.rescue else "")
     out = Path(args.out) if args.out else run_dir / name
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the folder ({error.strerror})") from None
-    row, recipe = fly_field(cfg, networks, task, out, args.rescue)
-    record = {"run": str(run_dir), "field": recipe, "seeds": cfg.seeds, **row}
+    flight = fly_field(cfg, networks, task, out, args.rescue)
+    print_field_flight(flight)
+    record = {"run": str(run_dir), "field": task.recipe(), "seeds": cfg.seeds, **flight.record()}
     text = json.dumps(finite_or_none(record), indent=2, allow_nan=False)
     atomic_write_text(out / "fly.json", text + "\n")
     print(f"flight folder: {out}")

@@ -22,19 +22,19 @@ from jaxswarm.cli.common import (
     UserError,
     checkpointing_of,
     config_path,
-    export_run,
     field_options,
+    print_field_flight,
 )
 from jaxswarm.config import ConfigError, flatten_sections, read_toml
-from jaxswarm.core import env, pqn
+from jaxswarm.core import pqn
 from jaxswarm.core.tasks import counting_bound
-from jaxswarm.evaluate.coverage import baselines, format_table, judge, judge_run
-from jaxswarm.geo import drone
+from jaxswarm.evaluate.coverage import format_table, judge_run
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime.pqn_training import best_flight, eval_progress, fly, pqn_summary, run_pqn
-from jaxswarm.runtime.tasks import FieldOptions, field_grid, require_cells_to_cover
+from jaxswarm.runtime.fields import field_task, fly_field
+from jaxswarm.runtime.pqn_training import eval_progress, pqn_summary, run_pqn
+from jaxswarm.runtime.tasks import require_cells_to_cover
 from jaxswarm.runtime.training import ResumeError
 from jaxswarm.store.pqn_runs import LEARNER_KEY, finite_or_none, write_pqn_run
 
@@ -92,9 +92,9 @@ def resolve_pqn_config(args: argparse.Namespace) -> PQNConfig:
 def pqn_main(args: argparse.Namespace, out: Path) -> int:
     cfg = resolve_pqn_config(args)
     fld = field_options(args, None)
-    field_task = None if fld is None else field_task_of(cfg, fld, args.uavs)
-    if field_task is not None:  # flying it after training would be moot: say so before
-        require_cells_to_cover(field_task["grid"], str(fld.path))
+    task = None if fld is None else field_task(cfg, fld, args.uavs)
+    if task is not None:  # flying it after training would be moot: say so before
+        require_cells_to_cover(task.grid, str(fld.path))
     names, _ = pqn.eval_tasks(cfg)
     what = (
         f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s)"
@@ -162,8 +162,10 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
         f"{summary['agent_steps_per_s']:,.0f} agent-steps/s (all seeds)"
     )
     recipe: dict[str, Any] = {"kind": "pqn", "tasks": names}
-    if field_task is not None:
-        summary["field"], recipe = fly_field(cfg, result.networks, field_task, out)
+    if task is not None:
+        flight = fly_field(cfg, result.networks, task, out)
+        print_field_flight(flight)
+        summary["field"], recipe = flight.record(), task.recipe()
     write_pqn_run(out, cfg, result, finite_or_none(summary), recipe)
     print(f"run folder: {out}")
     return 0
@@ -171,78 +173,3 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
 
 def _counting_bounds(tasks) -> np.ndarray:
     return np.asarray(jax.vmap(counting_bound)(tasks))
-
-
-def field_task_of(cfg: PQNConfig, fld: FieldOptions, uavs: int | None) -> dict[str, Any]:
-    """The field's grid, drones and battery budget (rasterised before any training starts)."""
-    grid, drones = field_grid(fld)
-    k = uavs or (len(drones) if len(drones) > 1 else cfg.num_uavs)
-    if len(drones) not in (1, k):
-        raise UserError(f"{len(drones)} drones given for {k} UAVs: give one spec or one per UAV")
-    if k > cfg.max_uavs:
-        raise UserError(
-            f"{k} UAVs: the pqn network was built for at most max_uavs = {cfg.max_uavs}"
-        )
-    if cfg.view == "full" and (grid.rows > cfg.rows or grid.cols > cfg.cols):
-        raise UserError(
-            f"the field's {grid.rows}x{grid.cols} grid exceeds the {cfg.rows}x{cfg.cols} training "
-            'canvas of view = "full": train with view = "crop+pooled" (e.g. --set '
-            "view=crop+pooled) or on a larger canvas"
-        )
-    stop = drone.DEFAULT_PHOTO_STOP_S if fld.photo_stop_s is None else fld.photo_stop_s
-    budget = drone.step_budget(drones, grid.cell_size_m, photo_stop_s=stop)
-    params = env.make_params(grid.visitable, grid.start, k, budget.max_steps)
-    return {
-        "options": fld,
-        "grid": grid,
-        "drones": drones,
-        "params": params,
-        "budget": budget,
-        "photo_stop_s": stop,
-    }
-
-
-def fly_field(
-    cfg: PQNConfig, networks: dict, task: dict[str, Any], out: Path, rescue: bool = False
-):
-    grid, params = task["grid"], task["params"]
-    flights = fly(cfg, networks, params, rescue)
-    seed = best_flight(flights)
-    spans = np.array([f["steps"] for f in flights])
-    done = np.array([f["finished"] for f in flights])
-    base = baselines(grid.visitable, np.asarray(params.start), int(params.max_steps))
-    row = {"task": "field", **judge(spans, done, base)}
-    row["coverage_mean"] = float(np.mean([f["coverage"] for f in flights]))
-    row["loop_rescue"] = rescue
-    row["rescued_steps"] = [f["rescued"] for f in flights]
-    print(
-        format_table(
-            [row],
-            f"the field, flown greedily by each seed's network"
-            f"{' with the loop rescue' if rescue else ''} "
-            f"(battery budget {int(params.max_steps)} steps)",
-        )
-    )
-    best = flights[seed]
-    rescued = f", {best['rescued']} of them by the loop rescue" if rescue else ""
-    print(
-        f"best flight: seed {seed}, {best['steps']} steps{rescued}, coverage "
-        f"{best['coverage']:.1%}"
-        f"{'' if best['finished'] else ' (did not finish within the battery budget)'}"
-    )
-    if rescue:
-        print(f"loop rescue steps per seed: {row['rescued_steps']}")
-    paths = np.swapaxes(best["positions"], 0, 1)  # (k, steps + 1, 2)
-    stats = export_run(out, grid, paths, tuple(task["drones"]), task["photo_stop_s"])
-    fld = task["options"]
-    recipe = {
-        "kind": "field",
-        "field": str(Path(fld.path).resolve()),
-        "drones": str(Path(fld.drones).resolve()) if fld.drones else None,
-        "shape": None,
-        "cell_size": fld.cell_size,
-        "rotated": bool(fld.rotated),
-        "overlap": list(fld.overlap),
-        "photo_stop_s": task["photo_stop_s"],
-    }
-    return {**row, "seed": seed, "flight_plans": stats}, recipe
