@@ -32,6 +32,7 @@ from jaxswarm.evaluate.coverage import format_table, judge_run
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime import devices as dist
+from jaxswarm.runtime.families import FAMILIES
 from jaxswarm.runtime.fields import field_task, fly_field
 from jaxswarm.runtime.pqn_training import eval_progress, pqn_summary, run_pqn
 from jaxswarm.runtime.tasks import require_cells_to_cover
@@ -49,8 +50,9 @@ def learner_of(config: str | None) -> str:
         return "paper"
     data = read_toml(config_path(config), "config", UserError)
     learner = data.get(LEARNER_KEY, "paper")
-    if learner not in ("paper", "pqn"):
-        raise UserError(f"--config {config}: algorithm must be paper or pqn, got {learner!r}")
+    if learner not in FAMILIES:
+        names = " or ".join(FAMILIES)
+        raise UserError(f"--config {config}: algorithm must be {names}, got {learner!r}")
     return learner
 
 
@@ -150,6 +152,19 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
     rows = judge_run(cfg, result.metrics.eval, result.names, result.kept_eval)
     summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
     summary["task"] = what
+    _print_judged(cfg, result, rows, summary)
+    recipe: dict[str, Any] = {"kind": "pqn", "tasks": names}
+    if task is not None:
+        flight = fly_field(cfg, result.networks, task, out)
+        print_field_flight(flight)
+        summary["field"], recipe = flight.record(), task.recipe()
+    write_pqn_run(out, cfg, result, finite_or_none(summary), recipe)
+    print(f"run folder: {out}")
+    return 0
+
+
+def _print_judged(cfg: PQNConfig, result, rows: list[dict], summary: dict[str, Any]) -> None:
+    """The greedy table of the run (each seed's kept network with keep = "best") and speed."""
     title = f"greedy evaluation after training ({cfg.seeds} seeds)"
     if result.kept is not None:
         title = (
@@ -161,14 +176,6 @@ def pqn_main(args: argparse.Namespace, out: Path) -> int:
         f"compile {result.compile_s:.1f} s, run {result.run_s:.1f} s, "
         f"{summary['agent_steps_per_s']:,.0f} agent-steps/s (all seeds)"
     )
-    recipe: dict[str, Any] = {"kind": "pqn", "tasks": names}
-    if task is not None:
-        flight = fly_field(cfg, result.networks, task, out)
-        print_field_flight(flight)
-        summary["field"], recipe = flight.record(), task.recipe()
-    write_pqn_run(out, cfg, result, finite_or_none(summary), recipe)
-    print(f"run folder: {out}")
-    return 0
 
 
 def _counting_bounds(tasks) -> np.ndarray:

@@ -18,9 +18,9 @@ from jaxswarm.cli.common import (
 )
 from jaxswarm.evaluate.learned import write_coverage_table
 from jaxswarm.evaluate.walk import random_walk
-from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime import compile_cache
 from jaxswarm.runtime.devices import claim_cpu_cores, cpu_cores
+from jaxswarm.runtime.families import family_of
 from jaxswarm.runtime.sweep import (
     DEFAULT_CHECKPOINT_S,
     experiment_status,
@@ -123,8 +123,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         chosen = select(sweep.experiments, args.only)
         for e in chosen:
             state = experiment_status(out, e)
-            length = getattr(e.cfg, "episodes", None)
-            length = f"{length} episodes" if length else f"{e.cfg.total_agent_steps:,} agent-steps"
+            length = family_of(e.cfg).length(e.cfg)
             print(f"{state:4}  {e.id}  ({e.cfg.seeds} seeds x {length})")
         todo = sum(experiment_status(out, e) == "todo" for e in chosen)
         print(f"{len(chosen)} experiment(s), {todo} to run, out {out}")
@@ -139,7 +138,7 @@ def sweep_main(argv: Sequence[str] | None = None) -> int:
         devices=args.devices,
         seed_block=args.seed_block,
     )
-    if any(isinstance(e.cfg, PQNConfig) for e in sweep.experiments):
+    if any(family_of(e.cfg).judged_greedily for e in sweep.experiments):
         write_coverage_table(out)
     md, _ = write_table3(out, walk=random_walk)
     print(

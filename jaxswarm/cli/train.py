@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -148,26 +148,22 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         args.out = args.resume
     if args.map is not None and args.field is None:  # a field's check follows its rasterising
         require_cells_to_cover(square_grid(*parse_map(args.map)), f"--map {args.map}")
-    if learner_of(args.config) == "pqn":
-        return _train_pqn(args)
+    return TRAIN[learner_of(args.config)](args)
+
+
+def _train_paper(args: argparse.Namespace) -> int:
+    """The paper's learner: layout, task, training, then the run folder and its plans."""
     if args.agent_steps is not None:
         raise UserError("--agent-steps is a pqn flag: the paper's learner counts --episodes")
     cfg = resolve_config(args)  # plain Python: JAX has not started its backends yet
-    shape = (cfg.rows, cfg.cols) if args.map else None
-    fld = field_options(args, shape)
+    fld = field_options(args, (cfg.rows, cfg.cols) if args.map else None)
     # a field is rasterised first (host only), so that its size enters the layout's estimate
     prepared = None if fld is None else field_grid(fld)
     estimate_cfg = cfg
     if prepared is not None:
         estimate_cfg = cfg.replace(rows=prepared[0].rows, cols=prepared[0].cols)
-    # before anything starts JAX's backends: on a CPU, one device per core for a long run (on an
-    # accelerator the extra CPU devices go unused)
-    devices = args.devices
     single_process = args.num_processes is None and not os.environ.get("JAX_NUM_PROCESSES")
-    if devices is None and single_process:
-        devices = default_cpu_devices(estimate_cfg)
-    if devices is not None:
-        dist.claim_cpu_cores(devices)
+    devices = _claim_devices(args, estimate_cfg, single_process)
     dist.initialize_from_env_or_flags(args.coordinator, args.num_processes, args.process_id)
     cfg, task = build_task(cfg, fld, prepared)
     print(f"jaxswarm-train: {task.description}; {cfg.seeds} seeds x {cfg.episodes} episodes")
@@ -178,12 +174,38 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         # (a library caller, a test session): claim_cpu_cores only works before JAX starts
         run_devices = min(len(jax.local_devices()), cfg.seeds, devices or cfg.seeds)
         print(cpu_layout_note(run_devices, cfg, chosen=args.devices is None))
-    out = Path(args.out) if args.out else default_run_folder(cfg)
-    try:  # a bad output folder must fail now, not after the training
+    out = _run_folder(Path(args.out) if args.out else default_run_folder(cfg))
+    result = _run_paper(args, cfg, task, run_devices, out)
+    if jax.process_index() != 0:  # process 0 writes the run folder for everyone
+        return 0
+    _write_paper_run(out, task, result)
+    print(f"run folder: {out}")
+    return 0
+
+
+def _claim_devices(args: argparse.Namespace, cfg: TrainConfig, single_process: bool) -> int | None:
+    """Before anything starts JAX's backends: on a CPU, one device per core for a long run (on
+    an accelerator the extra CPU devices go unused). Returns the devices claimed, if any."""
+    devices = args.devices
+    if devices is None and single_process:
+        devices = default_cpu_devices(cfg)
+    if devices is not None:
+        dist.claim_cpu_cores(devices)
+    return devices
+
+
+def _run_folder(out: Path) -> Path:
+    """Create the run folder now: a bad output folder must fail before the training."""
+    try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
     RUN_FOLDER["train"] = out
+    return out
+
+
+def _run_paper(args: argparse.Namespace, cfg: TrainConfig, task, devices: int | None, out: Path):
+    """``run_training`` with the command's progress bar (process 0 only) and checkpoints."""
     checkpointing = checkpointing_of(args, out)
     bar = None
     if not args.quiet and jax.process_index() == 0:
@@ -191,10 +213,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         total = (local.stop - local.start) * cfg.episodes
         bar = tqdm(total=total, unit="episode", desc="training", file=sys.stderr)
     try:
-        result = run_training(
+        return run_training(
             cfg,
             task,
-            devices=run_devices,
+            devices=devices,
             seed_block=args.seed_block or "auto",
             seed_chunk=args.seed_chunk,
             chunk_steps=args.chunk,
@@ -207,8 +229,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if jax.process_index() != 0:  # process 0 writes the run folder for everyone
-        return 0
+
+
+def _write_paper_run(out: Path, task, result) -> None:
+    """The run folder, the summary printed, and a field's flight plans of the best seed."""
     state, cfg = result.state, result.cfg  # the config as run: forward made concrete
     summary = summarise_run(cfg, task, state, result.compile_s, result.run_s, result.executed_steps)
     summary.update(seed_block=result.seed_block, devices=result.devices)
@@ -224,11 +248,9 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         stats = export_run(out, task.grid, paths, task.drones, task.recipe.get("photo_stop_s"))
         summary["flight_plans"] = {"seed": seed, **stats}
         write_summary(out, summary)
-    print(f"run folder: {out}")
-    return 0
 
 
-def _train_pqn(args) -> int:
+def _train_pqn(args: argparse.Namespace) -> int:
     # before anything starts JAX's backends, as for the paper's learner: N CPU devices on
     # request (a pqn run keeps one by default: a device's seeds are one vmap, whose width sets
     # the rounding), then the processes of a multi-process run
@@ -239,12 +261,14 @@ def _train_pqn(args) -> int:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     where = args.map or ("field" if args.field else "tasks")
     out = Path(args.out) if args.out else Path("results") / "runs" / f"{stamp}-{cfg_name}-{where}"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise UserError(f"--out {out}: cannot create the run folder ({error.strerror})") from None
-    RUN_FOLDER["train"] = out
-    return pqn_main(args, out)
+    return pqn_main(args, _run_folder(out))
+
+
+# a learner family's name (``runtime.families.FAMILIES``) -> how this command trains it
+TRAIN: dict[str, Callable[[argparse.Namespace], int]] = {
+    "paper": _train_paper,
+    "pqn": _train_pqn,
+}
 
 
 def _progress(bar: tqdm | None, cfg: TrainConfig):

@@ -29,27 +29,15 @@ import jax
 from tqdm import tqdm
 
 from jaxswarm import __version__
-from jaxswarm.config import (
-    CONFIGS_DIR,
-    KEYS,
-    ConfigError,
-    TrainConfig,
-    config_from_dict,
-    load_config,
-    read_toml,
-)
-from jaxswarm.evaluate.coverage import judge_run
+from jaxswarm.config import CONFIGS_DIR, KEYS, ConfigError, read_toml
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import KEYS as PQN_KEYS
-from jaxswarm.pqn_config import REMOVED_KEYS, PQNConfig, pqn_config_from_dict
 from jaxswarm.runtime.devices import cpu_signature
-from jaxswarm.runtime.pqn_training import pqn_summary, run_pqn
-from jaxswarm.runtime.summary import summarise_run
-from jaxswarm.runtime.tasks import square_task
-from jaxswarm.runtime.training import Checkpointing, RunnerCache, run_training
+from jaxswarm.runtime.families import Config, family_of, load_preset
+from jaxswarm.runtime.training import Checkpointing, RunnerCache
 from jaxswarm.store.files import atomic_write_text
-from jaxswarm.store.pqn_runs import LAST_PARAMS, LEARNER_KEY, PARAMS, write_pqn_run
-from jaxswarm.store.runs import EXPERIMENT_FILE, write_run
+from jaxswarm.store.pqn_runs import LAST_PARAMS, LEARNER_KEY, PARAMS
+from jaxswarm.store.runs import EXPERIMENT_FILE
 
 HASH_OF = "sha256 of the canonical JSON of {config, seeds, version}"
 
@@ -80,12 +68,12 @@ class Experiment:
     preset_file: str
     label: str
     group: int  # index of its [[group]] in the sweep file
-    cfg: TrainConfig | PQNConfig
+    cfg: Config
 
     @property
     def controller(self) -> str:
         """The paper's global / per-uav; ``shared`` for the pqn learner (one network, own views)."""
-        return getattr(self.cfg, "controller", "shared")
+        return family_of(self.cfg).controller(self.cfg)
 
     @property
     def map(self) -> str:
@@ -123,7 +111,7 @@ class Sweep:
     experiments: tuple[Experiment, ...]
 
 
-def config_hash(cfg: TrainConfig | PQNConfig) -> str:
+def config_hash(cfg: Config) -> str:
     """sha256 of the canonical JSON of the resolved config, its seeds and the jaxswarm version."""
     payload = {
         "config": cfg.to_dict(),
@@ -206,7 +194,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
     preset_cfgs = _sweep_presets(path, presets)
 
     experiments: list[Experiment] = []
-    seen: dict[TrainConfig | PQNConfig, str] = {}
+    seen: dict[Config, str] = {}
     ids: set[str] = set()
     for index, group in enumerate(groups):
         label = group.get("label")
@@ -218,7 +206,7 @@ def load_sweep(path: str | Path, *, seeds: int | None = None, episodes: int | No
                     cfg = _resolve(base, {**fixed, **values, **fixed_last}).replace(seeds=count)
                 except ConfigError as error:
                     raise SweepError(f"{where}: {error}") from None
-                controller = getattr(cfg, "controller", "shared")
+                controller = family_of(cfg).controller(cfg)
                 eid = _experiment_id(preset, cfg, controller, parts)
                 if cfg in seen:
                     raise SweepError(
@@ -275,11 +263,9 @@ def _sweep_overrides(path: Path, data: dict[str, Any]) -> dict[str, Any]:
     return fixed
 
 
-def _sweep_presets(
-    path: Path, presets: list[str]
-) -> OrderedDict[str, tuple[Path, TrainConfig | PQNConfig]]:
+def _sweep_presets(path: Path, presets: list[str]) -> OrderedDict[str, tuple[Path, Config]]:
     """Short preset name -> (its file, its config), in the file's order."""
-    preset_cfgs: OrderedDict[str, tuple[Path, TrainConfig | PQNConfig]] = OrderedDict()
+    preset_cfgs: OrderedDict[str, tuple[Path, Config]] = OrderedDict()
     for preset in presets:
         file = resolve_preset(preset, path)
         short = Path(preset).stem if file.name != f"{preset}.toml" else preset
@@ -308,32 +294,15 @@ def _check_group(where: str, group: dict[str, Any], fixed: dict[str, Any]) -> No
         raise SweepError(f'{where}: needs a map axis, e.g. map = ["5x5"]')
 
 
-def _experiment_id(
-    preset: str, cfg: TrainConfig | PQNConfig, controller: str, parts: list[str]
-) -> str:
+def _experiment_id(preset: str, cfg: Config, controller: str, parts: list[str]) -> str:
     """``preset-RxC-Kuav-controller[-axis parts]``, safe as a folder name."""
     eid = "-".join([preset, f"{cfg.rows}x{cfg.cols}", f"{cfg.num_uavs}uav", controller] + parts)
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in eid)
 
 
-def load_preset(file: Path) -> TrainConfig | PQNConfig:
-    """A preset file of either learner family (its ``algorithm`` key: paper, the default, or
-    pqn)."""
-    data = read_toml(file, "config")
-    if data.get(LEARNER_KEY) == "pqn":
-        return pqn_config_from_dict({k: v for k, v in data.items() if k != LEARNER_KEY})
-    return load_config(file)
-
-
-def _resolve(base: TrainConfig | PQNConfig, values: dict[str, Any]) -> TrainConfig | PQNConfig:
+def _resolve(base: Config, values: dict[str, Any]) -> Config:
     """A preset with an experiment's values; a key of the other learner family is an error."""
-    if isinstance(base, PQNConfig):
-        values = {"task": "fixed", **values} if "rows" in values else values
-        episodes = values.pop("episodes", None)
-        if episodes is not None:
-            raise ConfigError("episodes: the pqn learner counts total_agent_steps")
-        return pqn_config_from_dict(values, base)
-    return config_from_dict(values, base)
+    return family_of(base).resolve(base, values)
 
 
 def select(experiments: Sequence[Experiment], only: str | None) -> list[Experiment]:
@@ -414,12 +383,7 @@ def _same_but_newer_keys(folder: Path, experiment: Experiment) -> bool:
         return False
     stored.pop(LEARNER_KEY, None)
     stored.update(meta.get("requested", {}))  # what was asked where the run resolved it
-    if isinstance(experiment.cfg, PQNConfig):  # a removed switch at the value the learner kept
-        for key, value in REMOVED_KEYS.items():
-            if key in stored and stored[key] == value:
-                del stored[key]
-        if stored.get("guide_prior_moves") == "flagged" and not stored.get("guide_prior"):
-            del stored["guide_prior_moves"]  # no prior: the moves it would raise do not matter
+    stored = family_of(experiment.cfg).current_keys(stored)  # keys removed since
     now = experiment.cfg.to_dict()
     if set(stored) - set(now):
         return False  # a key that no longer exists
@@ -453,12 +417,10 @@ PARTIAL_PREFIX = ".partial-"  # an experiment's checkpoints while it runs (never
 DEFAULT_CHECKPOINT_S = 60.0
 
 
-def work_bound(cfg: TrainConfig | PQNConfig) -> float:
+def work_bound(cfg: Config) -> float:
     """Relative cost bound of an experiment, for the ETA: seeds x episodes x budgeted agent-steps
     x cells (an update's cost grows with the input size); pqn: seeds x agent-steps x cells."""
-    if isinstance(cfg, PQNConfig):
-        return float(cfg.seeds * cfg.total_agent_steps * cfg.rows * cfg.cols)
-    return float(cfg.seeds * cfg.episodes * cfg.step_budget * cfg.num_uavs * cfg.rows * cfg.cols)
+    return family_of(cfg).work(cfg)
 
 
 def run_sweep(
@@ -496,11 +458,8 @@ def run_sweep(
     say = log if bar is None else (lambda line: bar.write(line, file=sys.stdout))
     for number, experiment in enumerate(todo, 1):
         c = experiment.cfg
-        unit, total = (
-            ("evaluations", c.num_evals)
-            if isinstance(c, PQNConfig)
-            else ("seed-episodes", c.seeds * c.episodes)
-        )
+        family = family_of(c)
+        unit, total = family.unit, family.total(c)
         doing = f"{number - 1}/{len(todo)} done; {experiment.id}: {unit}"
 
         def show(done: int, doing: str = doing, total: int = total) -> None:
@@ -521,7 +480,8 @@ def run_sweep(
             seed_block=seed_block,
         )
         line = (
-            f"[{number}/{len(todo)}] {experiment.id}: {c.seeds} seeds x {_result(c, summary)}, "
+            f"[{number}/{len(todo)}] {experiment.id}: {c.seeds} seeds x "
+            f"{family.headline(c, summary)}, "
             f"{meta['wall_s']:.1f} s (compile {meta['compile_s']:.1f} s)"
         )
         if bar is not None:
@@ -543,22 +503,6 @@ def _sweep_bar(todo: list[Experiment]) -> tqdm:
     )
 
 
-def _result(c: TrainConfig | PQNConfig, summary: dict[str, Any]) -> str:
-    """An experiment's headline for the sweep log: greedy makespan (pqn) or solutions (paper)."""
-    if isinstance(c, PQNConfig):
-        row = summary["rows"][0]
-        median = "unfinished" if row["greedy_median"] is None else f"{row['greedy_median']:.0f}"
-        return (
-            f"{c.total_agent_steps:,} agent-steps, greedy median makespan {median} (bound "
-            f"{row['bound']}), {row['finished_share']:.0%} finished"
-        )
-    best = summary["best_makespan"]
-    return (
-        f"{c.episodes} episodes, solutions/seed {summary['solutions_per_seed_mean']:.2f}, "
-        f"best makespan {'-' if best is None else best}"
-    )
-
-
 def run_experiment(
     experiment: Experiment,
     sweep_name: str,
@@ -573,35 +517,19 @@ def run_experiment(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Train one experiment (resuming its scratch checkpoints in ``out/.partial-<id>``) and move
     its run folder into ``out/<id>`` atomically. Returns its summary and ``experiment.json``."""
-    cfg = experiment.cfg
-    if isinstance(cfg, PQNConfig):
-        cache.compilations += 1  # one jitted call per pqn experiment
-        args = (experiment, sweep_name, out, keep_params, show, checkpoint_s, log)
-        return _run_pqn_experiment(*args)
     t0 = time.perf_counter()
-    task = square_task(cfg)
     partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
-    result = run_training(
-        cfg,
-        task,
-        devices=devices,
-        seed_block=seed_block,
-        checkpointing=Checkpointing(
-            partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
-        ),
-        on_chunk=lambda loop: show(int(loop.per_seed(lambda seed: seed.episode).sum())),
-        cache=cache,
-        log=log,
+    checkpointing = Checkpointing(
+        partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
     )
-    state, cfg = result.state, result.cfg  # config.toml records the forward that ran
-    summary = summarise_run(cfg, task, state, result.compile_s, result.run_s, result.executed_steps)
-    summary.update(seed_block=result.seed_block, devices=result.devices)
+    cfg = experiment.cfg
+    trained = family_of(cfg).train(cfg, checkpointing, show, log, cache, devices, seed_block)
     tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
-    write_run(tmp, cfg, task, state, summary)
-    meta = _commit(tmp, out, experiment, sweep_name, keep_params, t0, result)
+    trained.write(tmp)
+    meta = _commit(tmp, out, experiment, sweep_name, keep_params, t0, trained.result)
     shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
-    return summary, meta
+    return trained.summary, meta
 
 
 def _commit(
@@ -640,39 +568,6 @@ def _commit(
     return meta
 
 
-def _run_pqn_experiment(
-    experiment: Experiment,
-    sweep_name: str,
-    out: Path,
-    keep_params: bool,
-    show: Callable[[int], None],
-    checkpoint_s: float,
-    log: Callable[[str], None],
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """A pqn experiment: all its seeds at once, one jitted call per evaluation block,
-    checkpointed every ``checkpoint_s`` seconds in ``out/.partial-<id>`` (a killed sweep resumes
-    the experiment there), judged greedily beside the baselines."""
-    cfg = experiment.cfg
-    t0 = time.perf_counter()
-    partial = out / f"{PARTIAL_PREFIX}{experiment.id}"
-    checkpointing = Checkpointing(
-        partial, every_s=checkpoint_s, resume="if_matching", at_end=False, label=experiment.id
-    )
-
-    def on_chunk(loop) -> None:
-        show(int(loop.per_seed(lambda seed: seed.blocks).min()))
-
-    result = run_pqn(cfg, on_chunk=on_chunk, checkpointing=checkpointing, log=log)
-    rows = judge_run(cfg, result.metrics.eval, result.names, result.kept_eval)
-    summary = pqn_summary(cfg, result, rows, time.perf_counter() - t0)
-    tmp = out / f".tmp-{experiment.id}.{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    write_pqn_run(tmp, cfg, result, summary, {"kind": "pqn", "tasks": result.names})
-    meta = _commit(tmp, out, experiment, sweep_name, keep_params, t0, result)
-    shutil.rmtree(partial, ignore_errors=True)  # after the result is in place, never before
-    return summary, meta
-
-
 def write_plan(sweep: Sweep, out: Path) -> None:
     """``plan.json``: every experiment of the sweep file, so partial sweeps know what is missing."""
     plan = {
@@ -685,9 +580,8 @@ def write_plan(sweep: Sweep, out: Path) -> None:
 
 
 def _flat(summary: dict[str, Any]) -> dict[str, Any]:
+    """A summary's scalars, and a pair ``[low, high]`` as ``KEY_low`` and ``KEY_high``."""
     row: dict[str, Any] = {}
-    if summary.get("learner") == "pqn" and summary.get("rows"):
-        summary = {**summary, **summary["rows"][0]}  # a fixed map: its one eval task
     for key, value in summary.items():
         if isinstance(value, list) and len(value) == 2:
             row[f"{key}_low"], row[f"{key}_high"] = value
@@ -707,7 +601,13 @@ def write_sweep_table(sweep: Sweep, out: Path) -> list[dict[str, Any]]:
             meta = json.loads((folder / EXPERIMENT_FILE).read_text())
             if meta.get("hash") == e.hash:
                 summary = json.loads((folder / "summary.json").read_text())
-                row.update({"status": "done", **_flat(summary), "wall_s": meta.get("wall_s")})
+                row.update(
+                    {
+                        "status": "done",
+                        **_flat(family_of(e.cfg).sweep_row(summary)),
+                        "wall_s": meta.get("wall_s"),
+                    }
+                )
         except (OSError, ValueError):
             pass
         rows.append(row)
