@@ -1,6 +1,7 @@
 """TOML loading of the paper learner's config, with validation (host only).
 
-``TrainConfig`` itself lives in the core (``jaxswarm.core.config``, pure); it is re-exported here.
+``TrainConfig`` itself lives beside its learner (``jaxswarm.agents.paper.config``, pure); it is
+re-exported here.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-from jaxswarm.core.config import (
+from jaxswarm.agents.paper.config import (
     PAPER_AGENT_STEP_BUDGET,
     ConfigError,
     TrainConfig,

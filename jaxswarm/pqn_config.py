@@ -1,6 +1,7 @@
-"""TOML loading of the PQN learner's config (host only); ``PQNConfig`` lives in the core.
+"""TOML loading of the PQN learner's config (host only); ``PQNConfig`` lives beside its learner
+(``jaxswarm.agents.pqn.config``).
 
-``PQNConfig`` (``jaxswarm.core.pqn_config``, pure) is re-exported here. A run folder's
+``PQNConfig`` (``jaxswarm.agents.pqn.config``, pure) is re-exported here. A run folder's
 ``config.toml`` written before a switch was removed may still hold it: at the value every kept
 result ran with (``REMOVED_KEYS``) it is read as that behaviour, at any other value it is an
 error naming the key.
@@ -13,11 +14,11 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from jaxswarm.agents.pqn.config import PQNConfig
 from jaxswarm.config import PRESETS_DIR, ConfigError, flatten_sections, read_toml
-from jaxswarm.core.env import NEW_CELL_REWARD
-from jaxswarm.core.pqn_config import PQNConfig
-from jaxswarm.core.tasks import TaskSpec
-from jaxswarm.core.views import ViewSpec
+from jaxswarm.env.env import NEW_CELL_REWARD
+from jaxswarm.env.tasks import TaskSpec
+from jaxswarm.env.views import ViewSpec
 
 __all__ = ["KEYS", "REMOVED_KEYS", "PQNConfig", "load_pqn_config", "pqn_config_from_dict"]
 

@@ -4,8 +4,8 @@
 over ``PaperHParams`` with 8 learning rates: one compilation of the training loop.
 ``--mode per-value`` (the only way before, commit 46c0786): one ``make_train`` per learning rate
 (``cfg.replace(learning_rate=lr)``), vmapped over the seeds: one compilation per value. It runs
-on either layout (``jaxswarm.core.train`` or the old ``jaxswarm.train``), so the before numbers
-come from the old code itself: ``cd <checkout of 46c0786> && PYTHONPATH=. python
+on either layout (``jaxswarm.agents.paper.train`` or the old ``jaxswarm.train``), so the before
+numbers come from the old code itself: ``cd <checkout of 46c0786> && PYTHONPATH=. python
 <this file> --mode per-value``.
 
 Compilations are counted with ``jax.monitoring``: every XLA backend compile of the process
@@ -27,8 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 try:
+    from jaxswarm.agents.paper.train import make_train, square_task
     from jaxswarm.config import TrainConfig, load_config, preset_path
-    from jaxswarm.core.train import make_train, square_task
 except ImportError:  # the layout before the reorganisation (commit 46c0786)
     from jaxswarm.train import make_train, square_task
 
@@ -64,7 +64,7 @@ def listen(event: str, duration: float, **_) -> None:
 
 
 def sweep_vmap(cfg: TrainConfig, keys: jax.Array):
-    from jaxswarm.core.paper import hparams_from_config
+    from jaxswarm.agents.paper.paper import hparams_from_config
 
     task = square_task(cfg)
     hp = hparams_from_config(cfg, task)

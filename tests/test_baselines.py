@@ -17,7 +17,7 @@ from jaxswarm.classic.planner import (
     plan_classic,
     validate_paths,
 )
-from jaxswarm.core import env
+from jaxswarm.env import env
 
 
 def l_shape() -> np.ndarray:

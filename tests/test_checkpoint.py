@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.train import make_stages, square_task
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.train import make_stages, square_task
 from jaxswarm.runtime import devices as dist
 from jaxswarm.store import checkpoint as ckpt
 from tests.conftest import assert_trees_equal, subprocess_env
@@ -113,7 +113,7 @@ import jax, numpy as np
 from jaxswarm.store import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.train import make_stages, square_task
+from jaxswarm.agents.paper.train import make_stages, square_task
 from jaxswarm.runtime.learners import paper_stages
 
 run_dir, slow = sys.argv[1], float(sys.argv[2])

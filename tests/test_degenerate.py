@@ -20,14 +20,15 @@ import numpy as np
 import pytest
 from flax import serialization
 
+from jaxswarm.agents.pqn import pqn
+from jaxswarm.agents.rollout import make_random_walk
 from jaxswarm.analysis.metrics import gap_percent
 from jaxswarm.cli import export as export_cli
 from jaxswarm.cli import fly as fly_cli
 from jaxswarm.cli import plan as plan_cli
 from jaxswarm.cli import sweep as sweep_cli
 from jaxswarm.cli import train as train_cli
-from jaxswarm.core import env, pqn
-from jaxswarm.core.rollout import make_random_walk
+from jaxswarm.env import env
 from jaxswarm.evaluate.coverage import Baselines, judge
 from jaxswarm.pqn_config import pqn_config_from_dict
 from jaxswarm.runtime.summary import classic_comparison

@@ -17,9 +17,9 @@ import jax
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.fit_kernel import bits_free_of_vmap
+from jaxswarm.agents.paper.train import make_stages
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.fit_kernel import bits_free_of_vmap
-from jaxswarm.core.train import make_stages
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.tasks import square_task
 from jaxswarm.runtime.training import RunnerCache, run_training
@@ -30,7 +30,7 @@ import sys
 import jax, numpy as np
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.train import square_task
+from jaxswarm.agents.paper.train import square_task
 from jaxswarm.runtime.learners import paper_stages
 
 CFG = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=4, epochs=1)

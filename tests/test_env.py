@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxswarm.core import env
+from jaxswarm.env import env
 from tests.reference_env import RefEnv
 
 NEW = 358.736076826821

@@ -7,12 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.nets import init_params
+from jaxswarm.agents.paper.train import make_train, square_task
+from jaxswarm.agents.rollout import make_greedy_episode
 from jaxswarm.analysis.metrics import LOCKSTEP_NOTE, greedy_stats
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
-from jaxswarm.core.nets import init_params
-from jaxswarm.core.rollout import make_greedy_episode
-from jaxswarm.core.train import make_train, square_task
+from jaxswarm.env import env
 from jaxswarm.evaluate.greedy import greedy_outcomes
 from jaxswarm.runtime.tasks import build_task
 

@@ -18,9 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper import fit_kernel, train
+from jaxswarm.agents.paper.paper import fit, make_optimizer
 from jaxswarm.config import ConfigError, TrainConfig, load_config
-from jaxswarm.core import fit_kernel, train
-from jaxswarm.core.paper import fit, make_optimizer
 from jaxswarm.kernels import build
 from jaxswarm.runtime.devices import map_blocks
 from jaxswarm.store.runs import config_to_toml

@@ -34,8 +34,8 @@ import numpy as np
 import pytest
 from flax import serialization
 
+from jaxswarm.agents.paper.train import make_train, square_task
 from jaxswarm.config import TrainConfig, load_config, preset_path
-from jaxswarm.core.train import make_train, square_task
 from jaxswarm.kernels import build
 from jaxswarm.runtime.devices import cpu_model, vector_isa
 from tests.xla_options import FAST_COMPILE

@@ -7,8 +7,8 @@ import jax
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.train import make_stages, square_task
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.train import make_stages, square_task
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime import guards
 from jaxswarm.runtime.learners import paper_stages

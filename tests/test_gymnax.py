@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("gymnax")
 rejax = pytest.importorskip("rejax")
 
-from jaxswarm.core import env  # noqa: E402
+from jaxswarm.env import env  # noqa: E402
 from jaxswarm.integrations.gymnax import CoverageEnv, decode_joint, encode_joint  # noqa: E402
 
 HOLED = np.ones((3, 4), bool)
@@ -99,7 +99,7 @@ def test_rejax_pqn_trains_on_it_for_a_few_updates(k):
 
 
 def test_centred_observations_are_the_pqn_learners_view_and_shaped_rewards_its_rewards():
-    from jaxswarm.core import views
+    from jaxswarm.env import views
 
     task = env.make_params(HOLED, (0, 0), 2, max_steps=30)
     spec = views.ViewSpec(mode="full", max_uavs=3)

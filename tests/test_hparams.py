@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.paper import PaperHParams, hparams_from_config
+from jaxswarm.agents.paper.train import make_train, square_task
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.paper import PaperHParams, hparams_from_config
-from jaxswarm.core.train import make_train, square_task
 from tests.conftest import assert_weights_agree
 from tests.xla_options import FAST_COMPILE
 

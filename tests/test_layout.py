@@ -17,21 +17,30 @@ import pytest
 from tests.conftest import subprocess_env
 
 PACKAGE = Path(__file__).resolve().parent.parent / "jaxswarm"
+JITTED = ("jaxswarm.env", "jaxswarm.agents")  # the pure-JAX core: jitted and vmapped
 HOST_LIBRARIES = {"shapely", "pyproj", "matplotlib", "tqdm", "scipy", "argparse", "csv", "os"}
 
 # module prefix -> jaxswarm modules it may import (prefix match); None: anything in jaxswarm.
 # The layers run one way: core (pure JAX) <- store (run folders) <- analysis (NumPy, SciPy,
 # matplotlib) and evaluate (jitted baselines, judging) <- runtime (the one runner) <- cli.
 MAY_IMPORT = {
-    "jaxswarm.config": ("jaxswarm.core.config",),
-    "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.core"),
+    "jaxswarm.config": ("jaxswarm.agents.paper.config",),
+    "jaxswarm.pqn_config": ("jaxswarm.config", "jaxswarm.agents", "jaxswarm.env"),
     # the configs' dataclasses live in the core; their TOML loading (config, pqn_config) above it
-    "jaxswarm.core": ("jaxswarm.core", "jaxswarm.kernels"),
+    # pure JAX: the environment imports only itself; the learners the environment and kernels
+    "jaxswarm.env": ("jaxswarm.env",),
+    "jaxswarm.agents": ("jaxswarm.agents", "jaxswarm.env", "jaxswarm.kernels"),
     # the C++ FFI kernels and their build on first use: below the core, importing nothing
     "jaxswarm.kernels": (),
     "jaxswarm.geo": ("jaxswarm.geo",),
-    "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.core.actions"),
-    "jaxswarm.store": ("jaxswarm.store", "jaxswarm.core", "jaxswarm.config", "jaxswarm.pqn_config"),
+    "jaxswarm.classic": ("jaxswarm.classic", "jaxswarm.env.actions"),
+    "jaxswarm.store": (
+        "jaxswarm.store",
+        "jaxswarm.agents",
+        "jaxswarm.env",
+        "jaxswarm.config",
+        "jaxswarm.pqn_config",
+    ),
     "jaxswarm.analysis": (
         "jaxswarm.analysis",
         "jaxswarm.store",
@@ -44,7 +53,8 @@ MAY_IMPORT = {
         "jaxswarm.analysis",
         "jaxswarm.store",
         "jaxswarm.classic",
-        "jaxswarm.core",
+        "jaxswarm.agents",
+        "jaxswarm.env",
         "jaxswarm.config",
         "jaxswarm.pqn_config",
     ),
@@ -54,7 +64,8 @@ MAY_IMPORT = {
         "jaxswarm.analysis",
         "jaxswarm.store",
         "jaxswarm.kernels",
-        "jaxswarm.core",
+        "jaxswarm.agents",
+        "jaxswarm.env",
         "jaxswarm.geo",
         "jaxswarm.classic",
         "jaxswarm.config",
@@ -63,7 +74,8 @@ MAY_IMPORT = {
     ),
     "jaxswarm.bench": (
         "jaxswarm.bench",
-        "jaxswarm.core",
+        "jaxswarm.agents",
+        "jaxswarm.env",
         "jaxswarm.config",
         "jaxswarm.pqn_config",
         "jaxswarm.runtime",
@@ -71,7 +83,7 @@ MAY_IMPORT = {
         "jaxswarm.evaluate",
         "jaxswarm.integrations",
     ),
-    "jaxswarm.integrations": ("jaxswarm.core",),
+    "jaxswarm.integrations": ("jaxswarm.env",),
     "jaxswarm.cli": None,
 }
 # what analysis and the run-folder reader may never load, even through another module
@@ -120,8 +132,8 @@ def test_imports_follow_the_layout(module, path):
 
 @pytest.mark.parametrize(
     "module, path",
-    [(m, p) for m, p in _modules() if m.startswith("jaxswarm.core")],
-    ids=[m for m, _ in _modules() if m.startswith("jaxswarm.core")],
+    [(m, p) for m, p in _modules() if m.startswith(JITTED)],
+    ids=[m for m, _ in _modules() if m.startswith(JITTED)],
 )
 def test_core_imports_no_host_library(module, path):
     host = {name for name in _imports(path) if name.split(".")[0] in HOST_LIBRARIES}
@@ -143,7 +155,7 @@ def test_rules_cover_every_subpackage():
     covered = {prefix.split(".")[1] for prefix in MAY_IMPORT}
     assert packages - {"data"} <= covered
     # and the rules are not vacuous: the core really does import the environment
-    assert "jaxswarm.core" in {n.rsplit(".", 1)[0] for n in _imports(PACKAGE / "core/train.py")}
+    assert any(n.startswith("jaxswarm.env") for n in _imports(PACKAGE / "agents/paper/train.py"))
 
 
 def test_analysis_and_the_run_folder_reader_load_no_jax():

@@ -16,11 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
-from jaxswarm.core import replay as rb
-from jaxswarm.core.nets import QNetwork, apply_collapsed, init_params
-from jaxswarm.core.paper import (
+from jaxswarm.agents.paper import replay as rb
+from jaxswarm.agents.paper.nets import QNetwork, apply_collapsed, init_params
+from jaxswarm.agents.paper.paper import (
     allowed_actions,
     fit,
     hparams_from_config,
@@ -34,6 +32,8 @@ from jaxswarm.core.paper import (
     training_input,
     visited_channel,
 )
+from jaxswarm.config import TrainConfig
+from jaxswarm.env import env
 from tests.conftest import assert_weights_agree
 from tests.xla_options import FAST_COMPILE
 

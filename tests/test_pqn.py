@@ -10,9 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.agents.pqn import pqn
+from jaxswarm.agents.pqn.pqn import HParams, lambda_returns
 from jaxswarm.config import ConfigError
-from jaxswarm.core import env, pqn
-from jaxswarm.core.pqn import HParams, lambda_returns
+from jaxswarm.env import env
 from jaxswarm.pqn_config import PQNConfig, load_pqn_config, pqn_config_from_dict
 from jaxswarm.store.runs import config_to_toml
 
@@ -414,8 +415,8 @@ def test_learning_probe_reaches_the_optimal_makespan():
 
 
 def test_greedy_episode_by_hand_a_looping_policy_is_not_finished():
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
-    from jaxswarm.core.views import ViewSpec
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
+    from jaxswarm.env.views import ViewSpec
 
     spec, view = TaskSpec(rows=1, cols=3, max_uavs=1), ViewSpec(max_uavs=1)
     prefer = jnp.array([[3.0, 0.0, 2.0, 1.0]])  # left, else right (up/down are masked on 1x3)
@@ -432,8 +433,8 @@ def test_greedy_episode_by_hand_a_looping_policy_is_not_finished():
 
 
 def test_loop_rescue_by_hand_takes_over_only_a_repeating_flight():
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
-    from jaxswarm.core.views import ViewSpec
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
+    from jaxswarm.env.views import ViewSpec
 
     spec, view = TaskSpec(rows=1, cols=3, max_uavs=1), ViewSpec(max_uavs=1)
     prefer = jnp.array([[3.0, 0.0, 2.0, 1.0]])  # left, else right: 1, 0, 1, 0, ... forever
@@ -453,8 +454,8 @@ def test_loop_rescue_by_hand_takes_over_only_a_repeating_flight():
 
 
 def test_loop_rescue_in_turn_with_two_uavs_finishes_what_loops():
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
-    from jaxswarm.core.views import ViewSpec
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
+    from jaxswarm.env.views import ViewSpec
 
     spec, view = TaskSpec(rows=2, cols=4, max_uavs=2), ViewSpec(max_uavs=2)
     task = task_from_params(env.make_params(np.ones((2, 4)), (0, 0), 2, max_steps=20), spec)
@@ -478,14 +479,14 @@ def _unvisited_side(obs: jax.Array) -> jax.Array:
 
 
 def _corridor(uavs: int, max_steps: int = 6):
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
 
     spec = TaskSpec(rows=1, cols=3, max_uavs=uavs)
     return task_from_params(env.make_params(np.ones((1, 3)), (0, 1), uavs, max_steps), spec)
 
 
 def test_deciding_in_turn_by_hand_the_second_uav_sees_the_first_ones_cell():
-    from jaxswarm.core import swarm, views
+    from jaxswarm.env import swarm, views
 
     view, task = views.ViewSpec(max_uavs=2), _corridor(2)
     state = swarm.reset(task)
@@ -513,7 +514,7 @@ def test_deciding_in_turn_by_hand_the_second_uav_sees_the_first_ones_cell():
 
 @pytest.mark.parametrize("sequential, steps", [(False, 3), (True, 1)])
 def test_greedy_episode_in_turn_covers_the_corridor_in_one_step(sequential, steps):
-    from jaxswarm.core import views
+    from jaxswarm.env import views
 
     ep = pqn.greedy_episode(
         jax.vmap(_unvisited_side), views.ViewSpec(max_uavs=2), True, _corridor(2), 6, sequential
@@ -523,8 +524,8 @@ def test_greedy_episode_in_turn_covers_the_corridor_in_one_step(sequential, step
 
 
 def test_the_cells_chosen_in_turn_are_where_the_step_moves_the_uavs():
-    from jaxswarm.core import swarm, views
-    from jaxswarm.core.tasks import TaskSpec, sample_task
+    from jaxswarm.env import swarm, views
+    from jaxswarm.env.tasks import TaskSpec, sample_task
 
     spec = TaskSpec(mode="sampled", rows=5, cols=6, max_uavs=3)
     view = views.ViewSpec(max_uavs=3)
@@ -580,8 +581,8 @@ def test_following_the_frontier_guide_covers_a_map_with_holes(uavs, sequential):
     """The guide's greedy policy (the nearest-frontier heuristic, ``views.guide_q``) never loops:
     every move it flags shortens the path to an unvisited cell, so each UAV keeps reaching new
     cells until none is left. An unguided policy that prefers "left" loops at once."""
-    from jaxswarm.core import views
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.env import views
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
 
     mask = np.ones((6, 7), bool)
     mask[1:4, 2] = mask[4, 4:6] = False  # a wall and a block
@@ -607,8 +608,8 @@ def test_a_strong_guide_prior_makes_the_untrained_network_a_nearest_frontier_pol
     """Q = MLP + prior x flags: with a prior far above the untrained MLP's spread, every greedy
     move is one the guide flags (the MLP only breaks ties among them), so the flight cannot loop;
     without the prior, the untrained network's moves ignore the flags."""
-    from jaxswarm.core import views
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.env import views
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
 
     mask = np.ones((5, 6), bool)
     mask[1:4, 2] = False
@@ -654,9 +655,9 @@ def test_a_strong_heuristic_prior_makes_the_untrained_network_the_heuristic(uavs
     with "flagged" the MLP breaks the ties, and the same network flies another path;
     "heuristic-alone" (the config's network, ``pqn.network_of``) flies the heuristic's path with
     1 UAV and the flagged prior's with 2."""
-    from jaxswarm.core import views
-    from jaxswarm.core.qnets import QMLP
-    from jaxswarm.core.tasks import TaskSpec, task_from_params
+    from jaxswarm.agents.pqn.qnets import QMLP
+    from jaxswarm.env import views
+    from jaxswarm.env.tasks import TaskSpec, task_from_params
 
     mask = np.ones((6, 7), bool)  # non-square, a hole and a notch
     mask[1:4, 3] = False

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm.core import pqn
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.runtime.pqn_training import eval_progress, run_pqn
 from jaxswarm.runtime.training import Checkpointing, ResumeError
 from jaxswarm.store import checkpoint as ckpt

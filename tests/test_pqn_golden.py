@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from flax import serialization
 
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.config import preset_path
-from jaxswarm.core import pqn
 from jaxswarm.pqn_config import load_pqn_config
 from jaxswarm.runtime.devices import vector_isa
 from tests.xla_options import FAST_COMPILE

@@ -8,9 +8,9 @@ import jax
 import numpy as np
 import pytest
 
+from jaxswarm.agents.rollout import make_random_walk
 from jaxswarm.classic.bounds import makespan_lower_bound
-from jaxswarm.core import env
-from jaxswarm.core.rollout import make_random_walk
+from jaxswarm.env import env
 
 
 @pytest.mark.parametrize("num_uavs", [1, 2])

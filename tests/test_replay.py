@@ -15,7 +15,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxswarm.core import replay as rb
+from jaxswarm.agents.paper import replay as rb
 
 OBS_DIM = 6
 

@@ -12,13 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
-from jaxswarm.core import replay as rb
-from jaxswarm.core.nets import init_params
-from jaxswarm.core.paper import hparams_from_config, make_optimizer
-from jaxswarm.core.rollout import make_greedy_episode
-from jaxswarm.core.train import (
+from jaxswarm.agents.paper import replay as rb
+from jaxswarm.agents.paper.nets import init_params
+from jaxswarm.agents.paper.paper import hparams_from_config, make_optimizer
+from jaxswarm.agents.paper.train import (
     ENV_STREAM,
     all_turns,
     end_episode,
@@ -28,6 +25,9 @@ from jaxswarm.core.train import (
     train_step,
     uav_turn,
 )
+from jaxswarm.agents.rollout import make_greedy_episode
+from jaxswarm.config import TrainConfig
+from jaxswarm.env import env
 
 # 2x3 (non-square), 2 UAVs from (0, 0); small net and memory: every piece compiles in seconds
 CFG = TrainConfig(rows=2, cols=3, num_uavs=2, episodes=3, max_steps=7, hidden=8, memory_size=5)

@@ -595,7 +595,7 @@ def test_defect_ablation_switches_exactly_one_defect_of_the_as_coded_preset():
     taken from jaxswarm/presets/original-code.toml (one switch, or the six constants together), and
     together they cover every difference but ``holes_as_visited`` (no effect on square maps)."""
     from jaxswarm.config import load_config
-    from jaxswarm.core import env as env_module
+    from jaxswarm.env import env as env_module
 
     rewards = {
         "new_cell_reward": env_module.NEW_CELL_REWARD,

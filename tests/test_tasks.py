@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from jaxswarm.classic.bounds import lower_bounds, reachable_mask
-from jaxswarm.core import env, swarm
-from jaxswarm.core.swarm import RewardParams
-from jaxswarm.core.tasks import (
+from jaxswarm.env import env, swarm
+from jaxswarm.env.swarm import RewardParams
+from jaxswarm.env.tasks import (
     TaskSpec,
     counting_bound,
     reachable,

@@ -17,11 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.nets import apply_collapsed
+from jaxswarm.agents.paper.paper import observe
+from jaxswarm.agents.paper.train import agent_steps, make_stages, make_train, square_task
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
-from jaxswarm.core.nets import apply_collapsed
-from jaxswarm.core.paper import observe
-from jaxswarm.core.train import agent_steps, make_stages, make_train, square_task
+from jaxswarm.env import env
 from tests.xla_options import FAST_COMPILE
 
 KEYS = jax.random.split(jax.random.key(0), 3)

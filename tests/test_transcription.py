@@ -29,10 +29,10 @@ import jax
 import numpy as np
 import pytest
 
+from jaxswarm.agents.paper.paper import training_input
+from jaxswarm.agents.paper.train import make_stages, train_step
 from jaxswarm.config import load_config, preset_path
-from jaxswarm.core import env
-from jaxswarm.core.paper import training_input
-from jaxswarm.core.train import make_stages, train_step
+from jaxswarm.env import env
 from tests.xla_options import FAST_COMPILE
 
 MOVES = {0: (0, -1), 1: (-1, 0), 2: (0, 1), 3: (1, 0)}  # left, up, right, down (Config.py)

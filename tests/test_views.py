@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.core import views
-from jaxswarm.core.views import BLOCKED, OTHERS, UNVISITED, ViewSpec
+from jaxswarm.env import views
+from jaxswarm.env.views import BLOCKED, OTHERS, UNVISITED, ViewSpec
 
 # 3x4 map, hole at (1, 2); UAV 0 at (0, 0), UAV 1 at (2, 3); visited: (0, 0), (0, 1), (2, 3)
 VISITABLE = np.ones((3, 4), bool)

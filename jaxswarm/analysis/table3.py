@@ -384,7 +384,7 @@ def _intro_lines(ctx: dict[str, Any]) -> list[str]:
         "steps of a solved episode (best and median over all solved episodes of all seeds); "
         "'seeds >= paper' is the share of seeds whose solution count matches or beats the "
         "paper's count; PA = valid / total actions per seed, median across seeds; bound = "
-        "ceil((cells - 1) / UAVs). Random walk: the chance baseline (jaxswarm.core.rollout), "
+        "ceil((cells - 1) / UAVs). Random walk: the chance baseline (jaxswarm.agents.rollout), "
         "every UAV moving uniformly at random with nothing learning, on the same map, budget, "
         "seeds and episodes: its solutions per seed, mean [95% t-CI]; 'vs walk' is the "
         "two-sided Mann-Whitney U test of the learner's solutions per seed against the walk's, "

@@ -24,12 +24,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
+from jaxswarm.agents.paper import train
+from jaxswarm.agents.paper.fit_kernel import bits_free_of_vmap, resolve_forward
+from jaxswarm.agents.paper.paper import fit
 from jaxswarm.bench import hlo
 from jaxswarm.bench.timing import interleaved_times, median_time
 from jaxswarm.config import TrainConfig, load_config
-from jaxswarm.core import train
-from jaxswarm.core.fit_kernel import bits_free_of_vmap, resolve_forward
-from jaxswarm.core.paper import fit
 from jaxswarm.runtime import compile_cache
 from jaxswarm.runtime.devices import map_blocks
 

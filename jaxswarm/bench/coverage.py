@@ -34,9 +34,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.config import preset_path
-from jaxswarm.core import env, pqn, views
-from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.env import env, views
+from jaxswarm.env.env import NUM_ACTIONS
 from jaxswarm.pqn_config import PQNConfig, load_pqn_config
 
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from jaxswarm.core import env
+from jaxswarm.env import env
 
 # Random actions are the top 2 bits of a uint32 draw, exact only for four actions.
 assert env.NUM_ACTIONS == 4, "bench_env draws actions as 2 random bits"

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.env.env import NUM_ACTIONS
 
 F32 = 4  # bytes
 

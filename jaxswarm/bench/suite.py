@@ -7,6 +7,7 @@ import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
+from jaxswarm.agents.paper.fit_kernel import kernel_unavailable, resolve_forward
 from jaxswarm.bench import coverage as bench_coverage
 from jaxswarm.bench import env as bench_env
 from jaxswarm.bench.cases import fit_profile, headline_run, learner_throughput
@@ -14,7 +15,6 @@ from jaxswarm.bench.flops import cost_of
 from jaxswarm.bench.plan import Plan, plan_for
 from jaxswarm.bench.probes import peak_matmul, peak_matmul_one_core, size_name, stream_bandwidth
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.fit_kernel import kernel_unavailable, resolve_forward
 
 LearnerKey = tuple[int, int, int, int, str]  # rows, cols, uavs, seeds, controller
 

@@ -1,6 +1,6 @@
 """Makespan lower bounds of the coverage task, and the grid graph they share with the planners.
 
-Host-only NumPy/Python. The task is the environment's (``jaxswarm.core.env``): a ``(rows, cols)``
+Host-only NumPy/Python. The task is the environment's (``jaxswarm.env.env``): a ``(rows, cols)``
 bool mask of visitable cells, ``k`` UAVs starting at one shared ``(row, col)`` cell or at
 ``(k, 2)`` per-UAV cells, moving one cell per step, all at once. Cells no start can reach
 (4-connected) are ignored. A bound is in simultaneous steps (moves of the longest path).
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxswarm.core.actions import MOVES
+from jaxswarm.env.actions import MOVES
 
 
 class BaselineInputError(ValueError):

@@ -1,6 +1,6 @@
 """Classic (non-learning) coverage planners, host-only NumPy/Python.
 
-The task is the environment's (``jaxswarm.core.env``): a ``(rows, cols)`` bool mask of visitable
+The task is the environment's (``jaxswarm.env.env``): a ``(rows, cols)`` bool mask of visitable
 cells, ``k`` UAVs starting at one shared ``(row, col)`` cell or at ``(k, 2)`` per-UAV cells, moving
 left/up/right/down all at once, one cell per step, onto visitable cells only. Every visitable cell
 reachable (4-connected) from a start must be visited by some UAV; cells no start can reach are
@@ -51,7 +51,7 @@ from jaxswarm.classic.bounds import (
     flood,
     lower_bound,
 )
-from jaxswarm.core.actions import DOWN, LEFT, MOVES, RIGHT, UP
+from jaxswarm.env.actions import DOWN, LEFT, MOVES, RIGHT, UP
 
 _OPPOSITE = (RIGHT, DOWN, LEFT, UP)
 _NAMES = "LURD"

@@ -18,6 +18,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.cli.common import (
     UserError,
     checkpointing_of,
@@ -26,8 +27,8 @@ from jaxswarm.cli.common import (
     field_options,
 )
 from jaxswarm.config import ConfigError, flatten_sections, read_toml
-from jaxswarm.core import env, pqn
-from jaxswarm.core.tasks import counting_bound
+from jaxswarm.env import env
+from jaxswarm.env.tasks import counting_bound
 from jaxswarm.evaluate.coverage import baselines, format_table, judge, judge_run
 from jaxswarm.geo import drone
 from jaxswarm.geo.field import parse_map

@@ -17,12 +17,13 @@ import jax
 import numpy as np
 from scipy import stats
 
+from jaxswarm.agents.pqn import pqn
+from jaxswarm.agents.rollout import make_random_walk
 from jaxswarm.analysis.stats import holm, mann_whitney
 from jaxswarm.classic.bounds import lower_bound
 from jaxswarm.classic.planner import plan_classic
-from jaxswarm.core import env, pqn
-from jaxswarm.core.rollout import make_random_walk
-from jaxswarm.core.tasks import TaskSpec, task_from_params
+from jaxswarm.env import env
+from jaxswarm.env.tasks import TaskSpec, task_from_params
 from jaxswarm.pqn_config import PQNConfig
 
 WALK_EPISODES = 64  # random-walk episodes per task

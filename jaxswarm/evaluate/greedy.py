@@ -7,8 +7,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxswarm.agents.rollout import make_greedy_episode
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.rollout import make_greedy_episode
 
 
 def greedy_outcomes(cfg: TrainConfig, task: Any, net: dict) -> dict[str, Any]:

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.analysis.metrics import makespan_text
 from jaxswarm.classic.bounds import lower_bound
-from jaxswarm.core import pqn
 from jaxswarm.evaluate.coverage import (
     TABLE_COLUMNS,
     coverage_markdown,

@@ -8,9 +8,9 @@ import functools
 import jax
 import numpy as np
 
+from jaxswarm.agents.rollout import make_random_walk
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.env import square_params
-from jaxswarm.core.rollout import make_random_walk
+from jaxswarm.env.env import square_params
 
 
 @functools.lru_cache(maxsize=64)
@@ -22,7 +22,7 @@ def _walk_found(rows: int, cols: int, k: int, budget: int, seeds: int, episodes:
 
 
 def random_walk(cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The chance baseline of an experiment (``jaxswarm.core.rollout``): uniform random moves on
+    """The chance baseline of an experiment (``jaxswarm.agents.rollout``): uniform random moves on
     its square map, UAVs, step budget, seeds and episodes, nothing learning.
 
     Returns ``(solutions per seed (seeds,), makespans of every solved episode)``. Deterministic

@@ -1,7 +1,7 @@
 """The coverage environment as a gymnax ``Environment``, single-UAV and multi-UAV.
 
 gymnax is an optional extra (``pip install 'jaxswarm[rejax]'``): importing this module without it
-raises ``ImportError`` with the install line. The wrapper plays ``jaxswarm.core.env`` unchanged;
+raises ``ImportError`` with the install line. The wrapper plays ``jaxswarm.env.env`` unchanged;
 it only changes the interface:
 
 - **Actions.** One ``Discrete(4 ** k)`` action per step, the joint move of the ``k`` UAVs in
@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm.core import env, views
+from jaxswarm.env import env, views
 
 try:
     from gymnax.environments import environment, spaces

@@ -40,9 +40,9 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxswarm.agents.paper.fit_kernel import bits_free_of_vmap
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.env import EnvParams
-from jaxswarm.core.fit_kernel import bits_free_of_vmap
+from jaxswarm.env.env import EnvParams
 from jaxswarm.kernels.build import CACHE_ENV as CACHE_ENV  # the variable naming the folder
 from jaxswarm.kernels.build import cache_root
 from jaxswarm.runtime import devices as dist

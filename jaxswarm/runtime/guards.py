@@ -16,9 +16,9 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxswarm.agents.paper.train import make_stages
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.env import NUM_ACTIONS
-from jaxswarm.core.train import make_stages
+from jaxswarm.env.env import NUM_ACTIONS
 from jaxswarm.runtime.devices import is_key
 
 DEFAULT_FRACTION = 0.7  # of the available memory a run may plan to use

@@ -14,11 +14,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxswarm.agents.paper.fit_kernel import bits_free_of_vmap
+from jaxswarm.agents.paper.train import make_stages
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import pqn
-from jaxswarm.core.env import EnvParams
-from jaxswarm.core.fit_kernel import bits_free_of_vmap
-from jaxswarm.core.train import make_stages
+from jaxswarm.env.env import EnvParams
 from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime.devices import Stages
 

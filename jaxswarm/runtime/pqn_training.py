@@ -18,7 +18,8 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from jaxswarm.core import env, pqn
+from jaxswarm.agents.pqn import pqn
+from jaxswarm.env import env
 from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.learners import pqn_stages

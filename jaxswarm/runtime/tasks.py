@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from jaxswarm.config import TrainConfig
-from jaxswarm.core import env
+from jaxswarm.env import env
 from jaxswarm.geo import drone, field
 
 

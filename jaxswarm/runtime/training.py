@@ -25,9 +25,9 @@ import jax
 import numpy as np
 from jax.experimental import multihost_utils
 
+from jaxswarm.agents.paper.fit_kernel import FALLBACK, resolve_forward
+from jaxswarm.agents.paper.train import TrainState
 from jaxswarm.config import TrainConfig
-from jaxswarm.core.fit_kernel import FALLBACK, resolve_forward
-from jaxswarm.core.train import TrainState
 from jaxswarm.runtime import calibrate, guards
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.learners import paper_stages

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from jaxswarm.core import pqn
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.pqn_config import PQNConfig
 from jaxswarm.store.files import atomic_write_bytes, atomic_write_text
 from jaxswarm.store.runs import config_to_toml

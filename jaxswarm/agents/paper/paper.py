@@ -15,11 +15,12 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm.core import env, fit_kernel
-from jaxswarm.core import replay as rb
-from jaxswarm.core.config import TrainConfig
-from jaxswarm.core.env import MOVES, NUM_ACTIONS, EnvParams
-from jaxswarm.core.nets import QNetwork, apply_collapsed
+from jaxswarm.agents.paper import fit_kernel
+from jaxswarm.agents.paper import replay as rb
+from jaxswarm.agents.paper.config import TrainConfig
+from jaxswarm.agents.paper.nets import QNetwork, apply_collapsed
+from jaxswarm.env import env
+from jaxswarm.env.env import MOVES, NUM_ACTIONS, EnvParams
 
 
 @struct.dataclass

@@ -72,7 +72,8 @@ class TrainConfig:
     # "folded-matmul" folds too, but its backward forms dW1 = G W2^T by a matmul, not by the
     # four multiply-adds that "folded" fuses into RMSprop (faster on some CPUs: results/bench);
     # "kernel" runs the whole fit (targets and both epochs) as one C++ kernel through jax.ffi,
-    # built on first use (core/fit_kernel.py; needs a C++ compiler, memory_size <= batch_size);
+    # built on first use (agents/paper/fit_kernel.py; needs a C++ compiler and
+    # memory_size <= batch_size);
     # "auto" (the default) is "kernel" where it can run, else "folded", and says why; a run
     # records the value it used (config.toml), never "auto"
     forward: Literal["auto", "kernel", "folded", "folded-matmul", "plain"] = "auto"

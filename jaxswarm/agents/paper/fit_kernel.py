@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxswarm.core import replay as rb
-from jaxswarm.core.config import TrainConfig
+from jaxswarm.agents.paper import replay as rb
+from jaxswarm.agents.paper.config import TrainConfig
 from jaxswarm.kernels import build
 
 _LAYERS = (("hidden", "kernel"), ("hidden", "bias"), ("out", "kernel"), ("out", "bias"))

@@ -9,7 +9,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.env.env import NUM_ACTIONS
 
 
 class QNetwork(nn.Module):

@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm.core import env
-from jaxswarm.core.tasks import Task
+from jaxswarm.env import env
+from jaxswarm.env.tasks import Task
 
 Credit = Literal["every", "once"]
 

@@ -1,7 +1,7 @@
 """Typed, frozen configuration of the PQN learner (pure; TOML loading is ``jaxswarm.pqn_config``).
 
 Static fields (sizes, switches) shape the compiled program; the numeric hyperparameters are
-copied into ``jaxswarm.core.pqn.HParams`` leaves, so a sweep can vmap over them. The defaults
+copied into ``jaxswarm.agents.pqn.pqn.HParams`` leaves, so a sweep can vmap over them. The defaults
 are the preset ``configs/pqn.toml``. Each switch names the results that use its other value.
 """
 
@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Literal, get_type_hints
 
-from jaxswarm.core.config import ConfigError, check_type
-from jaxswarm.core.tasks import TaskSpec
-from jaxswarm.core.views import ViewSpec
+from jaxswarm.agents.paper.config import ConfigError, check_type
+from jaxswarm.env.tasks import TaskSpec
+from jaxswarm.env.views import ViewSpec
 
 _AT_LEAST_ONE = (
     *("rows", "cols", "num_uavs", "max_uavs", "width", "depth", "num_envs", "rollout_length"),

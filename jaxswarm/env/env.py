@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxswarm.core.actions import DOWN, LEFT, MOVES, RIGHT, UP  # noqa: F401 (re-exported)
+from jaxswarm.env.actions import DOWN, LEFT, MOVES, RIGHT, UP  # noqa: F401 (re-exported)
 
 # Reward constants of the published code (Config.py); the paper's Table 1 rounds them.
 NEW_CELL_REWARD = 358.736076826821

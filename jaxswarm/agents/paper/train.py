@@ -32,11 +32,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxswarm.core import env, fit_kernel
-from jaxswarm.core import replay as rb
-from jaxswarm.core.config import TrainConfig
-from jaxswarm.core.nets import init_params
-from jaxswarm.core.paper import (
+from jaxswarm.agents.paper import fit_kernel
+from jaxswarm.agents.paper import replay as rb
+from jaxswarm.agents.paper.config import TrainConfig
+from jaxswarm.agents.paper.nets import init_params
+from jaxswarm.agents.paper.paper import (
     PaperHParams,
     allowed_actions,
     fit,
@@ -50,6 +50,7 @@ from jaxswarm.core.paper import (
     task_step_budget,
     visited_channel,
 )
+from jaxswarm.env import env
 
 # ``env.step`` and ``env.reset`` ignore their keys (transitions and starts are deterministic).
 # They get keys of their own, ``fold_in(key, ENV_STREAM)``, so that no key is used twice. The tag

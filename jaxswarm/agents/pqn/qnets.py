@@ -20,8 +20,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from jaxswarm.core import views
-from jaxswarm.core.env import NUM_ACTIONS
+from jaxswarm.env import views
+from jaxswarm.env.env import NUM_ACTIONS
 
 
 class QMLP(nn.Module):

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxswarm.core import env
+from jaxswarm.env import env
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,11 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxswarm.core import env, swarm, views
-from jaxswarm.core.pqn_config import PQNConfig
-from jaxswarm.core.qnets import QMLP
-from jaxswarm.core.swarm import RewardParams
-from jaxswarm.core.tasks import (
+from jaxswarm.agents.pqn.config import PQNConfig
+from jaxswarm.agents.pqn.qnets import QMLP
+from jaxswarm.env import env, swarm, views
+from jaxswarm.env.swarm import RewardParams
+from jaxswarm.env.tasks import (
     Task,
     TaskSpec,
     counting_bound,

@@ -14,9 +14,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxswarm.core import env
-from jaxswarm.core.config import TrainConfig
-from jaxswarm.core.paper import (
+from jaxswarm.agents.paper.config import TrainConfig
+from jaxswarm.agents.paper.paper import (
     allowed_actions,
     next_drone_map,
     observe,
@@ -26,6 +25,7 @@ from jaxswarm.core.paper import (
     task_step_budget,
     visited_channel,
 )
+from jaxswarm.env import env
 
 
 class Outcome(struct.PyTreeNode):

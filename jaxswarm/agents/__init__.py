@@ -1,0 +1,1 @@
+"""The learners, one folder each (its config, network and training), and what they share."""

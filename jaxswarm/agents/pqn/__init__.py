@@ -1,0 +1,1 @@
+"""The vectorised Q(lambda) learner in the style of PQN: config, network, training."""

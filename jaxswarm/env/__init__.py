@@ -1,0 +1,1 @@
+"""The environment (pure JAX): the grid, the UAVs' moves and rewards, tasks, observations."""
