@@ -18,6 +18,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+from jaxswarm.agents.pqn import pqn
 from jaxswarm.cli.common import (
     UserError,
     checkpointing_of,
@@ -26,8 +27,7 @@ from jaxswarm.cli.common import (
     print_field_flight,
 )
 from jaxswarm.config import ConfigError, flatten_sections, read_toml
-from jaxswarm.core import pqn
-from jaxswarm.core.tasks import counting_bound
+from jaxswarm.env.tasks import counting_bound
 from jaxswarm.evaluate.coverage import format_table, judge_run
 from jaxswarm.geo.field import parse_map
 from jaxswarm.pqn_config import PQNConfig, pqn_config_from_dict

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxswarm.core import env
+from jaxswarm.env import env
 from jaxswarm.evaluate.coverage import baselines, judge
 from jaxswarm.geo import drone
 from jaxswarm.geo.field import Grid
