@@ -27,10 +27,10 @@ import jax.numpy as jnp
 import numpy as np
 
 try:
-    from jaxswarm.agents.paper.train import make_train, square_task
+    from jaxswarm.agents.paper.train import make_train, square_params_of
     from jaxswarm.config import TrainConfig, load_config, preset_path
 except ImportError:  # the layout before the reorganisation (commit 46c0786)
-    from jaxswarm.train import make_train, square_task
+    from jaxswarm.train import make_train, square_params_of
 
     from jaxswarm.config import TrainConfig, load_config
 
@@ -66,7 +66,7 @@ def listen(event: str, duration: float, **_) -> None:
 def sweep_vmap(cfg: TrainConfig, keys: jax.Array):
     from jaxswarm.agents.paper.paper import hparams_from_config
 
-    task = square_task(cfg)
+    task = square_params_of(cfg)
     hp = hparams_from_config(cfg, task)
     lrs = jnp.asarray(LEARNING_RATES, jnp.float32)
     hps = jax.tree.map(lambda leaf: jnp.broadcast_to(leaf, (len(lrs),)), hp)
@@ -80,7 +80,7 @@ def sweep_per_value(cfg: TrainConfig, keys: jax.Array):
     solved, visited = [], []
     for lr in LEARNING_RATES:
         one = cfg.replace(learning_rate=float(lr))
-        _, metrics = jax.jit(jax.vmap(make_train(one, square_task(one))))(keys)
+        _, metrics = jax.jit(jax.vmap(make_train(one, square_params_of(one))))(keys)
         solved.append(np.asarray(metrics.solved))
         visited.append(np.asarray(metrics.visited))
     return np.stack(solved), np.stack(visited)

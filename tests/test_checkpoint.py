@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxswarm.agents.paper.train import make_stages, square_task
+from jaxswarm.agents.paper.train import make_stages, square_params_of
 from jaxswarm.config import TrainConfig
 from jaxswarm.runtime import devices as dist
 from jaxswarm.store import checkpoint as ckpt
@@ -91,7 +91,7 @@ def test_latest_and_prune_per_process(tmp_path):
 def test_five_save_load_five_equals_ten_straight(controller, uavs, tmp_path):
     cfg = TrainConfig(rows=3, cols=3, num_uavs=uavs, episodes=10, max_steps=20, seeds=2, epochs=1)
     cfg = cfg.replace(controller=controller)
-    init, run = make_stages(cfg, square_task(cfg))
+    init, run = make_stages(cfg, square_params_of(cfg))
     start = jax.jit(jax.vmap(init))(dist.global_keys(0, 2))
     vrun = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
     straight = vrun(start, 10, 10_000)
@@ -113,12 +113,12 @@ import jax, numpy as np
 from jaxswarm.store import checkpoint as ckpt
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.agents.paper.train import make_stages, square_task
+from jaxswarm.agents.paper.train import make_stages, square_params_of
 from jaxswarm.runtime.learners import paper_stages
 
 run_dir, slow = sys.argv[1], float(sys.argv[2])
 cfg = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=12, max_steps=20, seeds=3, epochs=1)
-init, run = make_stages(cfg, square_task(cfg))
+init, run = make_stages(cfg, square_params_of(cfg))
 keys = dist.global_keys(cfg.seed, cfg.seeds)
 latest = ckpt.latest_checkpoint(run_dir)
 resume = None
@@ -131,7 +131,7 @@ def on_chunk(loop):
     dist.save_loop(run_dir, loop, {"config": cfg.to_dict()}, seed_chunk=2)
     time.sleep(slow)
 
-runner = dist.SeedRunner(paper_stages(cfg, square_task(cfg)), group=2)
+runner = dist.SeedRunner(paper_stages(cfg, square_params_of(cfg)), group=2)
 loop = dist.run_seeds(runner, keys, chunk_steps=6, resume=resume, on_chunk=on_chunk)
 leaves = [np.asarray(jax.random.key_data(x) if dist.is_key(x) else x)
           for x in jax.tree.leaves(loop.finished)]

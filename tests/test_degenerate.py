@@ -32,7 +32,7 @@ from jaxswarm.env import env
 from jaxswarm.evaluate.coverage import Baselines, judge
 from jaxswarm.pqn_config import pqn_config_from_dict
 from jaxswarm.runtime.summary import classic_comparison
-from jaxswarm.runtime.tasks import FieldOptions, Task, field_grid
+from jaxswarm.runtime.tasks import FieldOptions, RunTask, field_grid
 from jaxswarm.store.pqn_runs import LEARNER_KEY, PARAMS
 from jaxswarm.store.runs import config_to_toml
 
@@ -130,7 +130,7 @@ def test_ratios_at_a_bound_of_0_are_defined():
 def test_the_classic_comparison_of_a_one_cell_task_is_0_without_dividing(fields):
     grid, _ = field_grid(FieldOptions(fields["one"]))
     params = env.make_params(grid.visitable, grid.start, 2, max_steps=5)
-    task = Task(params, grid, (), "", "", {})
+    task = RunTask(params, grid, (), "", "", {})
     row = classic_comparison(task, 2, 0)
     assert (row["classic_makespan"], row["makespan_lower_bound_tight"]) == (0, 0)
     assert row["best_gap_to_classic_percent"] == 0.0 and row["classic_gap_percent"] == 0.0

@@ -21,7 +21,7 @@ from jaxswarm.agents.paper.fit_kernel import bits_free_of_vmap
 from jaxswarm.agents.paper.train import make_stages
 from jaxswarm.config import TrainConfig
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime.tasks import square_task
+from jaxswarm.runtime.tasks import square_params_of
 from jaxswarm.runtime.training import RunnerCache, run_training
 from tests.conftest import assert_trees_equal, subprocess_env
 
@@ -30,11 +30,11 @@ import sys
 import jax, numpy as np
 from jaxswarm.runtime import devices as dist
 from jaxswarm.config import TrainConfig
-from jaxswarm.agents.paper.train import square_task
+from jaxswarm.agents.paper.train import square_params_of
 from jaxswarm.runtime.learners import paper_stages
 
 CFG = TrainConfig(rows=3, cols=3, num_uavs=1, episodes=2, max_steps=20, seeds=4, epochs=1)
-STAGES = paper_stages(CFG, square_task(CFG))
+STAGES = paper_stages(CFG, square_params_of(CFG))
 KEYS = dist.global_keys(CFG.seed, CFG.seeds)
 
 def leaves(tree):
@@ -220,7 +220,7 @@ def test_a_block_of_one_is_played_unvmapped_only_where_the_bits_allow_it(forward
     cfg = TrainConfig(
         rows=3, cols=3, num_uavs=2, episodes=2, max_steps=12, seeds=2, forward=forward
     )
-    task = square_task(cfg)
+    task = square_params_of(cfg)
     cache = RunnerCache()
     result = run_training(cfg, task, devices=1, seed_block=1, cache=cache, log=lambda line: None)
     (runner,) = cache.entries.values()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxswarm.agents.paper.nets import init_params
-from jaxswarm.agents.paper.train import make_train, square_task
+from jaxswarm.agents.paper.train import make_train, square_params_of
 from jaxswarm.agents.rollout import make_greedy_episode
 from jaxswarm.analysis.metrics import LOCKSTEP_NOTE, greedy_stats
 from jaxswarm.config import TrainConfig
@@ -32,7 +32,7 @@ def stack(*nets: dict) -> dict:
 
 def test_a_network_that_always_goes_right_sweeps_a_row_and_one_that_goes_up_never_moves():
     cfg = TrainConfig(rows=1, cols=4, num_uavs=1, max_steps=10, hidden=8)
-    play = jax.jit(make_greedy_episode(cfg, square_task(cfg)))
+    play = jax.jit(make_greedy_episode(cfg, square_params_of(cfg)))
     right = play(always(env.RIGHT, cfg))
     assert bool(right.solved) and int(right.steps) == 3 and int(right.visited) == 4
     up = play(always(env.UP, cfg))
@@ -42,18 +42,18 @@ def test_a_network_that_always_goes_right_sweeps_a_row_and_one_that_goes_up_neve
 def test_per_uav_networks_each_fly_their_own_choice_and_a_global_one_is_shared():
     # 2x2 from (0, 0): UAV 0 always right, UAV 1 always down -> 3 cells, (1, 1) never
     cfg = TrainConfig(rows=2, cols=2, num_uavs=2, max_steps=6, hidden=8, controller="per-uav")
-    play = jax.jit(make_greedy_episode(cfg, square_task(cfg)))
+    play = jax.jit(make_greedy_episode(cfg, square_params_of(cfg)))
     m = play(stack(always(env.RIGHT, cfg), always(env.DOWN, cfg)))
     assert not bool(m.solved) and int(m.visited) == 3 and int(m.steps) == 6
     shared = cfg.replace(controller="global")
-    g = jax.jit(make_greedy_episode(shared, square_task(shared)))(always(env.RIGHT, shared))
+    g = jax.jit(make_greedy_episode(shared, square_params_of(shared)))(always(env.RIGHT, shared))
     assert int(g.visited) == 2  # both UAVs take the same move
 
 
 @pytest.mark.slow
 def test_trained_networks_evaluate_deterministically_with_and_without_jit():
     cfg = TrainConfig(rows=3, cols=4, num_uavs=2, episodes=2, seeds=2, max_steps=12)
-    task = square_task(cfg)
+    task = square_params_of(cfg)
     state, _ = jax.jit(jax.vmap(make_train(cfg, task)))(jax.random.split(jax.random.key(0), 2))
     play = make_greedy_episode(cfg, task)
     a = jax.jit(jax.vmap(play))(state.net)

@@ -123,7 +123,7 @@ def test_training_with_the_kernel_is_deterministic_and_learns(controller):
         controller=controller,
         forward="kernel",
     )
-    task = train.square_task(cfg)
+    task = train.square_params_of(cfg)
     run = jax.jit(train.make_train(cfg, task))
     (one, _), (same, _), (other, _) = (run(jax.random.key(s)) for s in (0, 0, 1))
     assert_trees_equal(one, same)
@@ -189,7 +189,7 @@ def test_kernel_trainings_are_bit_identical_across_seed_block_widths():
     cfg = TrainConfig(
         rows=4, cols=3, num_uavs=2, episodes=2, max_steps=10, seeds=4, forward="kernel"
     )
-    init, run = train.make_stages(cfg, train.square_task(cfg))
+    init, run = train.make_stages(cfg, train.square_params_of(cfg))
     states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.key(0), 4))
     until = jnp.int32(cfg.episodes)
 
@@ -218,7 +218,7 @@ def test_kernel_training_in_chunks_is_the_uninterrupted_training():
     cfg = TrainConfig(
         rows=3, cols=4, num_uavs=2, episodes=3, max_steps=9, seeds=1, forward="kernel"
     )
-    init, run = train.make_stages(cfg, train.square_task(cfg))
+    init, run = train.make_stages(cfg, train.square_params_of(cfg))
     run = jax.jit(run)
     start = init(jax.random.key(5))
     whole = run(start, jnp.int32(3))
@@ -264,7 +264,7 @@ def test_auto_without_a_compiler_trains_with_the_xla_fit_and_warns_once(monkeypa
     monkeypatch.setattr(fit_kernel, "kernel_unavailable", lambda: "no compiler (simulated)")
     fit_kernel._warn_once.cache_clear()
     cfg = TrainConfig(rows=3, cols=4, num_uavs=2, episodes=2, max_steps=9, seeds=1)
-    task = train.square_task(cfg)
+    task = train.square_params_of(cfg)
     with pytest.warns(UserWarning, match=r"forward: folded .*no compiler \(simulated\)") as seen:
         auto = jax.jit(train.make_train(cfg, task))(jax.random.key(2))
         jax.jit(train.make_train(cfg, task))(jax.random.key(3))
@@ -276,7 +276,7 @@ def test_auto_without_a_compiler_trains_with_the_xla_fit_and_warns_once(monkeypa
 
 def test_auto_with_the_kernel_is_the_kernel_bit_for_bit():
     cfg = TrainConfig(rows=4, cols=3, num_uavs=2, episodes=2, max_steps=9, seeds=1)
-    task = train.square_task(cfg)
+    task = train.square_params_of(cfg)
     auto = jax.jit(train.make_train(cfg, task))(jax.random.key(4))
     kernel = jax.jit(train.make_train(cfg.replace(forward="kernel"), task))(jax.random.key(4))
     folded = jax.jit(train.make_train(cfg.replace(forward="folded"), task))(jax.random.key(4))

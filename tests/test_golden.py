@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from jaxswarm.agents.paper.train import make_train, square_task
+from jaxswarm.agents.paper.train import make_train, square_params_of
 from jaxswarm.config import TrainConfig, load_config, preset_path
 from jaxswarm.kernels import build
 from jaxswarm.runtime.devices import cpu_model, vector_isa
@@ -142,7 +142,7 @@ def fingerprint_mismatch(net, expected) -> str | None:
 @pytest.mark.parametrize("preset, controller", sorted(PINS))
 def test_golden_run_is_bit_identical(preset, controller):
     cfg = load_config(preset_path(preset), BASE.replace(controller=controller))
-    train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
+    train = jax.jit(jax.vmap(make_train(cfg, square_params_of(cfg))), compiler_options=FAST_COMPILE)
     state, metrics = train(jax.random.split(jax.random.key(0), cfg.seeds))
     assert digest(metrics) == PINS[preset, controller], (
         f"{preset} {controller}: the episodes changed (jax {jax.__version__}; see the docstring)"
@@ -167,7 +167,7 @@ def test_golden_run_of_the_fit_kernel_is_bit_identical_on_a_pinned_cpu(preset, c
         pytest.skip(f"no fit-kernel pin for {machine} (its bits follow the build target)")
     base = BASE.replace(controller=controller, forward="kernel")
     cfg = load_config(preset_path(preset), base)
-    train = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
+    train = jax.jit(jax.vmap(make_train(cfg, square_params_of(cfg))), compiler_options=FAST_COMPILE)
     state, metrics = train(jax.random.split(jax.random.key(0), cfg.seeds))
     nets = hashlib.sha256(serialization.to_bytes(state.net)).hexdigest()[:16]
     assert (digest(metrics), nets) == pins[preset, controller], (
@@ -180,7 +180,7 @@ def test_the_fingerprint_fallback_catches_a_changed_learning_rate():
     one with a 1% larger learning rate (see the docstring for what it cannot see)."""
     cfg = load_config(preset_path("paper"), BASE)
     for rate, ok in ((cfg.learning_rate, True), (cfg.learning_rate * 1.01, False)):
-        run = make_train(cfg.replace(learning_rate=rate), square_task(cfg))
+        run = make_train(cfg.replace(learning_rate=rate), square_params_of(cfg))
         train = jax.jit(jax.vmap(run), compiler_options=FAST_COMPILE)
         state, _ = train(jax.random.split(jax.random.key(0), cfg.seeds))
         problem = fingerprint_mismatch(state.net, FINGERPRINTS["paper", "global"])

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxswarm.agents.paper.train import make_stages, square_task
+from jaxswarm.agents.paper.train import make_stages, square_params_of
 from jaxswarm.config import TrainConfig
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime import guards
@@ -25,7 +25,7 @@ def _bytes(tree) -> int:
 def test_state_estimate_is_the_bytes_of_a_real_state(controller):
     cfg = TrainConfig(rows=4, cols=3, num_uavs=2, episodes=3, max_steps=15, seeds=5)
     cfg = cfg.replace(controller=controller, ego_channel=controller == "per-uav")
-    params = square_task(cfg)
+    params = square_params_of(cfg)
     init, _ = make_stages(cfg, params)
     state = jax.jit(jax.vmap(init))(dist.global_keys(0, cfg.seeds))
     estimate = guards.estimate_run_bytes(cfg, params)
@@ -50,7 +50,7 @@ def test_state_bytes_counts_typed_keys_by_their_data():
 @pytest.fixture(scope="module")
 def tiny():
     """One compile of the tiny task's plain vmapped run, shared by the tests below."""
-    init, run = make_stages(TINY, square_task(TINY))
+    init, run = make_stages(TINY, square_params_of(TINY))
     keys = dist.global_keys(TINY.seed, TINY.seeds)
     vinit = jax.jit(jax.vmap(init))
     vrun = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
@@ -67,12 +67,12 @@ def test_total_estimate_within_factor_2_of_compiled_memory(tiny):
         pytest.skip("this backend reports no memory analysis")
     compiled = stats.argument_size_in_bytes + stats.output_size_in_bytes
     compiled += stats.temp_size_in_bytes - stats.alias_size_in_bytes
-    estimate = guards.estimate_run_bytes(TINY, square_task(TINY))["total"]
+    estimate = guards.estimate_run_bytes(TINY, square_params_of(TINY))["total"]
     assert compiled / 2 <= estimate <= 2 * compiled
 
 
 def test_check_memory_raises_one_line_with_a_seed_chunk_hint():
-    params = square_task(TINY)
+    params = square_params_of(TINY)
     per_seed = guards.estimate_run_bytes(TINY, params)["per_seed"]
     big = TINY.replace(seeds=100)
     with pytest.raises(guards.GuardError) as caught:
@@ -108,7 +108,7 @@ def test_seed_chunks_cover_every_seed_once():
 @pytest.mark.slow
 def test_seed_chunks_give_the_same_results_as_one_vmapped_run(tiny):
     init, run, keys, _, _, final = tiny
-    stages = paper_stages(TINY, square_task(TINY))
+    stages = paper_stages(TINY, square_params_of(TINY))
     runner = dist.SeedRunner(stages, group=2, block=TINY.seeds)
     loop = dist.run_seeds(runner, keys, chunk_steps=9)
     assert loop.group == 2 and loop.chunks >= 2

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from jaxswarm.agents.paper.paper import PaperHParams, hparams_from_config
-from jaxswarm.agents.paper.train import make_train, square_task
+from jaxswarm.agents.paper.train import make_train, square_params_of
 from jaxswarm.config import TrainConfig
 from tests.conftest import assert_weights_agree
 from tests.xla_options import FAST_COMPILE
@@ -29,7 +29,7 @@ def stacked(hp: PaperHParams, n: int, **values) -> PaperHParams:
 
 @pytest.fixture(scope="module")
 def sweep():
-    task = square_task(CFG)
+    task = square_params_of(CFG)
     train = chex.assert_max_traces(make_train(CFG, task), n=1)
     # (lr, seed): seeds inner, learning rates outer
     run = jax.jit(jax.vmap(jax.vmap(train, (0, None)), (None, 0)), compiler_options=FAST_COMPILE)
@@ -39,7 +39,9 @@ def sweep():
     separate = []
     for lr in LRS:
         cfg = CFG.replace(learning_rate=lr)
-        one = jax.jit(jax.vmap(make_train(cfg, square_task(cfg))), compiler_options=FAST_COMPILE)
+        one = jax.jit(
+            jax.vmap(make_train(cfg, square_params_of(cfg))), compiler_options=FAST_COMPILE
+        )
         separate.append(one(KEYS))
     return state, metrics, again, separate
 

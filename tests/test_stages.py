@@ -21,7 +21,7 @@ from jaxswarm.agents.paper.train import (
     end_episode,
     init_state,
     make_stages,
-    square_task,
+    square_params_of,
     train_step,
     uav_turn,
 )
@@ -31,7 +31,7 @@ from jaxswarm.env import env
 
 # 2x3 (non-square), 2 UAVs from (0, 0); small net and memory: every piece compiles in seconds
 CFG = TrainConfig(rows=2, cols=3, num_uavs=2, episodes=3, max_steps=7, hidden=8, memory_size=5)
-TASK = square_task(CFG)
+TASK = square_params_of(CFG)
 HP = hparams_from_config(CFG, TASK)
 BUDGET = 7
 # chex.all_variants but ``without_device``, which hands the pieces NumPy arrays (no ``.at``);

@@ -19,7 +19,7 @@ import pytest
 
 from jaxswarm.agents.paper.nets import apply_collapsed
 from jaxswarm.agents.paper.paper import observe
-from jaxswarm.agents.paper.train import agent_steps, make_stages, make_train, square_task
+from jaxswarm.agents.paper.train import agent_steps, make_stages, make_train, square_params_of
 from jaxswarm.config import TrainConfig
 from jaxswarm.env import env
 from tests.xla_options import FAST_COMPILE
@@ -44,7 +44,7 @@ PER_UAV = TrainConfig(
 
 
 def run_seeds(cfg: TrainConfig, keys=KEYS):
-    train = make_train(cfg, square_task(cfg))
+    train = make_train(cfg, square_params_of(cfg))
     return jax.jit(jax.vmap(train), compiler_options=FAST_COMPILE), keys
 
 
@@ -204,7 +204,7 @@ def test_persist_revisit_counter_never_decreases(per_uav_run):
 
 @pytest.fixture(scope="module")
 def stages():
-    init, run = make_stages(GLOBAL, square_task(GLOBAL))
+    init, run = make_stages(GLOBAL, square_params_of(GLOBAL))
     vinit = jax.jit(jax.vmap(init), compiler_options=FAST_COMPILE)
     counted = chex.assert_max_traces(run, n=1)  # one compilation for every chunk length
     vrun = jax.jit(jax.vmap(counted, in_axes=(0, None, None)), compiler_options=FAST_COMPILE)
@@ -320,7 +320,7 @@ def corridor_probe(request):
 @pytest.mark.slow
 def test_corridor_greedy_first_move_is_right(corridor_probe):
     cfg, state, _ = corridor_probe
-    task = square_task(cfg)
+    task = square_params_of(cfg)
     _, start = env.reset(None, task)
     here = env.positions_map(start, task)
     obs = observe(start.visited, here, start.positions[0], task, cfg).astype(jnp.float32)
@@ -335,7 +335,7 @@ def test_corridor_greedy_first_move_is_right(corridor_probe):
 @pytest.mark.slow
 def test_corridor_greedy_policy_covers_the_map(corridor_probe):
     cfg, state, metrics = corridor_probe
-    task = square_task(cfg)
+    task = square_params_of(cfg)
     for seed in range(cfg.seeds):
         net = jax.tree.map(lambda leaf, s=seed: leaf[s], state.net)
         actions, covered = greedy_rollout(net, task, cfg, 6)

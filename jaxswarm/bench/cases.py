@@ -208,7 +208,7 @@ def learner_throughput(
     """
     work = fixed_work(rows, cols, uavs, seeds, min_agent_steps)
     cfg = _learner_cfg(rows, cols, uavs, seeds, controller, work, forward)
-    init, run = train.make_stages(cfg, train.square_task(cfg))
+    init, run = train.make_stages(cfg, train.square_params_of(cfg))
     keys = jax.random.split(jax.random.key(cfg.seed), seeds)
     until = jnp.asarray(cfg.episodes, jnp.int32)
     if looped:
@@ -225,7 +225,7 @@ def learner_throughput(
 
 def _compiled_run(cfg: TrainConfig, states, until, seed_block: int | None):
     """``run`` of ``cfg`` compiled for ``states`` in the vmapped or seed-block layout."""
-    _, run = train.make_stages(cfg, train.square_task(cfg))
+    _, run = train.make_stages(cfg, train.square_params_of(cfg))
     if seed_block:
         vmap_one = not bits_free_of_vmap(cfg)
 

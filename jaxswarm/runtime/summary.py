@@ -9,10 +9,10 @@ from jaxswarm.analysis.metrics import gap_percent, summarise
 from jaxswarm.classic import planner
 from jaxswarm.config import TrainConfig
 from jaxswarm.evaluate.greedy import greedy_outcomes
-from jaxswarm.runtime.tasks import Task
+from jaxswarm.runtime.tasks import RunTask
 
 
-def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: float, executed):
+def summarise_run(cfg: TrainConfig, task: RunTask, state, compile_s: float, run_s: float, executed):
     """``summary.json``'s content: statistics across seeds plus how the run was made."""
 
     m = {name: np.asarray(value) for name, value in vars(state.metrics).items()}
@@ -36,7 +36,7 @@ def summarise_run(cfg: TrainConfig, task: Task, state, compile_s: float, run_s: 
     return summary
 
 
-def classic_comparison(task: Task, num_uavs: int, best: int | None) -> dict:
+def classic_comparison(task: RunTask, num_uavs: int, best: int | None) -> dict:
     """The classic planner's makespan and the tightest lower bound, beside the learner's best."""
     plan = planner.plan_classic(
         np.asarray(task.env_params.visitable), np.asarray(task.env_params.start), num_uavs

@@ -1,6 +1,6 @@
 """What a run covers (host only): the paper's square maps, or a real field rasterised for drones.
 
-A ``Task`` bundles the environment parameters the jitted core trains on with what the host needs
+A ``RunTask`` bundles the environment parameters the jitted core trains on with what the host needs
 around them: the grid (for flight plans and figures), the drones, how the step budget was chosen
 and a ``recipe`` that rebuilds the grid (``task.json`` of a run folder; ``jaxswarm-export``).
 """
@@ -19,7 +19,7 @@ from jaxswarm.geo import drone, field
 
 
 @dataclass(frozen=True)
-class Task:
+class RunTask:
     """What to cover: the environment parameters plus, for a real field, its grid and drones."""
 
     env_params: env.EnvParams
@@ -76,7 +76,7 @@ def require_cells_to_cover(grid: field.Grid, what: str) -> None:
     raise NothingToCover(f"{where}: nothing to cover, so nothing to train; {fix}")
 
 
-def square_task(cfg: TrainConfig) -> Task:
+def square_task(cfg: TrainConfig) -> RunTask:
     """The paper's map of the config: all cells visitable, every UAV starts at (0, 0)."""
     grid = field.square_grid(cfg.rows, cfg.cols)
     require_cells_to_cover(grid, f"{cfg.rows}x{cfg.cols} map")
@@ -89,14 +89,14 @@ def square_task(cfg: TrainConfig) -> Task:
     )
     text = f"{cfg.rows}x{cfg.cols} map, {cfg.num_uavs} UAV(s), {cfg.controller}"
     recipe = {"kind": "square", "rows": cfg.rows, "cols": cfg.cols}
-    return Task(params, grid, (), note, text, recipe)
+    return RunTask(params, grid, (), note, text, recipe)
 
 
 def build_task(
     cfg: TrainConfig,
     fld: FieldOptions | None = None,
     prepared: tuple[field.Grid, tuple[drone.DroneSpec, ...]] | None = None,
-) -> tuple[TrainConfig, Task]:
+) -> tuple[TrainConfig, RunTask]:
     """The square map of the config, or a real field rasterised from the drones' footprint.
 
     A field sets the config's grid shape, its UAV count (one per drone spec, unless given) and
@@ -137,7 +137,7 @@ def build_task(
         "overlap": list(fld.overlap),
         "photo_stop_s": photo_stop,
     }
-    return cfg, Task(params, grid, tuple(drones), note, text, recipe)
+    return cfg, RunTask(params, grid, tuple(drones), note, text, recipe)
 
 
 def field_options(recipe: dict[str, Any]) -> FieldOptions:

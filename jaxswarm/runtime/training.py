@@ -31,7 +31,7 @@ from jaxswarm.config import TrainConfig
 from jaxswarm.runtime import calibrate, guards
 from jaxswarm.runtime import devices as dist
 from jaxswarm.runtime.learners import paper_stages
-from jaxswarm.runtime.tasks import Task
+from jaxswarm.runtime.tasks import RunTask
 from jaxswarm.store import checkpoint as ckpt
 
 DEFAULT_CHUNK_STEPS = 200  # steps per compiled call between progress updates and checkpoints
@@ -249,7 +249,7 @@ def run_learner(
 
 def run_training(
     cfg: TrainConfig,
-    task: Task,
+    task: RunTask,
     *,
     devices: int | None = None,
     seed_block: int | Literal["auto"] | None = None,
@@ -331,7 +331,7 @@ def agree_forward(cfg: TrainConfig, platform: str) -> tuple[TrainConfig, str | N
 
 def resolve_seed_block(
     cfg: TrainConfig,
-    task: Task,
+    task: RunTask,
     mesh: Any,
     per_device: int,
     checkpointing: Checkpointing | None,

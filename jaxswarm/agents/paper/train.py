@@ -578,6 +578,6 @@ def make_train(
     return train
 
 
-def square_task(cfg: TrainConfig) -> env.EnvParams:
+def square_params_of(cfg: TrainConfig) -> env.EnvParams:
     """The paper's all-visitable ``rows x cols`` map with every UAV starting at (0, 0)."""
     return env.square_params(cfg.rows, cfg.cols, cfg.num_uavs, cfg.step_budget)
