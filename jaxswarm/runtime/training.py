@@ -198,27 +198,10 @@ def run_learner(
         )
     resumed_from = None if loop is None else loop.chunks
     compile_s = runner.compile()  # 0 for a cached runner
-    t0 = last_save = time.perf_counter()
-
-    def save(loop: dist.LoopState) -> None:
-        nonlocal last_save
-        run_s = run_before + time.perf_counter() - t0
-        dist.save_loop(
-            checkpointing.folder,
-            loop,
-            {**meta, "run_s": run_s},
-            seed_chunk=seed_chunk,
-            process=process,
-        )
-        last_save = time.perf_counter()
+    saver = _Saver(checkpointing, meta, seed_chunk, process, run_before)
 
     def after_chunk(loop: dist.LoopState) -> None:
-        if checkpointing is not None:
-            every, seconds = checkpointing.every_chunks, checkpointing.every_s
-            due = every is not None and loop.chunks % every == 0
-            due |= seconds is not None and time.perf_counter() - last_save >= seconds
-            if due and (loop.live is not None or every is not None):
-                save(loop)
+        saver.maybe(loop)
         if on_chunk is not None:
             on_chunk(loop)
 
@@ -231,8 +214,8 @@ def run_learner(
         on_chunk=after_chunk,
     )
     if checkpointing is not None and checkpointing.at_end:
-        save(loop)
-    run_s = run_before + time.perf_counter() - t0
+        saver.save(loop)
+    run_s = saver.run_s()
     executed = loop.executed
     if process[1] > 1:
         executed = int(multihost_utils.process_allgather(np.array(executed)).sum())
@@ -245,6 +228,35 @@ def run_learner(
         devices=layout.mesh.size,
         resumed_from_chunk=resumed_from,
     )
+
+
+class _Saver:
+    """``run_learner``'s checkpoints: every N calls or S seconds, each with the run seconds
+    so far (those before a resume included)."""
+
+    def __init__(self, checkpointing, meta, seed_chunk, process, run_before: float):
+        self.checkpointing, self.meta = checkpointing, meta
+        self.seed_chunk, self.process, self.run_before = seed_chunk, process, run_before
+        self.t0 = self.last = time.perf_counter()
+
+    def run_s(self) -> float:
+        return self.run_before + time.perf_counter() - self.t0
+
+    def save(self, loop: dist.LoopState) -> None:
+        meta = {**self.meta, "run_s": self.run_s()}
+        folder = self.checkpointing.folder
+        dist.save_loop(folder, loop, meta, seed_chunk=self.seed_chunk, process=self.process)
+        self.last = time.perf_counter()
+
+    def maybe(self, loop: dist.LoopState) -> None:
+        """Save if one is due (never between groups for a seconds-only schedule)."""
+        if self.checkpointing is None:
+            return
+        every, seconds = self.checkpointing.every_chunks, self.checkpointing.every_s
+        due = every is not None and loop.chunks % every == 0
+        due |= seconds is not None and time.perf_counter() - self.last >= seconds
+        if due and (loop.live is not None or every is not None):
+            self.save(loop)
 
 
 def run_training(
