@@ -65,26 +65,12 @@ def step(
     rewards: RewardParams,
     credit: Credit = "every",
 ) -> StepOut:
-    """Move the active UAVs at once; ``actions`` (k,) int32 (inactive slots' actions ignored)."""
-    params, active = task.env, task.active
-    unvisited = env.num_unvisited(state.visited, params)
-    move = jax.vmap(env.judge_move, in_axes=(None, 0, 0, 0, None, None))(
-        state.visited, state.positions, actions, state.revisits, unvisited, params
-    )
-    positions = jnp.where(active[:, None], move.position, state.positions)
-    new_cell = move.new_cell & active
-    invalid = ~move.allowed & active
-    visited = state.visited.at[positions[:, 0], positions[:, 1]].set(True)
-    state = env.EnvState(
-        visited=visited,
-        positions=positions,
-        step_count=state.step_count + 1,
-        revisits=jnp.where(active, move.revisits, state.revisits),
-        valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
-        total_actions=state.total_actions + active.astype(jnp.int32),
-    )
-    covered = env.num_unvisited(visited, params) == 0
-    done = covered | (state.step_count >= params.max_steps)
+    """Move the active UAVs at once; ``actions`` (k,) int32 (inactive slots' actions ignored).
+
+    The transition is ``env.step``'s (one step for every learner); only the reward differs:
+    the shaped one of ``rewards`` and ``credit`` in place of the paper's Table 1."""
+    _, state, _, done, info = env.step(None, state, actions, task.env, active=task.active)
+    positions, new_cell, covered = state.positions, info["new_cell"], info["covered"]
     paid = new_cell
     if credit == "once":
         k = positions.shape[0]
@@ -93,5 +79,5 @@ def step(
         paid = new_cell & ~jnp.any(same & earlier & new_cell[None, :], axis=1)
     reward = jnp.where(paid, rewards.new_cell, -rewards.step_cost)
     reward += jnp.where(covered, rewards.completion_bonus, 0.0)
-    reward = jnp.where(active, reward, 0.0).astype(jnp.float32)
-    return StepOut(state, reward, done, covered, new_cell, invalid)
+    reward = jnp.where(task.active, reward, 0.0).astype(jnp.float32)
+    return StepOut(state, reward, done, covered, new_cell, info["invalid"])
