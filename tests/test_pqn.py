@@ -121,7 +121,7 @@ def test_masked_max_and_greedy_ties_are_deterministic():
     np.testing.assert_array_equal(pqn.masked_max(q, allowed), [3.0, 0.0])
     np.testing.assert_array_equal(pqn.greedy_actions(q[:1], allowed[:1]), [1])  # first of ties
     some = jnp.broadcast_to(allowed[0], (500, 4))
-    picks = pqn.epsilon_greedy(jax.random.key(0), jnp.zeros((500, 4)), some, 1.0)
+    picks = pqn.epsilon_greedy(jax.random.key(0), jnp.zeros((500, 4)), 1.0, some)
     assert set(np.asarray(picks).tolist()) == {0, 1, 2}  # random moves stay allowed
 
 

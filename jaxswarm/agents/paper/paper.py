@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxswarm.agents.common import epsilon_greedy
 from jaxswarm.agents.paper import fit_kernel
 from jaxswarm.agents.paper import replay as rb
 from jaxswarm.agents.paper.config import TrainConfig
@@ -201,17 +202,9 @@ def allowed_actions(position: jax.Array, env_params: EnvParams) -> jax.Array:
 def select_action(
     key: jax.Array, q: jax.Array, epsilon: jax.Array, allowed: jax.Array | None
 ) -> jax.Array:
-    """Epsilon-greedy over ``q`` (4,); restricted to ``allowed`` moves when given."""
-    explore_key, random_key = jax.random.split(key)
-    if allowed is None:
-        random_action = jax.random.randint(random_key, (), 0, NUM_ACTIONS)
-        greedy = jnp.argmax(q)
-    else:
-        logits = jnp.where(allowed, 0.0, -jnp.inf)
-        random_action = jax.random.categorical(random_key, logits)
-        greedy = jnp.argmax(jnp.where(allowed, q, -jnp.inf))
-    explore = jax.random.uniform(explore_key) < epsilon
-    return jnp.where(explore, random_action, greedy).astype(jnp.int32)
+    """Epsilon-greedy over ``q`` (4,) (``agents.common.epsilon_greedy``); restricted to
+    ``allowed`` moves when given."""
+    return epsilon_greedy(key, q, epsilon, allowed)
 
 
 def td_targets(

@@ -41,6 +41,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from jaxswarm.agents.common import epsilon_greedy, greedy_actions  # noqa: F401 (re-exported)
 from jaxswarm.agents.pqn.config import PQNConfig
 from jaxswarm.agents.pqn.qnets import QMLP
 from jaxswarm.env import env, swarm, views
@@ -242,21 +243,6 @@ def masked_max(q: jax.Array, allowed: jax.Array) -> jax.Array:
     """``max_a Q`` over allowed moves (..., 4) -> (...); 0 where no move is allowed."""
     best = jnp.max(jnp.where(allowed, q, -jnp.inf), axis=-1)
     return jnp.where(jnp.any(allowed, axis=-1), best, 0.0)
-
-
-def greedy_actions(q: jax.Array, allowed: jax.Array) -> jax.Array:
-    """``argmax`` over allowed moves (first of ties: deterministic, no noise)."""
-    return jnp.argmax(jnp.where(allowed, q, -jnp.inf), axis=-1).astype(jnp.int32)
-
-
-def epsilon_greedy(key: jax.Array, q: jax.Array, allowed: jax.Array, epsilon) -> jax.Array:
-    """Per UAV: with probability ``epsilon`` a uniform allowed move, else the greedy one."""
-    k_explore, k_move = jax.random.split(key)
-    some = jnp.any(allowed, axis=-1, keepdims=True)
-    logits = jnp.where(allowed | ~some, 0.0, -jnp.inf)
-    random = jax.random.categorical(k_move, logits).astype(jnp.int32)
-    explore = jax.random.uniform(k_explore, q.shape[:-1]) < epsilon
-    return jnp.where(explore, random, greedy_actions(q, allowed))
 
 
 def tree_where(cond: jax.Array, a, b):
@@ -564,14 +550,14 @@ def act(setup: Setup, params, env_state, task, epsilon, step_key):
     if setup.sequential:
 
         def explore(key, q, allowed):
-            return epsilon_greedy(key, q, allowed, epsilon)
+            return epsilon_greedy(key, q, epsilon, allowed)
 
         keys = jax.random.split(step_key, setup.cfg.num_envs)
         obs, q, actions = in_turn_envs(setup, params, env_state, task, allowed, explore, keys)
         return obs, q, actions, allowed
     obs = jax.vmap(lambda s, t: observe_team(setup.view_spec, s, t))(env_state, task)
     q = setup.network.apply(params, obs)  # (E, K, 4)
-    return obs, q, epsilon_greedy(step_key, q, allowed, epsilon), allowed
+    return obs, q, epsilon_greedy(step_key, q, epsilon, allowed), allowed
 
 
 def env_step(setup: Setup, hp: HParams, params, epsilon, next_tasks: Task, carry, step_key):
