@@ -98,7 +98,7 @@ def read_toml(path: Path, what: str, error: type[ValueError] = ConfigError) -> d
 RESOLVED_HEADER = "# jaxswarm resolved config"  # the first line of a run folder's config.toml
 # Keys whose default changed, with the value a run folder's config.toml meant by leaving them
 # out: it was written before the key existed (config.toml lists every key that existed), so it
-# ran the old behaviour. ``forward`` became "auto" (the fit kernel) on 2026-12-22.
+# ran the old behaviour: a config.toml without ``forward`` ran the XLA fit ("folded").
 RUN_FILE_DEFAULTS: dict[str, Any] = {"forward": "folded"}
 
 

@@ -1,7 +1,7 @@
 """``jaxswarm-fly``: a trained pqn run's networks fly a field greedily, beside the baselines.
 
 The networks are the run's (``params.msgpack``), never trained again: a network trained on
-sampled maps can be judged on fields it has never seen (issue 13, L2). Each seed flies once
+sampled maps can be judged on fields it has never seen. Each seed flies once
 with no exploration. The row gives the greedy makespan across seeds beside the lower bound,
 the classic planner and the random walk on the same grid and battery budget. The best seed's
 flight becomes flight plans.

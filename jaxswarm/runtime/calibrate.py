@@ -84,7 +84,7 @@ def shape_of(cfg: TrainConfig, params: EnvParams, devices: int, per_device: int)
     }
     grid = list(np.asarray(params.visitable).shape)
     # width 1 unvmapped (devices.map_blocks) is another program than width 1 vmapped: a field
-    # of its own, so that a choice measured before it existed is measured again
+    # of its own, so that a cached choice for one is never taken for the other
     one = "unvmapped" if bits_free_of_vmap(cfg) else "vmapped"
     return {
         **static,

@@ -370,15 +370,15 @@ def experiment_status(out: Path, experiment: Experiment) -> str:
 # has that value now: comparing with today's default instead would accept old runs as new ones
 # as soon as a default changes.
 ADDED_KEYS: dict[str, Any] = {
-    "forward": "folded",  # TrainConfig, before "plain" existed
-    "holes_as_visited": False,  # TrainConfig, issue 14
-    "stop_at_coverage": False,  # TrainConfig, issue 14
-    "decisions": "simultaneous",  # PQNConfig, before the UAVs could decide in turn
-    "pooled": "mean",  # PQNConfig, before the pooled map could add max(unvisited)
-    "guide": "none",  # PQNConfig, before the frontier guide
-    "guide_prior": 0.0,  # PQNConfig, before the guide could be an action prior
-    "mixer": "none",  # PQNConfig, before value decomposition
-    "keep": "last",  # PQNConfig, before a run could keep its best-evaluated network
+    "forward": "folded",  # TrainConfig: the XLA fit
+    "holes_as_visited": False,  # TrainConfig: holes start unvisited
+    "stop_at_coverage": False,  # TrainConfig: a covering step plays every UAV
+    "decisions": "simultaneous",  # PQNConfig: the UAVs decide at once
+    "pooled": "mean",  # PQNConfig: the pooled map without max(unvisited)
+    "guide": "none",  # PQNConfig: no frontier guide
+    "guide_prior": 0.0,  # PQNConfig: no action prior
+    "mixer": "none",  # PQNConfig: one TD stream per UAV
+    "keep": "last",  # PQNConfig: the last networks
 }
 
 
