@@ -186,8 +186,9 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path, learner):
     straight = _start(script, straight_dir, 0.0, cache)
     out, err = straight.communicate(timeout=300)
     assert straight.returncode == 0, err
-    # the same run, slowed to give the kill a window, killed at a random moment
-    victim = _start(script, killed_dir, 0.05, cache)
+    # the same run, slowed to give the kill a window (a pqn run is a dozen calls, the paper's
+    # many more), killed at a random moment
+    victim = _start(script, killed_dir, 0.05 if learner == "paper" else 0.4, cache)
     deadline = time.monotonic() + 240
     while ckpt.latest_checkpoint(killed_dir) is None and victim.poll() is None:
         assert time.monotonic() < deadline, "no checkpoint appeared"

@@ -189,6 +189,7 @@ def test_pqn_flies_a_field_and_writes_plans(tmp_path, capsys):
     argv += ["--seeds", "2", "--quiet", "--agent-steps", "4096", "--set", "task=sampled"]
     argv += ["--set", "view=crop+pooled", "--set", "num_envs=16", "--set", "rollout_length=8"]
     argv += ["--set", "width=32", "--set", "minibatches=4", "--set", "eval_every=16"]
+    argv += ["--set", "rows=6", "--set", "cols=6"]  # a small canvas: few eval tasks to judge
     assert train_cli.train_main([*argv, "--out", str(tmp_path / "f")]) == 0
     out = capsys.readouterr().out
     assert "the field, flown greedily" in out and "flight plans:" in out

@@ -72,15 +72,20 @@ def play(
     )
 
 
-def make_random_walk(params: env.EnvParams, episodes: int) -> Callable[[jax.Array], Outcome]:
+def make_random_walk(
+    params: env.EnvParams, episodes: int, length: int | None = None
+) -> Callable[[jax.Array], Outcome]:
     """``walk(key) -> Outcome`` of ``episodes`` independent random-walk episodes.
 
     Pure and unbatched in the seed: ``jax.jit(jax.vmap(walk))(keys)`` plays many seeds at once.
-    The step budget is ``params.max_steps``, read here on the host as the scan's static length.
+    The step budget is ``params.max_steps``, read here on the host as the scan's static length;
+    or ``length`` steps (at least the budget: ``max_steps`` ends the episode, and the step keys
+    are a prefix of a longer split, so the outcome is the same), with ``params`` traced, so that
+    tasks of one shape and different budgets share a compiled program.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
-    budget = int(params.max_steps)
+    budget = int(params.max_steps) if length is None else length
     k = params.num_uavs
 
     def random_moves(state: env.EnvState, step_key: jax.Array) -> jax.Array:

@@ -9,6 +9,7 @@ tests, so a policy that loops forever can never look better than one that finish
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -53,17 +54,31 @@ def baselines(visitable: np.ndarray, start: np.ndarray, budget: int, seed: int =
     bound = lower_bound(visitable, start)
     plan = plan_classic(visitable, start)
     key_short, key_long = jax.random.split(jax.random.key(seed))
-    short = make_random_walk(env.make_params(visitable, start, max_steps=budget), WALK_EPISODES)
     long_budget = WALK_LONG_FACTOR * max(bound, 1)
-    long = make_random_walk(env.make_params(visitable, start, max_steps=long_budget), WALK_EPISODES)
-    finished = float(np.mean(np.asarray(jax.jit(short)(key_short).solved)))
-    walk = jax.device_get(jax.jit(long)(key_long))
+    finished = float(np.mean(np.asarray(_walk(visitable, start, budget, key_short).solved)))
+    walk = jax.device_get(_walk(visitable, start, long_budget, key_long))
     steps = np.where(walk.solved, walk.steps, np.inf)
     median = float(np.median(steps))
     frontier = frontier_makespan(visitable, start, budget)
     return Baselines(
         bound, plan.makespan, plan.method, finished, median, tuple(steps.tolist()), frontier
     )
+
+
+def _walk(visitable: np.ndarray, start: np.ndarray, budget: int, key: jax.Array):
+    """``WALK_EPISODES`` random-walk episodes of ``budget`` steps at most: one compiled program
+    per grid shape, UAVs and power-of-two length (``make_random_walk``'s ``length``)."""
+    params = env.make_params(visitable, start, max_steps=budget)
+    return _walk_run(params, key, _pow2(budget))
+
+
+def _pow2(steps: int) -> int:
+    return 1 << max(int(steps) - 1, 0).bit_length()
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _walk_run(params: env.EnvParams, key: jax.Array, length: int):
+    return make_random_walk(params, WALK_EPISODES, length)(key)
 
 
 def frontier_makespan(visitable: np.ndarray, start: np.ndarray, budget: int) -> float:
@@ -75,7 +90,7 @@ def frontier_makespan(visitable: np.ndarray, start: np.ndarray, budget: int) -> 
     task = task_from_params(params, spec)
     # the env's max_steps (= budget) ends the episode; the scan's static length is rounded up to
     # a power of two so that tasks with different budgets share a compiled program
-    length = 1 << max(int(budget) - 1, 0).bit_length()
+    length = _pow2(budget)
     ep = jax.device_get(_frontier_run(task, length))
     return float(ep.steps) if bool(ep.finished) else math.inf
 
