@@ -66,3 +66,14 @@ def test_same_key_same_walk_other_key_other_walk_with_and_without_jit():
 def test_no_episodes_is_an_error():
     with pytest.raises(ValueError, match="episodes must be at least 1"):
         make_random_walk(env.square_params(2, 2, 1), 0)
+
+
+def test_a_longer_scan_gives_the_same_walk_as_the_budget():
+    """``length`` > the budget: ``max_steps`` still ends every episode and the step keys are a
+    prefix of the longer split, so the judged baselines share programs across budgets."""
+    params = env.make_params(np.ones((3, 4), bool), np.zeros((2, 2), np.int32), max_steps=13)
+    exact = jax.jit(make_random_walk(params, 20))(jax.random.key(5))
+    longer = jax.jit(make_random_walk(params, 20, length=16))(jax.random.key(5))
+    for a, b in zip(jax.tree.leaves(exact), jax.tree.leaves(longer), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert int(np.max(exact.steps)) <= 13 and not np.all(exact.solved)  # the budget binds
