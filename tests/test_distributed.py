@@ -21,7 +21,7 @@ from jaxswarm.agents.paper.fit_kernel import bits_free_of_vmap
 from jaxswarm.agents.paper.train import make_stages
 from jaxswarm.config import TrainConfig
 from jaxswarm.runtime import devices as dist
-from jaxswarm.runtime.tasks import square_params_of
+from jaxswarm.runtime.tasks import square_task
 from jaxswarm.runtime.training import RunnerCache, run_training
 from tests.conftest import assert_trees_equal, subprocess_env
 
@@ -220,7 +220,7 @@ def test_a_block_of_one_is_played_unvmapped_only_where_the_bits_allow_it(forward
     cfg = TrainConfig(
         rows=3, cols=3, num_uavs=2, episodes=2, max_steps=12, seeds=2, forward=forward
     )
-    task = square_params_of(cfg)
+    task = square_task(cfg)
     cache = RunnerCache()
     result = run_training(cfg, task, devices=1, seed_block=1, cache=cache, log=lambda line: None)
     (runner,) = cache.entries.values()
