@@ -198,12 +198,13 @@ def step(
         valid_actions=state.valid_actions + new_cell.astype(jnp.int32),
         total_actions=state.total_actions + acted.astype(jnp.int32),
     )
-    done = covered(state, params) | (state.step_count >= params.max_steps)
+    is_covered = covered(state, params)
+    done = is_covered | (state.step_count >= params.max_steps)
     info = {
         "new_cell": new_cell,
         "revisit": revisit,
         "invalid": ~allowed & acted,
-        "covered": covered(state, params),
+        "covered": is_covered,
         "coverage": coverage(state, params),
     }
     return get_obs(state, params), state, rewards, done, info
