@@ -88,7 +88,6 @@ def run_pqn(
         on_chunk=on_chunk,
         log=log,
     )
-    jax.effects_barrier()
     seeds = played.state
     runner = seeds.runner
     kept = runner.best if isinstance(runner, pqn.BestRunner) else None
