@@ -762,3 +762,13 @@ def test_the_committed_pqn_sweeps_still_own_their_rows(sweep, out):
     folders = {p.name for p in (ROOT / out).iterdir() if (p / "config.toml").is_file()}
     status = {e.id: sw.experiment_status(ROOT / out, e) for e in s.experiments}
     assert folders and {i for i, v in status.items() if v == "done"} == folders
+
+
+def test_coverage_table_refuses_a_paper_table3_folder_without_its_table(tmp_path, capsys):
+    sweep = ROOT / "results" / "learned_coverage" / "sweep"
+    argv = ["--coverage", str(sweep), "--table-out", str(tmp_path / "t")]
+    assert sweep_cli.main([*argv, "--paper-table3", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no table3.csv there" in err, err
+    assert not (tmp_path / "t" / "coverage.md").exists()
+    assert sweep_cli.main(["--paper-table3", str(tmp_path)]) == 2  # only with --coverage

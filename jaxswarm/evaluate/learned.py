@@ -165,6 +165,11 @@ def write_coverage_table(
                 experiments.append({**experiment, "source": folder.name})
     paper_column, paper_spans = {}, {}
     if paper_table3 is not None:
+        if not (Path(paper_table3) / PAPER_TABLE3).is_file():
+            raise ValueError(
+                f"--paper-table3 {paper_table3}: no {PAPER_TABLE3} there; name a Table 3 folder "
+                "such as results/paper_table3"
+            )
         paper_column = paper_preset_column(Path(paper_table3) / PAPER_TABLE3)
         paper_spans = paper_preset_spans(Path(paper_table3) / PAPER_SWEEP)
     rows = coverage_rows(experiments, paper_column, paper_spans)
